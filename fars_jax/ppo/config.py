@@ -1,0 +1,164 @@
+"""PPO configuration: a frozen dataclass, named presets, validation up front."""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+from typing import Any
+
+ACTIVATIONS = ("elu", "relu", "swish", "tanh")
+
+
+@dataclasses.dataclass(frozen=True)
+class PPOConfig:
+    """Hyperparameters of one PPO run (all runs of a sweep share them).
+
+    Shape fields (``num_envs``, ``horizon``, ``num_minibatches``...) are static:
+    changing them recompiles. Derived sizes are properties and never stored.
+    """
+
+    num_envs: int = 2048
+    """Parallel environments per run."""
+    horizon: int = 128
+    """Environment steps per environment per iteration (rollout length)."""
+    iterations: int = 400
+    """PPO iterations ("epochs" in the paper and in rl_games)."""
+    update_epochs: int = 5
+    """Passes over each rollout batch ("mini-epochs" in rl_games)."""
+    num_minibatches: int = 4
+    """Minibatches per pass; each holds ``num_envs // num_minibatches`` whole
+    environment trajectories (Brax's layout: GAE is recomputed per minibatch with the
+    current critic)."""
+    learning_rate: float = 4e-4
+    """Initial Adam learning rate."""
+    kl_target: float | None = 0.008
+    """rl_games' adaptive schedule: after each minibatch, lr /= 1.5 if KL > 2 target,
+    lr *= 1.5 if KL < target / 2, clamped to [lr_min, lr_max]. None keeps lr fixed."""
+    lr_min: float = 1e-6
+    lr_max: float = 1e-2
+    clip_epsilon: float = 0.2
+    entropy_cost: float = 0.01
+    discount: float = 0.99
+    gae_lambda: float = 0.95
+    value_loss_coef: float = 1.0
+    """Weight of the value loss; Brax's loss is ``0.5 * coef * MSE``."""
+    max_grad_norm: float = 1.0
+    reward_scaling: float = 1.0
+    normalize_observations: bool = True
+    policy_hidden: tuple[int, ...] = (128, 128)
+    value_hidden: tuple[int, ...] = (128, 128)
+    activation: str = "elu"
+    chunk_iterations: int = 10
+    """Iterations per jitted ``lax.scan`` chunk: the host logs, shows progress and may
+    checkpoint between chunks without retracing."""
+    checkpoint_every: int = 50
+    """Checkpoint every K iterations (rounded up to whole chunks) and at the end."""
+
+    def __post_init__(self) -> None:
+        self.validate()
+
+    # -- derived sizes -----------------------------------------------------------------
+    @property
+    def batch_size(self) -> int:
+        """Transitions collected per run per iteration."""
+        return self.num_envs * self.horizon
+
+    @property
+    def minibatch_envs(self) -> int:
+        """Environment trajectories per minibatch."""
+        return self.num_envs // self.num_minibatches
+
+    @property
+    def env_steps_per_iteration(self) -> int:
+        return self.batch_size
+
+    @property
+    def total_env_steps(self) -> int:
+        return self.batch_size * self.iterations
+
+    # -- checks ------------------------------------------------------------------------
+    def validate(self) -> None:
+        """Raise ValueError on settings that cannot train, before anything compiles."""
+        positive = (
+            "num_envs",
+            "horizon",
+            "iterations",
+            "update_epochs",
+            "num_minibatches",
+            "chunk_iterations",
+            "checkpoint_every",
+        )
+        for name in positive:
+            value = getattr(self, name)
+            if not isinstance(value, int) or value < 1:
+                raise ValueError(f"{name} must be a positive integer, got {value!r}")
+        if self.num_envs % self.num_minibatches:
+            raise ValueError(
+                f"num_envs={self.num_envs} does not split into "
+                f"num_minibatches={self.num_minibatches}: choose num_envs divisible by "
+                f"{self.num_minibatches} (minibatches hold whole env trajectories)"
+            )
+        for name in ("learning_rate", "lr_min", "lr_max", "max_grad_norm"):
+            if not getattr(self, name) > 0:
+                raise ValueError(f"{name} must be > 0, got {getattr(self, name)!r}")
+        if not self.lr_min <= self.learning_rate <= self.lr_max:
+            raise ValueError(
+                f"learning_rate={self.learning_rate} must lie in "
+                f"[lr_min={self.lr_min}, lr_max={self.lr_max}]"
+            )
+        if self.kl_target is not None and not self.kl_target > 0:
+            raise ValueError(f"kl_target must be > 0 or None, got {self.kl_target!r}")
+        for name in ("discount", "gae_lambda"):
+            if not 0.0 <= getattr(self, name) <= 1.0:
+                raise ValueError(f"{name} must be in [0, 1], got {getattr(self, name)}")
+        if not 0.0 < self.clip_epsilon < 1.0:
+            raise ValueError(f"clip_epsilon must be in (0, 1), got {self.clip_epsilon}")
+        if self.activation not in ACTIVATIONS:
+            raise ValueError(
+                f"unknown activation {self.activation!r}; "
+                f"valid: {', '.join(ACTIVATIONS)}"
+            )
+        if not self.policy_hidden or not self.value_hidden:
+            raise ValueError("policy_hidden and value_hidden need at least one layer")
+
+    # -- (de)serialisation -------------------------------------------------------------
+    def to_dict(self) -> dict[str, Any]:
+        return {
+            k: list(v) if isinstance(v, tuple) else v
+            for k, v in dataclasses.asdict(self).items()
+        }
+
+    @classmethod
+    def from_dict(cls, data: dict[str, Any]) -> PPOConfig:
+        fields = {f.name for f in dataclasses.fields(cls)}
+        unknown = sorted(set(data) - fields)
+        if unknown:
+            raise ValueError(f"unknown PPOConfig fields: {', '.join(unknown)}")
+        kwargs = {k: tuple(v) if isinstance(v, list) else v for k, v in data.items()}
+        return cls(**kwargs)
+
+    def to_json(self) -> str:
+        return json.dumps(self.to_dict(), indent=2, sort_keys=True)
+
+
+PRESETS: dict[str, PPOConfig] = {
+    # The paper's settings (rl_games on IsaacLab): 2048 envs x 128 steps x 400 epochs.
+    "paper": PPOConfig(),
+    # Sized for a 2-core CPU machine: finishes in minutes and visibly learns on Easy.
+    "cpu": PPOConfig(
+        num_envs=64,
+        horizon=64,
+        iterations=60,
+        update_epochs=4,
+        num_minibatches=4,
+        chunk_iterations=5,
+        checkpoint_every=20,
+    ),
+}
+
+
+def preset(name: str, **overrides: Any) -> PPOConfig:
+    """Return the named preset with ``overrides`` applied (validated)."""
+    if name not in PRESETS:
+        raise ValueError(f"unknown preset {name!r}; valid: {', '.join(PRESETS)}")
+    return dataclasses.replace(PRESETS[name], **overrides)

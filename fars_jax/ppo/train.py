@@ -1,0 +1,337 @@
+"""PPO as pure functions of explicit state, built on Brax's PPO components.
+
+The shape is PureJaxRL's: a run is a ``RunState`` pytree, one PPO iteration is a pure
+function ``RunState -> RunState``, and many runs (seeds x reward formulations) are one
+``jax.vmap`` of it. Iterations run as ``lax.scan`` chunks so the host can log,
+checkpoint and show progress between chunks without retracing.
+
+From Brax we take ``make_ppo_networks`` (MLPs + tanh-normal distribution),
+``compute_ppo_loss`` (clipped surrogate, GAE recomputed per minibatch with the current
+critic), ``running_statistics`` (observation normalisation) and the policy factory.
+Brax's own ``ppo.train`` is not used: it is a Python loop around ``pmap`` that cannot be
+vmapped over seeds and does not start on current JAX (``device_put_replicated``).
+"""
+
+from __future__ import annotations
+
+import functools
+from collections.abc import Callable
+from typing import Any
+
+import flax
+import jax
+import jax.numpy as jnp
+import optax
+from brax.envs.base import State
+from brax.training import types
+from brax.training.acme import running_statistics
+from brax.training.agents.ppo import losses as ppo_losses
+from brax.training.agents.ppo import networks as ppo_networks
+from flax import linen
+
+from fars_jax.ppo.config import PPOConfig
+
+_ACTIVATION = {
+    "elu": linen.elu,
+    "relu": linen.relu,
+    "swish": linen.swish,
+    "tanh": linen.tanh,
+}
+
+
+@flax.struct.dataclass
+class RunState:
+    """Everything one training run needs to continue exactly where it stopped."""
+
+    params: ppo_losses.PPONetworkParams
+    opt_state: optax.OptState
+    normalizer: running_statistics.RunningStatisticsState
+    env_state: State  # leaves have a leading (num_envs,) axis
+    episode_return: jax.Array  # (num_envs,) running undiscounted return
+    episode_length: jax.Array  # (num_envs,) running length in env steps
+    learning_rate: jax.Array  # () current (KL-adapted) learning rate
+    key: jax.Array  # (2,) uint32 PRNG key
+    iteration: jax.Array  # () int32 iterations completed
+    reward_index: jax.Array  # () int32 index of the reward formulation
+
+
+def make_networks(config: PPOConfig, env: Any) -> ppo_networks.PPONetworks:
+    """Brax PPO networks (tanh-normal policy) sized for ``env``."""
+    preprocess = (
+        running_statistics.normalize
+        if config.normalize_observations
+        else types.identity_observation_preprocessor
+    )
+    return ppo_networks.make_ppo_networks(
+        env.observation_size,
+        env.action_size,
+        preprocess_observations_fn=preprocess,
+        policy_hidden_layer_sizes=config.policy_hidden,
+        value_hidden_layer_sizes=config.value_hidden,
+        activation=_ACTIVATION[config.activation],
+    )
+
+
+def adapt_learning_rate(lr: jax.Array, kl: jax.Array, config: PPOConfig) -> jax.Array:
+    """rl_games' KL-adaptive schedule: shrink on large KL, grow on small KL."""
+    if config.kl_target is None:
+        return lr
+    lr = jnp.where(kl > 2.0 * config.kl_target, lr / 1.5, lr)
+    lr = jnp.where(kl < 0.5 * config.kl_target, lr * 1.5, lr)
+    return jnp.clip(lr, config.lr_min, config.lr_max)
+
+
+def _tree_all_finite(tree: Any) -> jax.Array:
+    leaves = [
+        jnp.all(jnp.isfinite(x))
+        for x in jax.tree_util.tree_leaves(tree)
+        if jnp.issubdtype(x.dtype, jnp.floating)
+    ]
+    return jnp.all(jnp.stack(leaves)) if leaves else jnp.array(True)
+
+
+class Trainer:
+    """Static parts of training (config, env, networks, optimiser) and its pure steps.
+
+    Nothing here holds training state: every method maps explicit pytrees to pytrees.
+    The environment must follow docs/ARCHITECTURE.md: unbatched ``reset``/``step``,
+    auto-reset already applied, ``with_reward(index)`` and ``info["truncation"]``.
+    """
+
+    def __init__(self, config: PPOConfig, env: Any):
+        self.config = config
+        self.env = env
+        self.networks = make_networks(config, env)
+        self.optimizer = optax.chain(
+            optax.clip_by_global_norm(config.max_grad_norm), optax.scale_by_adam()
+        )
+        self._make_policy = ppo_networks.make_inference_fn(self.networks)
+
+    # -- construction ------------------------------------------------------------------
+    def init(self, key: jax.Array, reward_index: jax.Array | int) -> RunState:
+        """Fresh run state for one (key, reward formulation) pair."""
+        cfg = self.config
+        reward_index = jnp.asarray(reward_index, jnp.int32)
+        key, k_policy, k_value, k_env = jax.random.split(key, 4)
+        params = ppo_losses.PPONetworkParams(
+            policy=self.networks.policy_network.init(k_policy),
+            value=self.networks.value_network.init(k_value),
+        )
+        obs_spec = jax.ShapeDtypeStruct((self.env.observation_size,), jnp.float32)
+        normalizer = running_statistics.init_state(obs_spec)
+        env = self.env.with_reward(reward_index)
+        env_state = jax.vmap(env.reset)(jax.random.split(k_env, cfg.num_envs))
+        zeros = jnp.zeros((cfg.num_envs,), jnp.float32)
+        return RunState(
+            params=params,
+            opt_state=self.optimizer.init(params),
+            normalizer=normalizer,
+            env_state=env_state,
+            episode_return=zeros,
+            episode_length=zeros,
+            learning_rate=jnp.asarray(cfg.learning_rate, jnp.float32),
+            key=key,
+            iteration=jnp.zeros((), jnp.int32),
+            reward_index=reward_index,
+        )
+
+    def policy(self, state: RunState, deterministic: bool = True) -> Callable:
+        """Policy ``(obs (..., obs_size), key) -> (action (..., 4), extras)``."""
+        return self._make_policy((state.normalizer, state.params.policy), deterministic)
+
+    # -- one iteration -----------------------------------------------------------------
+    def _rollout(self, state: RunState, key: jax.Array):
+        """Collect ``horizon`` steps from every env; returns data [T, N] and stats."""
+        env = self.env.with_reward(state.reward_index)
+        policy = self._make_policy((state.normalizer, state.params.policy), False)
+
+        def step(carry, k):
+            env_state, ep_ret, ep_len = carry
+            action, extras = policy(env_state.obs, k)
+            nxt = jax.vmap(env.step)(env_state, action)
+            done = nxt.done
+            ep_ret = ep_ret + nxt.reward
+            ep_len = ep_len + 1.0
+            metrics = nxt.metrics
+            # Per-step means of reward terms; episode-end sums of everything else.
+            stats = {
+                k_: jnp.mean(v) for k_, v in metrics.items() if k_.startswith("reward/")
+            }
+            ends = {
+                k_: jnp.sum(done * v)
+                for k_, v in metrics.items()
+                if not k_.startswith("reward/")
+            }
+            ends["episode_return"] = jnp.sum(done * ep_ret)
+            ends["episode_length"] = jnp.sum(done * ep_len)
+            ends["episodes"] = jnp.sum(done)
+            transition = types.Transition(
+                observation=env_state.obs,
+                action=action,
+                reward=nxt.reward,
+                discount=1.0 - done,
+                next_observation=nxt.obs,
+                extras={
+                    "policy_extras": extras,
+                    "state_extras": {"truncation": nxt.info["truncation"]},
+                },
+            )
+            ep_ret = jnp.where(done > 0, 0.0, ep_ret)
+            ep_len = jnp.where(done > 0, 0.0, ep_len)
+            return (nxt, ep_ret, ep_len), (transition, stats, ends)
+
+        keys = jax.random.split(key, self.config.horizon)
+        carry = (state.env_state, state.episode_return, state.episode_length)
+        (env_state, ep_ret, ep_len), (data, stats, ends) = jax.lax.scan(
+            step, carry, keys
+        )
+        stats = jax.tree_util.tree_map(jnp.mean, stats)
+        ends = jax.tree_util.tree_map(jnp.sum, ends)
+        return env_state, ep_ret, ep_len, data, stats, ends
+
+    def _bootstrap_truncation(self, state: RunState, data):
+        """Fold the time-limit bootstrap into the reward; return data sans truncation.
+
+        Brax's GAE masks the truncated transition out and bootstraps from the value of
+        the state one step earlier, which leaves that state's value untrained (with a
+        time feature in the observation it drifts and the critic can diverge). As
+        rsl_rl and rl_games do, we instead add ``discount * V(s_t)`` to the reward of a
+        truncated step (``s_t`` is the last observation the policy saw; the true final
+        observation is lost to the auto-reset) and treat the step as terminal. The value
+        uses the behaviour parameters and normaliser, so it is a constant target.
+        """
+        truncation = data.extras["state_extras"]["truncation"]
+        values = self.networks.value_network.apply(
+            state.normalizer, state.params.value, data.observation
+        )
+        reward = data.reward + self.config.discount * truncation * values
+        no_truncation = {"truncation": jnp.zeros_like(truncation)}
+        extras = {**data.extras, "state_extras": no_truncation}
+        return data._replace(reward=jax.lax.stop_gradient(reward), extras=extras)
+
+    def _loss(self, params, normalizer, data, key):
+        cfg = self.config
+        return ppo_losses.compute_ppo_loss(
+            params,
+            normalizer,
+            data,
+            key,
+            self.networks,
+            entropy_cost=cfg.entropy_cost,
+            discounting=cfg.discount,
+            reward_scaling=cfg.reward_scaling,
+            gae_lambda=cfg.gae_lambda,
+            clipping_epsilon=cfg.clip_epsilon,
+            normalize_advantage=True,
+            vf_coefficient=cfg.value_loss_coef,
+        )
+
+    def _update(self, state: RunState, data, key: jax.Array):
+        """``update_epochs`` passes of ``num_minibatches`` SGD steps on data [N, T]."""
+        cfg = self.config
+        grad_fn = jax.value_and_grad(self._loss, has_aux=True)
+
+        def sgd_step(carry, batch_and_key):
+            params, opt_state, lr = carry
+            batch, k = batch_and_key
+            (_, metrics), grads = grad_fn(params, state.normalizer, batch, k)
+            updates, opt_state = self.optimizer.update(grads, opt_state, params)
+            params = jax.tree_util.tree_map(lambda p, u: p - lr * u, params, updates)
+            lr = adapt_learning_rate(lr, metrics["kl_mean"], cfg)
+            return (params, opt_state, lr), metrics
+
+        def epoch(carry, k):
+            k_perm, k_sgd = jax.random.split(k)
+            perm = jax.random.permutation(k_perm, cfg.num_envs)
+            batches = jax.tree_util.tree_map(
+                lambda x: x[perm].reshape(
+                    (cfg.num_minibatches, cfg.minibatch_envs) + x.shape[1:]
+                ),
+                data,
+            )
+            sgd_keys = jax.random.split(k_sgd, cfg.num_minibatches)
+            return jax.lax.scan(sgd_step, carry, (batches, sgd_keys))
+
+        carry = (state.params, state.opt_state, state.learning_rate)
+        (params, opt_state, lr), metrics = jax.lax.scan(
+            epoch, carry, jax.random.split(key, cfg.update_epochs)
+        )
+        return params, opt_state, lr, jax.tree_util.tree_map(jnp.mean, metrics)
+
+    def iteration(self, state: RunState) -> tuple[RunState, dict[str, jax.Array]]:
+        """One PPO iteration: rollout, normaliser update, SGD; scalar metrics."""
+        key, k_roll, k_update = jax.random.split(state.key, 3)
+        env_state, ep_ret, ep_len, data, stats, ends = self._rollout(state, k_roll)
+        normalizer = state.normalizer
+        if self.config.normalize_observations:
+            normalizer = running_statistics.update(normalizer, data.observation)
+        data = self._bootstrap_truncation(state, data)
+        state = state.replace(normalizer=normalizer)
+        data = jax.tree_util.tree_map(lambda x: jnp.swapaxes(x, 0, 1), data)  # [N, T]
+        params, opt_state, lr, losses = self._update(state, data, k_update)
+
+        episodes = ends.pop("episodes")
+        denom = jnp.maximum(episodes, 1.0)
+        # Means over episodes that ended this iteration (NaN-free when none ended).
+        episode_means = {
+            k: jnp.where(episodes > 0, v / denom, jnp.nan) for k, v in ends.items()
+        }
+        metrics = {
+            **stats,
+            **episode_means,
+            "episodes": episodes,
+            "loss/policy": losses["policy_loss"],
+            "loss/value": losses["v_loss"],
+            "loss/entropy": losses["entropy_loss"],
+            "loss/total": losses["total_loss"],
+            "kl": losses["kl_mean"],
+            "policy_std": losses["policy_dist_mean_std"],
+            "learning_rate": lr,
+        }
+        finite = _tree_all_finite(params) & jnp.isfinite(losses["total_loss"])
+        metrics["finite"] = finite.astype(jnp.float32)
+        new_state = state.replace(
+            params=params,
+            opt_state=opt_state,
+            learning_rate=lr,
+            env_state=env_state,
+            episode_return=ep_ret,
+            episode_length=ep_len,
+            key=key,
+            iteration=state.iteration + 1,
+        )
+        return new_state, metrics
+
+    def chunk(self, state: RunState, num_iterations: int):
+        """``num_iterations`` iterations as one ``lax.scan``; metrics stacked (K,)."""
+        return jax.lax.scan(
+            lambda s, _: self.iteration(s), state, None, length=num_iterations
+        )
+
+    # -- many runs as one program ------------------------------------------------
+    @functools.cached_property
+    def init_runs(self) -> Callable[[jax.Array, jax.Array], RunState]:
+        """jit(vmap(init)): keys (R, 2), reward indices (R,) -> stacked RunState."""
+        return jax.jit(jax.vmap(self.init))
+
+    @functools.cached_property
+    def run_chunk(self) -> Callable[..., tuple[RunState, dict[str, jax.Array]]]:
+        """jit(vmap(chunk)) over runs; ``num_iterations`` is static."""
+        return jax.jit(jax.vmap(self.chunk, in_axes=(0, None)), static_argnums=1)
+
+
+def make_train(config: PPOConfig, env: Any) -> Callable:
+    """The whole training as one pure function of a key: ``train(key, reward_index)``.
+
+    Returns ``(final RunState, metrics)`` with metrics stacked over iterations. It can
+    be jitted and vmapped: ``jax.jit(jax.vmap(make_train(cfg, env)))(keys, rewards)``
+    trains a sweep as one program. The CLI instead runs ``Trainer.run_chunk`` piecewise
+    to log and checkpoint between chunks; both give identical results.
+    """
+    trainer = Trainer(config, env)
+
+    def train(key: jax.Array, reward_index: jax.Array | int = 0):
+        state = trainer.init(key, reward_index)
+        return trainer.chunk(state, config.iterations)
+
+    return train
