@@ -1,0 +1,568 @@
+"""The paper's figures and results table, as pure functions over the run artifacts.
+
+Inputs are the files ``fars-train`` and ``fars-eval`` write (docs/ARCHITECTURE.md), read
+with plain ``json``:
+
+- ``metrics``: the rows of ``DIR/metrics.jsonl`` (one dict per iteration and run), see
+  :func:`read_metrics`;
+- ``eval``: the parsed ``DIR/eval.json``, see :func:`read_eval`;
+- ``traj``: the dict of numpy arrays from ``fars_jax.ppo.evaluate.trajectories``.
+
+Every plotting function returns a :class:`matplotlib.figure.Figure` built without
+``pyplot`` (no global state, no GUI backend: PNGs are rendered by Agg), so callers
+save it with :func:`save_figure` and tests inspect its artists. Each artist that
+carries data has a ``gid`` naming what it is (``mean:<formulation>``,
+``band:<formulation>``, ``gate:<i>:<status>``, ...).
+
+Spread over seeds is always the min-max range (not a standard deviation): with five
+seeds the range is what the paper's shaded bands and vertical lines show, and it hides
+nothing.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+from collections.abc import Iterable, Mapping, Sequence
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+from matplotlib.figure import Figure
+from matplotlib.lines import Line2D
+
+from experiments.paper_numbers import FORMULATIONS, SCENARIOS, claim
+
+PALETTE: dict[str, str] = {
+    "nonfuzzy": "#4C72B0",  # blue
+    "mamdani": "#DD8452",  # orange
+    "sugeno": "#8172B3",  # purple
+}
+"""One colour per formulation, used by every figure."""
+
+GATE_COLORS: dict[str, str] = {
+    "passed": "#2CA02C",  # green
+    "active": "#FFD000",  # yellow
+    "pending": "#D62728",  # red
+}
+"""Trajectory-plot gate colours: passed, active (next unpassed), the others."""
+
+CURVE_KEYS: tuple[tuple[str, str], ...] = (
+    ("reward/gate", "gate-pass reward"),
+    ("reward/final", "hover (final-goal) reward"),
+    ("reward/total", "total reward"),
+)
+"""``metrics.jsonl`` keys of the training-curve panels, with their titles."""
+
+CONVERGENCE_TOL = 0.05
+"""Relative band around the final value inside which a curve counts as converged."""
+
+CONVERGENCE_HALF_WINDOW = 5
+"""Half width (iterations) of the centred moving average applied before the rule."""
+
+
+# --------------------------------------------------------------------------- reading
+
+
+def read_metrics(path: str | Path) -> list[dict[str, Any]]:
+    """Reads ``metrics.jsonl``: one dict per line.
+
+    A run killed mid-write can leave a truncated last line; that line is dropped. A
+    malformed line anywhere else raises ``ValueError`` naming it.
+    """
+    lines = Path(path).read_text().splitlines()
+    rows = []
+    for i, line in enumerate(lines):
+        if not line.strip():
+            continue
+        try:
+            rows.append(json.loads(line))
+        except json.JSONDecodeError as err:
+            if i == len(lines) - 1:
+                break
+            raise ValueError(f"{path}:{i + 1}: not JSON ({err})") from err
+    return rows
+
+
+def read_eval(path: str | Path) -> dict[str, Any]:
+    """Reads ``eval.json``."""
+    return json.loads(Path(path).read_text())
+
+
+def ordered(names: Iterable[str], order: Sequence[str]) -> list[str]:
+    """The distinct ``names``: those in ``order`` first (in order), then the rest."""
+    names = set(names)
+    return [n for n in order if n in names] + sorted(names - set(order))
+
+
+def formulations_in(metrics: Iterable[Mapping[str, Any]]) -> list[str]:
+    """Formulations present in metrics rows, in the paper's order."""
+    return ordered((row["reward"] for row in metrics), FORMULATIONS)
+
+
+# --------------------------------------------------------------------------- statistics
+
+
+def seed_curves(
+    metrics: Iterable[Mapping[str, Any]], key: str, reward: str
+) -> tuple[np.ndarray, np.ndarray, list[int]]:
+    """One curve per seed of ``key`` against iteration, for one formulation.
+
+    Rows repeated for the same (seed, iteration), as a resumed run can write, keep the
+    last one. Only iterations that every seed has are kept, so the curves align.
+
+    Returns:
+        iterations: (I,) int, increasing.
+        values: (S, I) float; NaN where a row lacks ``key``.
+        seeds: the S seeds, sorted.
+    """
+    by_seed: dict[int, dict[int, float]] = {}
+    for row in metrics:
+        if row.get("reward") != reward:
+            continue
+        value = row.get(key)
+        value = math.nan if value is None else float(value)
+        by_seed.setdefault(int(row["seed"]), {})[int(row["iteration"])] = value
+    if not by_seed:
+        return np.zeros(0, int), np.zeros((0, 0)), []
+    seeds = sorted(by_seed)
+    common = set.intersection(*(set(by_seed[s]) for s in seeds))
+    iterations = np.array(sorted(common), dtype=int)
+    values = np.array(
+        [[by_seed[s][int(it)] for it in iterations] for s in seeds], dtype=float
+    ).reshape(len(seeds), len(iterations))
+    return iterations, values, seeds
+
+
+def spread(values: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Mean, min and max over seeds (axis 0) of a (S, ...) array."""
+    values = np.asarray(values, dtype=float)
+    return values.mean(axis=0), values.min(axis=0), values.max(axis=0)
+
+
+def smooth(values: Sequence[float], half_window: int) -> np.ndarray:
+    """Centred moving average: point i is the mean over [i - h, i + h] within the data.
+
+    Near the ends the window shrinks to the points that exist (no padding).
+    """
+    values = np.asarray(values, dtype=float)
+    n = len(values)
+    csum = np.concatenate([[0.0], np.cumsum(values)])
+    idx = np.arange(n)
+    lo = np.maximum(idx - half_window, 0)
+    hi = np.minimum(idx + half_window + 1, n)
+    return (csum[hi] - csum[lo]) / (hi - lo)
+
+
+def convergence_iteration(
+    iterations: Sequence[int],
+    values: Sequence[float],
+    tol: float = CONVERGENCE_TOL,
+    half_window: int = CONVERGENCE_HALF_WINDOW,
+) -> int | None:
+    """The iteration from which a learning curve stays at its final value.
+
+    The rule: smooth ``values`` with a centred moving average of half width
+    ``half_window`` (:func:`smooth`); call ``final`` the smoothed value at the last
+    iteration; the curve has converged at the first iteration ``i`` such that the
+    smoothed curve stays within ``tol * final`` of ``final`` at ``i`` and at every
+    iteration after it. Returns that iteration (a value of ``iterations``, not an
+    index), or None when there is no data or ``final <= 0`` (nothing was learned, so
+    "within 5% of the final value" has no meaning).
+
+    Applied to the seed mean of ``gates_passed`` this is the table's "converged at".
+
+    Args:
+        iterations: (I,) increasing iteration numbers.
+        values: (I,) the curve.
+        tol: relative half width of the band around the final value.
+        half_window: smoothing half width in iterations (0: no smoothing).
+    """
+    iterations = np.asarray(iterations)
+    values = np.asarray(values, dtype=float)
+    if values.size == 0 or not np.all(np.isfinite(values)):
+        return None
+    s = smooth(values, half_window)
+    final = s[-1]
+    if final <= 0:
+        return None
+    outside = np.abs(s - final) > tol * final
+    if not outside.any():
+        return int(iterations[0])
+    last_out = int(np.nonzero(outside)[0][-1])
+    return int(iterations[last_out + 1])
+
+
+def gates_convergence(
+    metrics: Iterable[Mapping[str, Any]], reward: str, **kwargs: Any
+) -> int | None:
+    """:func:`convergence_iteration` of the seed mean of ``gates_passed``."""
+    iterations, values, _ = seed_curves(metrics, "gates_passed", reward)
+    if values.size == 0:
+        return None
+    return convergence_iteration(iterations, values.mean(axis=0), **kwargs)
+
+
+# --------------------------------------------------------------------------- figures
+
+
+def save_figure(fig: Figure, path: str | Path, dpi: int = 150) -> Path:
+    """Writes ``fig`` as PNG (creating folders), returns the path."""
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(path, dpi=dpi)
+    return path
+
+
+def training_curves(
+    metrics_by_scenario: Mapping[str, Sequence[Mapping[str, Any]]],
+) -> Figure:
+    """Training curves as in the paper's figure: one row per scenario.
+
+    Panels (columns): gate-pass reward (``reward/gate``), hover / final-goal reward
+    (``reward/final``) and total reward (``reward/total``), each the mean per env step
+    of that term, against iteration (the paper's epoch). Per formulation, the mean over
+    seeds is a thick line (gid ``mean:<f>``) and the min-max range over seeds a shaded
+    band (gid ``band:<f>``), in :data:`PALETTE` colours.
+
+    The protocol calls this with one scenario at a time (one figure per scenario); a
+    mapping with several scenarios gives one row each.
+
+    Args:
+        metrics_by_scenario: scenario -> rows of its ``metrics.jsonl``.
+    """
+    scenarios = ordered(metrics_by_scenario, SCENARIOS)
+    ncols = len(CURVE_KEYS)
+    fig = Figure(
+        figsize=(4.3 * ncols, 3.3 * max(len(scenarios), 1)), layout="constrained"
+    )
+    axes = fig.subplots(max(len(scenarios), 1), ncols, squeeze=False)
+    for r, scenario in enumerate(scenarios):
+        metrics = metrics_by_scenario[scenario]
+        formulations = formulations_in(metrics)
+        for c, (key, title) in enumerate(CURVE_KEYS):
+            ax = axes[r, c]
+            ax.set_title(f"{scenario}: {title}")
+            ax.set_xlabel("iteration (epoch)")
+            ax.set_ylabel("mean per env step")
+            ax.grid(alpha=0.3)
+            for f in formulations:
+                iterations, values, seeds = seed_curves(metrics, key, f)
+                if values.size == 0:
+                    continue
+                mean, lo, hi = spread(values)
+                color = PALETTE.get(f, "black")
+                ax.fill_between(
+                    iterations, lo, hi, color=color, alpha=0.2, lw=0, gid=f"band:{f}"
+                )
+                ax.plot(
+                    iterations,
+                    mean,
+                    color=color,
+                    lw=2.2,
+                    label=f"{f} ({len(seeds)} seeds)",
+                    gid=f"mean:{f}",
+                )
+            if not formulations:
+                ax.text(0.5, 0.5, "no data", ha="center", transform=ax.transAxes)
+        if formulations:
+            axes[r, 0].legend(fontsize="small", title="mean, min-max band")
+    return fig
+
+
+def per_gate_success(eval_by_scenario: Mapping[str, Mapping[str, Any]]) -> Figure:
+    """Per-gate success rate: one panel per scenario.
+
+    x is the gate index 1..G; per formulation the mean over seeds of the probability of
+    passing gate i is a marker (gid ``mean:<f>``) and the min-max range over seeds a
+    vertical line (gid ``range:<f>``). Formulations are offset slightly on x so that
+    their markers do not overlap.
+
+    Args:
+        eval_by_scenario: scenario -> parsed ``eval.json``.
+    """
+    scenarios = ordered(eval_by_scenario, SCENARIOS)
+    n = max(len(scenarios), 1)
+    fig = Figure(figsize=(4.6 * n, 3.4), layout="constrained")
+    axes = fig.subplots(1, n, squeeze=False)[0]
+    for ax, scenario in zip(axes, scenarios, strict=False):
+        runs = eval_by_scenario[scenario].get("runs", [])
+        formulations = ordered((run["reward"] for run in runs), FORMULATIONS)
+        num_gates = 0
+        for k, f in enumerate(formulations):
+            rates = np.array(
+                [run["per_gate_success"] for run in runs if run["reward"] == f],
+                dtype=float,
+            )
+            mean, lo, hi = spread(rates)
+            num_gates = max(num_gates, rates.shape[1])
+            x = (
+                np.arange(1, rates.shape[1] + 1)
+                + (k - (len(formulations) - 1) / 2) * 0.18
+            )
+            color = PALETTE.get(f, "black")
+            ax.vlines(x, lo, hi, color=color, lw=2, gid=f"range:{f}")
+            ax.plot(
+                x,
+                mean,
+                ls="none",
+                marker="o",
+                color=color,
+                label=f"{f} ({len(rates)} seeds)",
+                gid=f"mean:{f}",
+            )
+        ax.set_title(f"{scenario}: per-gate success")
+        ax.set_xlabel("gate index")
+        ax.set_ylabel("P(pass gate)")
+        ax.set_xticks(range(1, num_gates + 1))
+        ax.set_ylim(-0.02, 1.02)
+        ax.grid(alpha=0.3)
+        if formulations:
+            ax.legend(fontsize="small", title="mean, min-max", loc="lower left")
+    return fig
+
+
+def _gate_endpoints(
+    center: np.ndarray, yaw: float, radius: float
+) -> tuple[np.ndarray, np.ndarray]:
+    """Ends of a gate's opening seen from above: perpendicular to its normal."""
+    tangent = np.array([-math.sin(yaw), math.cos(yaw)])
+    return center - radius * tangent, center + radius * tangent
+
+
+def trajectory_plot(traj: Mapping[str, Any]) -> Figure:
+    """Top view (x-y) of a policy flying a few tracks: one panel per track.
+
+    The flown path (alive steps only) is dotted (gid ``path``), its start a dot. Each
+    gate is a short segment across its opening: centre ``gate_pos[:2]``, normal
+    ``(cos yaw, sin yaw)``, opening perpendicular to it, width ``2 * gate_radius``
+    (gid ``gate:<i>:<status>``). Gates passed by the end of the flight are green, the
+    active gate (the next unpassed one) yellow, the others red (:data:`GATE_COLORS`).
+
+    The number of gates passed on track n is the largest ``gates_passed[n, t]`` over
+    the alive steps and the first step after them (the terminal step, where the last
+    gate may have been passed); steps after that are ignored.
+
+    Args:
+        traj: dict with ``pos`` (N, T, 3), ``alive`` (N, T) bool, ``gates_passed``
+            (N, T) int, ``gate_pos`` (N, G, 3), ``gate_yaw`` (N, G), ``gate_radius``
+            float, ``num_gates`` int.
+    """
+    pos = np.asarray(traj["pos"], dtype=float)
+    alive = np.asarray(traj["alive"], dtype=bool)
+    passed = np.asarray(traj["gates_passed"])
+    gate_pos = np.asarray(traj["gate_pos"], dtype=float)
+    gate_yaw = np.asarray(traj["gate_yaw"], dtype=float)
+    radius = float(traj["gate_radius"])
+    num_gates = int(traj["num_gates"])
+    num_tracks, horizon = alive.shape
+
+    ncols = min(num_tracks, 4)
+    nrows = math.ceil(num_tracks / ncols)
+    fig = Figure(figsize=(4.0 * ncols, 4.0 * nrows), layout="constrained")
+    axes = fig.subplots(nrows, ncols, squeeze=False).ravel()
+    for n in range(num_tracks):
+        ax = axes[n]
+        dead = np.nonzero(~alive[n])[0]
+        end = int(dead[0]) if dead.size else horizon
+        k = int(passed[n, : min(end + 1, horizon)].max(initial=0))
+        k = min(max(k, 0), num_gates)
+        path = pos[n, :end, :2]
+        ax.plot(path[:, 0], path[:, 1], ls=":", color="black", lw=1.3, gid="path")
+        if end:
+            ax.plot(*path[0], marker="o", ms=4, color="black", gid="start")
+        for i in range(num_gates):
+            status = "passed" if i < k else "active" if i == k else "pending"
+            a, b = _gate_endpoints(gate_pos[n, i, :2], gate_yaw[n, i], radius)
+            ax.plot(
+                [a[0], b[0]],
+                [a[1], b[1]],
+                color=GATE_COLORS[status],
+                lw=4,
+                solid_capstyle="butt",
+                gid=f"gate:{i}:{status}",
+            )
+            ax.annotate(
+                str(i + 1),
+                gate_pos[n, i, :2],
+                xytext=(4, 4),
+                textcoords="offset points",
+                fontsize=7,
+            )
+        ax.set_title(f"track {n + 1}: {k}/{num_gates} gates")
+        ax.set_xlabel("x (m)")
+        ax.set_ylabel("y (m)")
+        ax.set_aspect("equal", adjustable="datalim")
+        ax.grid(alpha=0.3)
+    for ax in axes[num_tracks:]:
+        ax.set_visible(False)
+    handles = [
+        Line2D([], [], ls=":", color="black", label="flown path"),
+        *(
+            Line2D([], [], color=c, lw=4, label=f"{s} gate")
+            for s, c in GATE_COLORS.items()
+        ),
+    ]
+    axes[0].legend(handles=handles, fontsize="x-small", loc="best")
+    return fig
+
+
+# --------------------------------------------------------------------------- table
+
+
+def _stats(values: Sequence[float]) -> dict[str, float] | None:
+    if len(values) == 0:
+        return None
+    v = np.asarray(values, dtype=float)
+    return {
+        "mean": float(v.mean()),
+        "min": float(v.min()),
+        "max": float(v.max()),
+        "std": float(v.std()),
+    }
+
+
+def results_rows(
+    eval_by_scenario: Mapping[str, Mapping[str, Any]],
+    metrics_by_scenario: Mapping[str, Sequence[Mapping[str, Any]]],
+) -> list[dict[str, Any]]:
+    """The table's data: one dict per (scenario, formulation) present in either input.
+
+    Final-gate success and mean gates passed come from ``eval.json``'s per-run entries
+    (mean, min, max and population std over seeds); ``convergence_iteration`` is
+    :func:`gates_convergence` on ``metrics.jsonl``; ``paper`` is the paper's claim
+    (:mod:`experiments.paper_numbers`). ``meets_paper_success`` compares the seed mean
+    with the paper's lower bound (None where the paper states none or we have no
+    evaluation); ``lowest_std`` marks the formulation with the lowest std of final-gate
+    success in its scenario.
+    """
+    rows = []
+    for scenario in ordered([*eval_by_scenario, *metrics_by_scenario], SCENARIOS):
+        ev = eval_by_scenario.get(scenario, {})
+        metrics = metrics_by_scenario.get(scenario, [])
+        runs = ev.get("runs", [])
+        names = ordered(
+            [*(r["reward"] for r in runs), *formulations_in(metrics)], FORMULATIONS
+        )
+        scenario_rows = []
+        for f in names:
+            mine = [r for r in runs if r["reward"] == f]
+            success = _stats([r["final_gate_success"] for r in mine])
+            gates = _stats([r["mean_gates_passed"] for r in mine])
+            iterations, gp, seeds = seed_curves(metrics, "gates_passed", f)
+            paper = claim(scenario, f)
+            meets = None
+            if success is not None and paper.final_gate_success_above is not None:
+                meets = success["mean"] > paper.final_gate_success_above
+            scenario_rows.append(
+                {
+                    "scenario": scenario,
+                    "formulation": f,
+                    "seeds": sorted({int(r["seed"]) for r in mine} | set(seeds)),
+                    "num_gates": (len(mine[0]["per_gate_success"]) if mine else None),
+                    "episodes": ev.get("episodes"),
+                    "final_gate_success": success,
+                    "mean_gates_passed": gates,
+                    "convergence_iteration": (
+                        convergence_iteration(iterations, gp.mean(axis=0))
+                        if gp.size
+                        else None
+                    ),
+                    "last_iteration": int(iterations[-1]) if gp.size else None,
+                    "paper": {
+                        "final_gate_success_above": paper.final_gate_success_above,
+                        "convergence_epochs": paper.convergence_epochs,
+                        "lowest_variance": paper.lowest_variance,
+                        "note": paper.note,
+                    },
+                    "meets_paper_success": meets,
+                    "lowest_std": False,
+                }
+            )
+        stds = [
+            (row["final_gate_success"]["std"], i)
+            for i, row in enumerate(scenario_rows)
+            if row["final_gate_success"] is not None
+        ]
+        if len(stds) > 1:
+            scenario_rows[min(stds)[1]]["lowest_std"] = True
+        rows.extend(scenario_rows)
+    return rows
+
+
+def _pct(x: float) -> str:
+    return f"{100 * x:.1f}"
+
+
+def results_table(
+    eval_by_scenario: Mapping[str, Mapping[str, Any]],
+    metrics_by_scenario: Mapping[str, Sequence[Mapping[str, Any]]],
+) -> str:
+    """The results table in Markdown, ours beside the paper's (:func:`results_rows`).
+
+    Columns: scenario, formulation, number of seeds, final-gate success in % (mean
+    [min, max] over seeds), its std over seeds (``*`` marks the lowest in the scenario),
+    mean gates passed (of G), the iteration at which gates passed converges (the rule
+    of :func:`convergence_iteration` on the seed mean of ``gates_passed``; "not
+    converged" when nothing was learned), then the paper's final-gate claim, whether
+    our mean meets it, and the paper's convergence epoch. "n/s": not stated by the
+    paper; "n/a": no artifact to compute it from.
+    """
+    header = [
+        "Scenario",
+        "Formulation",
+        "Seeds",
+        "Final-gate success % mean [min, max]",
+        "Std (pp)",
+        "Gates passed",
+        "Converged at iter",
+        "Paper: final gate",
+        "Meets",
+        "Paper: converged at epoch",
+    ]
+    lines = ["| " + " | ".join(header) + " |", "|" + "---|" * len(header)]
+    for row in results_rows(eval_by_scenario, metrics_by_scenario):
+        s = row["final_gate_success"]
+        g = row["mean_gates_passed"]
+        paper = claim(row["scenario"], row["formulation"])
+        if s is None:
+            success, std = "n/a", "n/a"
+        else:
+            success = f"{_pct(s['mean'])} [{_pct(s['min'])}, {_pct(s['max'])}]"
+            std = _pct(s["std"]) + (" *" if row["lowest_std"] else "")
+        gates = "n/a" if g is None else f"{g['mean']:.2f} / {row['num_gates']}"
+        if row["last_iteration"] is None:
+            conv = "n/a"
+        elif row["convergence_iteration"] is None:
+            conv = "not converged"
+        else:
+            conv = f"{row['convergence_iteration']} (of {row['last_iteration']})"
+        meets = {None: "-", True: "yes", False: "no"}[row["meets_paper_success"]]
+        paper_conv = paper.convergence_text
+        if paper.lowest_variance:
+            paper_success = paper.success_text + ", lowest variance"
+        else:
+            paper_success = paper.success_text
+        cells = [
+            row["scenario"],
+            row["formulation"],
+            str(len(row["seeds"])),
+            success,
+            std,
+            gates,
+            conv,
+            paper_success,
+            meets,
+            paper_conv,
+        ]
+        lines.append("| " + " | ".join(cells) + " |")
+    lines += [
+        "",
+        f"Converged at: first iteration from which the seed mean of `gates_passed`, "
+        f"smoothed by a centred moving average of half width "
+        f"{CONVERGENCE_HALF_WINDOW}, stays within {100 * CONVERGENCE_TOL:.0f}% of its "
+        f"final smoothed value. Spread is min-max over seeds; std is over seeds in "
+        f"percentage points (* lowest in the scenario). n/s: not stated by the paper; "
+        f"n/a: no artifact.",
+    ]
+    return "\n".join(lines) + "\n"

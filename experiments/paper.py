@@ -1,0 +1,569 @@
+"""The paper's protocol end to end: train, evaluate, then the figures and the table.
+
+    python -m experiments.paper                    # the full study (GPU)
+    python -m experiments.paper --scenarios easy --seeds 5 --iterations 50  # a look
+
+For each scenario, ONE ``fars-train`` call trains every (formulation, seed) pair as one
+vmapped program into ``RESULTS/<scenario>``, then ``fars-eval RESULTS/<scenario>
+--episodes E`` evaluates each run; the figures stage then draws, for every scenario
+that has artifacts, the training curves, the per-gate success and the trajectories of
+the best run, and writes the table (``RESULTS/table.md``, ``RESULTS/table.json``).
+
+Work whose output exists is skipped, so an interrupted study is continued by running the
+same command again:
+
+- train: ``RESULTS/<scenario>/train.done`` exists (written after ``fars-train`` exits
+  0, holding the command). A folder without it is an interrupted run: it is resumed
+  with ``--resume`` when it has checkpoints, else moved aside to
+  ``<scenario>.incomplete-<time>`` and trained afresh. A finished run trained with
+  other seeds, formulations, iterations, preset or env count than those asked for is
+  an error (exit 2): use another ``--results`` or remove the folder.
+- eval: ``RESULTS/<scenario>/eval.json`` exists.
+- trajectories: ``RESULTS/<scenario>/trajectories.npz`` exists (the figure is redrawn
+  from it; delete it to fly the policy again). Curves, per-gate plots and the table are
+  cheap and always redrawn.
+
+``RESULTS/timings.json`` holds the wall seconds of each stage of each scenario
+(``{"easy": {"train": s, "eval": s, "figures": s}, ...}``); a skipped stage keeps the
+time of the run that did it. ``train`` and ``eval`` run ``fars-train`` /
+``fars-eval`` in a child process (JAX start-up and compilation included in their
+time; the GPU is free again when the child exits).
+
+Exit codes: 0 done; 2 bad arguments; otherwise the failing stage's exit code (1 for a
+figure that could not be drawn; the other figures are still drawn).
+"""
+
+from __future__ import annotations
+
+import argparse
+import datetime as dt
+import json
+import os
+import subprocess
+import sys
+import time
+from collections.abc import Callable, Mapping, Sequence
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+from experiments.paper_numbers import FORMULATIONS, PAPER_SEEDS, SCENARIOS
+
+STAGES: tuple[str, ...] = ("train", "eval", "figures")
+PRESETS: tuple[str, ...] = ("paper", "cpu")
+TRAIN_DONE = "train.done"
+NUM_TRACKS = 4
+"""Tracks per trajectory figure."""
+
+CliRunner = Callable[[Sequence[str]], int]
+"""Runs a CLI with an argv list (no program name), returns its exit code."""
+
+TrajectoriesFn = Callable[..., Mapping[str, Any]]
+"""Signature of ``fars_jax.ppo.evaluate.trajectories``:
+``(run_dir, run_index=0, num_tracks=4, seed=0) -> dict``."""
+
+
+@dataclass(frozen=True)
+class Protocol:
+    """What to run; ``None`` leaves the choice to ``fars-train`` (its preset)."""
+
+    scenarios: tuple[str, ...] = SCENARIOS
+    seeds: tuple[int, ...] = PAPER_SEEDS
+    rewards: tuple[str, ...] = FORMULATIONS
+    iterations: int | None = None
+    preset: str | None = None
+    num_envs: int | None = None
+    episodes: int = 5000
+    results: Path = Path("results/paper")
+    stages: tuple[str, ...] = STAGES
+
+    def run_dir(self, scenario: str) -> Path:
+        """The ``fars-train --out`` folder of one scenario."""
+        return self.results / scenario
+
+    @property
+    def figures_dir(self) -> Path:
+        return self.results / "figures"
+
+    def train_argv(self, scenario: str) -> list[str]:
+        """``fars-train`` arguments for one scenario (all its runs in one program)."""
+        argv = [
+            "--scenario",
+            scenario,
+            "--rewards",
+            ",".join(self.rewards),
+            "--seeds",
+            ",".join(map(str, self.seeds)),
+            "--out",
+            str(self.run_dir(scenario)),
+        ]
+        if self.iterations is not None:
+            argv += ["--iterations", str(self.iterations)]
+        if self.preset is not None:
+            argv += ["--preset", self.preset]
+        if self.num_envs is not None:
+            argv += ["--num-envs", str(self.num_envs)]
+        return argv
+
+    def eval_argv(self, scenario: str) -> list[str]:
+        """``fars-eval`` arguments for one scenario."""
+        return [str(self.run_dir(scenario)), "--episodes", str(self.episodes)]
+
+    def train_request(self) -> dict[str, Any]:
+        """The settings a finished training must match to be reused."""
+        return {
+            "seeds": list(self.seeds),
+            "rewards": list(self.rewards),
+            "iterations": self.iterations,
+            "preset": self.preset,
+            "num_envs": self.num_envs,
+        }
+
+
+# --------------------------------------------------------------------------- arguments
+
+
+def _choices(kind: str, valid: Sequence[str]) -> Callable[[str], tuple[str, ...]]:
+    def parse(text: str) -> tuple[str, ...]:
+        names = tuple(n.strip() for n in text.split(",") if n.strip())
+        if not names:
+            raise argparse.ArgumentTypeError(
+                f"no {kind} given (valid: {', '.join(valid)})"
+            )
+        for n in names:
+            if n not in valid:
+                raise argparse.ArgumentTypeError(
+                    f"unknown {kind} {n!r} (valid: {', '.join(valid)})"
+                )
+        if len(set(names)) != len(names):
+            raise argparse.ArgumentTypeError(f"repeated {kind} in {text!r}")
+        return names
+
+    return parse
+
+
+def _seeds(text: str) -> tuple[int, ...]:
+    parts = [p.strip() for p in text.split(",") if p.strip()]
+    if not parts:
+        raise argparse.ArgumentTypeError(
+            "no seeds given (a comma-separated list of integers, e.g. 5,8,16,32,36)"
+        )
+    try:
+        seeds = tuple(int(p) for p in parts)
+    except ValueError:
+        raise argparse.ArgumentTypeError(
+            f"seeds must be integers, e.g. 5,8,16,32,36 (got {text!r})"
+        ) from None
+    if len(set(seeds)) != len(seeds):
+        raise argparse.ArgumentTypeError(f"repeated seed in {text!r}")
+    if any(s < 0 for s in seeds):
+        raise argparse.ArgumentTypeError(f"seeds must be >= 0 (got {text!r})")
+    return seeds
+
+
+def _positive(text: str) -> int:
+    try:
+        value = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected an integer, got {text!r}") from None
+    if value <= 0:
+        raise argparse.ArgumentTypeError(f"must be > 0, got {value}")
+    return value
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(
+        prog="python -m experiments.paper",
+        description=(
+            "The FARS paper's protocol: per scenario one fars-train call for every "
+            "(formulation, seed), fars-eval, then figures and the table. Stages whose "
+            "outputs exist are skipped."
+        ),
+    )
+    parser.add_argument(
+        "--scenarios",
+        type=_choices("scenario", SCENARIOS),
+        default=SCENARIOS,
+        help=f"comma-separated, from {','.join(SCENARIOS)} (default: all)",
+    )
+    parser.add_argument(
+        "--seeds",
+        type=_seeds,
+        default=PAPER_SEEDS,
+        help=f"comma-separated integers (default: {','.join(map(str, PAPER_SEEDS))})",
+    )
+    parser.add_argument(
+        "--rewards",
+        type=_choices("reward", FORMULATIONS),
+        default=FORMULATIONS,
+        help=f"comma-separated, from {','.join(FORMULATIONS)} (default: all)",
+    )
+    parser.add_argument(
+        "--iterations",
+        type=_positive,
+        default=None,
+        help="PPO iterations (default: the preset's; paper: 400)",
+    )
+    parser.add_argument(
+        "--preset",
+        choices=PRESETS,
+        default=None,
+        help="fars-train preset (default: fars-train's, paper on a GPU)",
+    )
+    parser.add_argument(
+        "--num-envs",
+        type=_positive,
+        default=None,
+        help="environments per run (default: the preset's)",
+    )
+    parser.add_argument(
+        "--episodes",
+        type=_positive,
+        default=5000,
+        help="evaluation episodes per run (default: 5000)",
+    )
+    parser.add_argument(
+        "--results",
+        type=Path,
+        default=Path("results/paper"),
+        help="results folder (default: results/paper)",
+    )
+    parser.add_argument(
+        "--stages",
+        type=_choices("stage", STAGES),
+        default=STAGES,
+        help=f"comma-separated, from {','.join(STAGES)} (default: all)",
+    )
+    return parser
+
+
+def parse_args(argv: Sequence[str] | None = None) -> Protocol:
+    """Parses the command line; bad input exits 2 naming the valid choices."""
+    ns = build_parser().parse_args(argv)
+    return Protocol(
+        scenarios=ns.scenarios,
+        seeds=ns.seeds,
+        rewards=ns.rewards,
+        iterations=ns.iterations,
+        preset=ns.preset,
+        num_envs=ns.num_envs,
+        episodes=ns.episodes,
+        results=ns.results,
+        stages=ns.stages,
+    )
+
+
+# --------------------------------------------------------------------------- runners
+
+
+def _subprocess_runner(entry: str) -> CliRunner:
+    """Runs ``fars_jax.ppo.cli.<entry>`` (a console-script entry) in a child Python."""
+    code = f"import sys; from fars_jax.ppo.cli import {entry}; sys.exit({entry}())"
+
+    def run(argv: Sequence[str]) -> int:
+        return subprocess.call([sys.executable, "-c", code, *argv])
+
+    return run
+
+
+def _default_trajectories() -> TrajectoriesFn | str:
+    """``fars_jax.ppo.evaluate.trajectories``, or why it cannot be imported."""
+    try:
+        from fars_jax.ppo.evaluate import trajectories
+    except ImportError as err:
+        return f"fars_jax.ppo.evaluate.trajectories is unavailable ({err})"
+    return trajectories
+
+
+# --------------------------------------------------------------------------- helpers
+
+
+def log(message: str) -> None:
+    stamp = dt.datetime.now().strftime("%H:%M:%S")
+    print(f"[paper {stamp}] {message}", flush=True)
+
+
+def _now() -> str:
+    return dt.datetime.now(dt.UTC).isoformat(timespec="seconds")
+
+
+def write_json(path: Path, data: Any) -> None:
+    """Writes JSON atomically (temporary file, then rename)."""
+    path.parent.mkdir(parents=True, exist_ok=True)
+    tmp = path.with_name(path.name + ".tmp")
+    tmp.write_text(json.dumps(data, indent=2) + "\n")
+    os.replace(tmp, path)
+
+
+def _read_json(path: Path) -> Any:
+    return json.loads(path.read_text())
+
+
+class Timings:
+    """``RESULTS/timings.json``: seconds per stage per scenario, kept across runs."""
+
+    def __init__(self, path: Path):
+        self.path = path
+        self.data: dict[str, dict[str, float]] = {}
+        if path.exists():
+            self.data = _read_json(path)
+
+    def record(self, scenario: str, stage: str, seconds: float) -> None:
+        self.data.setdefault(scenario, {})[stage] = round(seconds, 3)
+        write_json(self.path, self.data)
+
+
+def _has_checkpoint(run_dir: Path) -> bool:
+    ckpt = run_dir / "checkpoints"
+    return ckpt.is_dir() and any(ckpt.iterdir())
+
+
+def best_run_index(
+    eval_json: Mapping[str, Any], config: Mapping[str, Any] | None
+) -> int:
+    """Index (in the stacked runs of the checkpoint) of the best run by final-gate
+    success. Runs are matched on (seed, reward) against ``config.json``'s ``runs``;
+    without it, ``eval.json``'s order is taken as the stacking order."""
+    runs = eval_json["runs"]
+    best = max(range(len(runs)), key=lambda i: runs[i]["final_gate_success"])
+    if config and config.get("runs"):
+        key = (int(runs[best]["seed"]), runs[best]["reward"])
+        for i, run in enumerate(config["runs"]):
+            if (int(run["seed"]), run["reward"]) == key:
+                return i
+    return best
+
+
+# --------------------------------------------------------------------------- stages
+
+
+def stage_train(p: Protocol, scenario: str, train: CliRunner, timings: Timings) -> int:
+    run_dir = p.run_dir(scenario)
+    done = run_dir / TRAIN_DONE
+    if done.exists():
+        recorded = _read_json(done).get("request")
+        if recorded is not None and recorded != p.train_request():
+            log(
+                f"{scenario} train: {run_dir} was trained with {recorded}, not the "
+                f"requested {p.train_request()}; use another --results or remove "
+                f"{run_dir}"
+            )
+            return 2
+        log(f"{scenario} train: done already ({done}), skipped")
+        return 0
+    argv = p.train_argv(scenario)
+    if run_dir.exists():
+        if _has_checkpoint(run_dir):
+            log(f"{scenario} train: unfinished run in {run_dir}, resuming")
+            argv.append("--resume")
+        else:
+            stale = run_dir.with_name(
+                f"{run_dir.name}.incomplete-{dt.datetime.now():%Y%m%dT%H%M%S}"
+            )
+            log(f"{scenario} train: {run_dir} has no checkpoint, moved to {stale}")
+            run_dir.rename(stale)
+    run_dir.parent.mkdir(parents=True, exist_ok=True)
+    log(f"{scenario} train: fars-train {' '.join(argv)}")
+    start = time.perf_counter()
+    rc = train(argv) or 0
+    seconds = time.perf_counter() - start
+    if rc != 0:
+        log(f"{scenario} train: fars-train exited {rc} after {seconds:.1f} s")
+        return rc
+    timings.record(scenario, "train", seconds)
+    write_json(
+        done,
+        {
+            "request": p.train_request(),
+            "argv": argv,
+            "seconds": round(seconds, 3),
+            "finished": _now(),
+        },
+    )
+    log(f"{scenario} train: done in {seconds:.1f} s")
+    return 0
+
+
+def stage_eval(
+    p: Protocol, scenario: str, evaluate: CliRunner, timings: Timings
+) -> int:
+    run_dir = p.run_dir(scenario)
+    out = run_dir / "eval.json"
+    if out.exists():
+        episodes = _read_json(out).get("episodes")
+        note = "" if episodes == p.episodes else f" (with {episodes} episodes)"
+        log(f"{scenario} eval: done already{note} ({out}), skipped")
+        return 0
+    if not (run_dir / "config.json").exists():
+        log(f"{scenario} eval: no trained run in {run_dir}; run the train stage first")
+        return 1
+    argv = p.eval_argv(scenario)
+    log(f"{scenario} eval: fars-eval {' '.join(argv)}")
+    start = time.perf_counter()
+    rc = evaluate(argv) or 0
+    seconds = time.perf_counter() - start
+    if rc != 0:
+        log(f"{scenario} eval: fars-eval exited {rc} after {seconds:.1f} s")
+        return rc
+    if not out.exists():
+        log(f"{scenario} eval: fars-eval exited 0 but wrote no {out}")
+        return 1
+    timings.record(scenario, "eval", seconds)
+    log(f"{scenario} eval: done in {seconds:.1f} s")
+    return 0
+
+
+def _trajectory_data(
+    run_dir: Path,
+    eval_json: Mapping[str, Any],
+    trajectories: TrajectoriesFn | str | None,
+) -> dict[str, Any] | str:
+    """The cached or freshly flown trajectories of the best run, or why none."""
+    import numpy as np
+
+    cache = run_dir / "trajectories.npz"
+    if cache.exists():
+        with np.load(cache) as data:
+            return {k: data[k] for k in data.files}
+    if not _has_checkpoint(run_dir):
+        return f"no checkpoint in {run_dir}"
+    if trajectories is None:
+        trajectories = _default_trajectories()
+    if isinstance(trajectories, str):
+        return trajectories
+    config_path = run_dir / "config.json"
+    config = _read_json(config_path) if config_path.exists() else None
+    index = best_run_index(eval_json, config)
+    best = max(eval_json["runs"], key=lambda r: r["final_gate_success"])
+    traj = dict(
+        trajectories(str(run_dir), run_index=index, num_tracks=NUM_TRACKS, seed=0)
+    )
+    traj.update(run_index=index, run_seed=best["seed"], run_reward=best["reward"])
+    tmp = cache.with_name("trajectories.tmp.npz")
+    np.savez(tmp, **{k: np.asarray(v) for k, v in traj.items()})
+    os.replace(tmp, cache)
+    return traj
+
+
+def stage_figures(
+    p: Protocol,
+    timings: Timings,
+    trajectories: TrajectoriesFn | str | None = None,
+) -> int:
+    from experiments import figures as fg
+
+    metrics_by: dict[str, list[dict[str, Any]]] = {}
+    eval_by: dict[str, dict[str, Any]] = {}
+    for scenario in SCENARIOS:
+        run_dir = p.run_dir(scenario)
+        if (run_dir / "metrics.jsonl").exists():
+            metrics_by[scenario] = fg.read_metrics(run_dir / "metrics.jsonl")
+        if (run_dir / "eval.json").exists():
+            eval_by[scenario] = fg.read_eval(run_dir / "eval.json")
+    if not metrics_by and not eval_by:
+        log(
+            f"figures: no metrics.jsonl or eval.json under {p.results}, nothing to draw"
+        )
+        return 1
+    failed = 0
+
+    def save(fig: Any, name: str) -> None:
+        log(f"figures: {fg.save_figure(fig, p.figures_dir / name)}")
+
+    for scenario in fg.ordered([*metrics_by, *eval_by], SCENARIOS):
+        start = time.perf_counter()
+        if scenario in metrics_by:
+            fig = fg.training_curves({scenario: metrics_by[scenario]})
+            save(fig, f"training_curves_{scenario}.png")
+        if scenario in eval_by:
+            fig = fg.per_gate_success({scenario: eval_by[scenario]})
+            save(fig, f"per_gate_{scenario}.png")
+            try:
+                traj = _trajectory_data(
+                    p.run_dir(scenario), eval_by[scenario], trajectories
+                )
+            except Exception as err:  # one figure must not stop the rest
+                traj = f"trajectories failed: {type(err).__name__}: {err}"
+                failed = 1
+            if isinstance(traj, str):
+                log(f"figures: {scenario} trajectories skipped: {traj}")
+            else:
+                fig = fg.trajectory_plot(traj)
+                if "run_seed" in traj:
+                    fig.suptitle(
+                        f"{scenario}: best run ({str(traj['run_reward'])}, "
+                        f"seed {int(traj['run_seed'])})"
+                    )
+                save(fig, f"trajectories_{scenario}.png")
+        timings.record(scenario, "figures", time.perf_counter() - start)
+    if len(metrics_by) > 1:
+        save(fg.training_curves(metrics_by), "training_curves_all.png")
+    if len(eval_by) > 1:
+        save(fg.per_gate_success(eval_by), "per_gate_all.png")
+    table = fg.results_table(eval_by, metrics_by)
+    (p.results / "table.md").write_text(table)
+    write_json(
+        p.results / "table.json",
+        {
+            "rows": fg.results_rows(eval_by, metrics_by),
+            "convergence_rule": {
+                "metric": "seed mean of gates_passed",
+                "smoothing": "centred moving average",
+                "half_window": fg.CONVERGENCE_HALF_WINDOW,
+                "relative_tolerance": fg.CONVERGENCE_TOL,
+                "definition": (
+                    "first iteration from which the smoothed curve stays within "
+                    "tolerance * final of its final smoothed value"
+                ),
+            },
+        },
+    )
+    log(f"figures: table {p.results / 'table.md'}\n{table}")
+    return failed
+
+
+# --------------------------------------------------------------------------- main
+
+
+def main(
+    argv: Sequence[str] | None = None,
+    *,
+    train: CliRunner | None = None,
+    evaluate: CliRunner | None = None,
+    trajectories: TrajectoriesFn | str | None = None,
+) -> int:
+    """Runs the protocol; returns the exit code.
+
+    Args:
+        argv: command-line arguments (default ``sys.argv[1:]``).
+        train: runs ``fars-train`` with an argv list (default: a child process).
+        evaluate: runs ``fars-eval`` with an argv list (default: a child process).
+        trajectories: ``fars_jax.ppo.evaluate.trajectories`` or a stand-in (default:
+            imported when first needed).
+    """
+    p = parse_args(argv)
+    train = train or _subprocess_runner("train_main")
+    evaluate = evaluate or _subprocess_runner("eval_main")
+    p.results.mkdir(parents=True, exist_ok=True)
+    timings = Timings(p.results / "timings.json")
+    log(
+        f"results {p.results}: scenarios {','.join(p.scenarios)}, rewards "
+        f"{','.join(p.rewards)}, seeds {','.join(map(str, p.seeds))}, stages "
+        f"{','.join(p.stages)}"
+    )
+    for scenario in p.scenarios:
+        if "train" in p.stages:
+            rc = stage_train(p, scenario, train, timings)
+            if rc:
+                return rc
+        if "eval" in p.stages:
+            rc = stage_eval(p, scenario, evaluate, timings)
+            if rc:
+                return rc
+    if "figures" in p.stages:
+        return stage_figures(p, timings, trajectories)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
