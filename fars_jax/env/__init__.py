@@ -1,0 +1,26 @@
+"""MJX quadrotor racing: procedural zigzag tracks and the three FARS reward formulations.
+
+from fars_jax.env import make, REWARDS, SCENARIOS, AutoReset, sample_track
+env = make("easy", "mamdani")
+"""
+
+from fars_jax.env.racing import OBS_LAYOUT, EnvConfig, RacingEnv, make, make_config
+from fars_jax.env.rewards import REWARDS, RewardWeights
+from fars_jax.env.scenarios import SCENARIOS, Scenario
+from fars_jax.env.track import Track, sample_track
+from fars_jax.env.wrappers import AutoReset
+
+__all__ = [
+    "OBS_LAYOUT",
+    "REWARDS",
+    "SCENARIOS",
+    "AutoReset",
+    "EnvConfig",
+    "RacingEnv",
+    "RewardWeights",
+    "Scenario",
+    "Track",
+    "make",
+    "make_config",
+    "sample_track",
+]

@@ -1,0 +1,511 @@
+"""The drone-racing environment on MJX (Brax `Env` API). See docs/env.md."""
+
+from __future__ import annotations
+
+import copy
+import dataclasses
+from typing import Any
+
+import jax
+import jax.numpy as jnp
+from brax.envs import base as brax_base
+from mujoco import mjx
+
+from fars_jax.env import quadrotor
+from fars_jax.env.rewards import (
+    REWARDS,
+    RewardWeights,
+    distance_term,
+    reward_index,
+    shaping,
+)
+from fars_jax.env.scenarios import ARENA_HIGH, ARENA_LOW, Scenario, get_scenario
+from fars_jax.env.track import Track, sample_track
+
+RACING, HOVER = 0, 1
+"""Values of info["phase"]."""
+
+METRIC_KEYS: tuple[str, ...] = (
+    "reward/gate",
+    "reward/final",
+    "reward/dist",
+    "reward/vd",
+    "reward/center",
+    "reward/die",
+    "reward/total",
+    "gates_passed",
+    "collision",
+    "miss",
+    "out_of_bounds",
+    "nonfinite",
+    "nonfinite_action",
+    "success",
+)
+
+OBS_LAYOUT: tuple[tuple[str, int], ...] = (
+    (
+        "target_pos_body",
+        3,
+    ),  # active gate (goal when hovering) - p, body frame / pos_scale
+    ("target_normal_body", 3),  # its normal, body frame
+    ("next_pos_body", 3),  # next gate (goal after the last gate) - p, body / pos_scale
+    ("next_normal_body", 3),  # its normal, body frame
+    ("vel_body", 3),  # linear velocity, body frame / vel_scale
+    ("rotation", 9),  # body-to-world rotation matrix, row-major
+    ("angvel_body", 3),  # body rates / angvel_scale
+    ("prev_action", 4),  # last applied action in [-1, 1]
+    ("phase", 1),  # 0 racing, 1 hovering at the goal
+    ("height", 1),  # z / pos_scale
+)
+"""Observation vector, in order (name, size): 33 floats."""
+
+
+@dataclasses.dataclass(frozen=True)
+class EnvConfig:
+    """Everything `make(scenario, reward, **overrides)` can override.
+
+    Attributes:
+        episode_seconds: time limit (truncation), s.
+        action_mapping: "hover" (a = 0 is hover thrust) or "affine" (a = 0 is half
+            thrust); both map [-1, 1] monotonically onto [0, thrust_max].
+        start_pos_noise: uniform perturbation of the start position per axis, m.
+        start_yaw_noise_deg: uniform perturbation of the start yaw, deg.
+        start_tilt_noise_deg: uniform roll and pitch at the start, deg.
+        start_vel_noise: uniform start velocity per axis, m/s.
+        start_angvel_noise: uniform start body rates per axis, rad/s.
+        pass_margin: the drone's centre must cross the gate plane at least this far
+            inside the opening's edge to count as a pass, m.
+        pos_scale, vel_scale, angvel_scale: observation scales (m, m/s, rad/s).
+        obs_clip: observations are clipped to [-obs_clip, obs_clip].
+        drone: physical parameters.
+        weights: reward coefficients.
+    """
+
+    episode_seconds: float = 15.0
+    action_mapping: str = "hover"
+    start_pos_noise: float = 0.1
+    start_yaw_noise_deg: float = 5.0
+    start_tilt_noise_deg: float = 3.0
+    start_vel_noise: float = 0.1
+    start_angvel_noise: float = 0.1
+    pass_margin: float = 0.02
+    pos_scale: float = 2.0
+    vel_scale: float = 5.0
+    angvel_scale: float = 10.0
+    obs_clip: float = 10.0
+    drone: quadrotor.DroneParams = quadrotor.DroneParams()
+    weights: RewardWeights = RewardWeights()
+
+    def __post_init__(self):
+        if self.action_mapping not in quadrotor.ACTION_MAPPINGS:
+            raise ValueError(
+                f"unknown action_mapping {self.action_mapping!r}; valid choices: "
+                f"{quadrotor.ACTION_MAPPINGS}"
+            )
+
+
+def make_config(**overrides: Any) -> EnvConfig:
+    """EnvConfig with overrides; reward weights (gate, final, die, dist, vd, center,
+    gamma) and DroneParams fields may be given flat, e.g. make_config(gate=12.0).
+
+    Raises:
+        ValueError: for an unknown key; the message lists the valid ones.
+    """
+    env_fields = {f.name for f in dataclasses.fields(EnvConfig)}
+    w_fields = {f.name for f in dataclasses.fields(RewardWeights)}
+    d_fields = {f.name for f in dataclasses.fields(quadrotor.DroneParams)}
+    env_kw, w_kw, d_kw = {}, {}, {}
+    for k, v in overrides.items():
+        if k in env_fields:
+            env_kw[k] = v
+        elif k in w_fields:
+            w_kw[k] = v
+        elif k in d_fields:
+            d_kw[k] = v
+        else:
+            valid = sorted(env_fields | w_fields | d_fields)
+            raise ValueError(f"unknown override {k!r}; valid choices: {valid}")
+    cfg = EnvConfig(**env_kw)
+    if w_kw:
+        cfg = dataclasses.replace(cfg, weights=cfg.weights.replace(**w_kw))
+    if d_kw:
+        cfg = dataclasses.replace(cfg, drone=dataclasses.replace(cfg.drone, **d_kw))
+    return cfg
+
+
+def _quat_to_mat(q: jax.Array) -> jax.Array:
+    """MuJoCo quaternion (w, x, y, z) -> body-to-world rotation matrix (3, 3)."""
+    q = q / jnp.linalg.norm(q)
+    w, x, y, z = q[0], q[1], q[2], q[3]
+    return jnp.array(
+        [
+            [1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)],
+            [2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)],
+            [2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)],
+        ]
+    )
+
+
+def _euler_to_quat(roll: jax.Array, pitch: jax.Array, yaw: jax.Array) -> jax.Array:
+    """Z-Y-X Euler angles -> MuJoCo quaternion (w, x, y, z)."""
+    cr, sr = jnp.cos(roll / 2), jnp.sin(roll / 2)
+    cp, sp = jnp.cos(pitch / 2), jnp.sin(pitch / 2)
+    cy, sy = jnp.cos(yaw / 2), jnp.sin(yaw / 2)
+    return jnp.array(
+        [
+            cr * cp * cy + sr * sp * sy,
+            sr * cp * cy - cr * sp * sy,
+            cr * sp * cy + sr * cp * sy,
+            cr * cp * sy - sr * sp * cy,
+        ]
+    )
+
+
+def _where_tree(pred: jax.Array, a: Any, b: Any) -> Any:
+    return jax.tree.map(lambda x, y: jnp.where(pred, x, y), a, b)
+
+
+class RacingEnv(brax_base.Env):
+    """Zigzag gate racing with an MJX quadrotor (unbatched; vmap reset/step).
+
+    Control and physics both run at 1 / dt = 100 Hz (one mjx.step per env step).
+    """
+
+    def __init__(
+        self,
+        scenario: str | Scenario = "easy",
+        reward: str | int | jax.Array = "mamdani",
+        config: EnvConfig | None = None,
+    ):
+        self._scenario = get_scenario(scenario)
+        self._reward_idx = reward_index(reward)
+        self._config = EnvConfig() if config is None else config
+        self._mj_model = quadrotor.build_model(
+            self._scenario.gate_diameter, self._config.drone
+        )
+        self._mjx_model = mjx.put_model(self._mj_model)
+        self._data0 = mjx.make_data(self._mjx_model)
+        self._hover_ctrl = self._config.drone.hover_ctrl
+        self._hover_action = quadrotor.hover_action(
+            self._hover_ctrl, self._config.action_mapping
+        )
+
+    # ------------------------------------------------------------------ properties
+    @property
+    def scenario(self) -> Scenario:
+        return self._scenario
+
+    @property
+    def config(self) -> EnvConfig:
+        return self._config
+
+    @property
+    def reward_index(self) -> int | jax.Array:
+        return self._reward_idx
+
+    @property
+    def mj_model(self):
+        """The compiled mujoco.MjModel (C engine)."""
+        return self._mj_model
+
+    @property
+    def mjx_model(self) -> mjx.Model:
+        return self._mjx_model
+
+    @property
+    def dt(self) -> float:
+        """Control period = physics timestep, s."""
+        return float(self._mj_model.opt.timestep)
+
+    @property
+    def episode_length(self) -> int:
+        return int(round(self._config.episode_seconds / self.dt))
+
+    @property
+    def observation_size(self) -> int:
+        return sum(n for _, n in OBS_LAYOUT)
+
+    @property
+    def action_size(self) -> int:
+        return 4
+
+    @property
+    def backend(self) -> str:
+        return "mjx"
+
+    @property
+    def hover_action(self) -> float:
+        """The normalized action (same on all four motors) that holds hover."""
+        return self._hover_action
+
+    def with_reward(self, reward: str | int | jax.Array) -> RacingEnv:
+        """A copy using another formulation (name, index or traced int32 index)."""
+        env = copy.copy(self)
+        env._reward_idx = reward_index(reward)
+        return env
+
+    # ------------------------------------------------------------------- helpers
+    def make_state(
+        self,
+        track: Track,
+        pos: jax.Array,
+        quat: jax.Array,
+        vel: jax.Array,
+        angvel: jax.Array,
+        rng: jax.Array,
+    ) -> brax_base.State:
+        """A start state at a given pose on a given track (reset and tests use it).
+
+        Args:
+            track: the track.
+            pos: (3,) world position, m. quat: (4,) MuJoCo quaternion (w, x, y, z).
+            vel: (3,) world-frame linear velocity, m/s.
+            angvel: (3,) body-frame angular velocity, rad/s.
+            rng: key kept in info["rng"] (AutoReset draws the next episode from it).
+        """
+        u = jnp.full((4,), self._hover_ctrl, jnp.float32)
+        data = self._data0.replace(
+            qpos=jnp.concatenate([pos, quat]).astype(jnp.float32),
+            qvel=jnp.concatenate([vel, angvel]).astype(jnp.float32),
+            ctrl=u,
+            act=u,
+            mocap_pos=track.gate_pos,
+            mocap_quat=track.gate_quat,
+        )
+        zero_i = jnp.zeros((), jnp.int32)
+        phi_d, phi_c = self._potentials(track, pos, zero_i, zero_i)
+        info = {
+            "track": track,
+            "gate_index": zero_i,
+            "gates_passed": zero_i,
+            "phase": zero_i,
+            "steps": zero_i,
+            "prev_action": jnp.full((4,), self._hover_action, jnp.float32),
+            "phi_dist": phi_d,
+            "phi_center": phi_c,
+            "rng": rng,
+            "truncation": jnp.zeros(()),
+        }
+        obs = self._obs(data, info)
+        metrics = {k: jnp.zeros(()) for k in METRIC_KEYS}
+        return brax_base.State(
+            pipeline_state=data,
+            obs=obs,
+            reward=jnp.zeros(()),
+            done=jnp.zeros(()),
+            metrics=metrics,
+            info=info,
+        )
+
+    def _target(self, track: Track, gate_index: jax.Array, phase: jax.Array):
+        """Active target position and normal (the goal with the last gate's normal
+        once hovering)."""
+        last = track.num_gates - 1
+        k = jnp.clip(gate_index, 0, last)
+        normals = track.gate_normal
+        hovering = phase == HOVER
+        pos = jnp.where(hovering, track.goal_pos, track.gate_pos[k])
+        nrm = jnp.where(hovering, normals[last], normals[k])
+        return pos, nrm
+
+    def _potentials(self, track, p, gate_index, phase):
+        """(Phi_dist, Phi_center) of position p for the active target."""
+        w = self._config.weights
+        tgt, nrm = self._target(track, gate_index, phase)
+        rel = p - tgt
+        phi_d = -w.dist * jnp.linalg.norm(rel)
+        off_axis = rel - nrm * jnp.dot(rel, nrm)
+        phi_c = jnp.where(phase == HOVER, 0.0, -w.center * jnp.linalg.norm(off_axis))
+        return phi_d.astype(jnp.float32), phi_c.astype(jnp.float32)
+
+    def _obs(self, data: mjx.Data, info: dict[str, Any]) -> jax.Array:
+        cfg = self._config
+        track: Track = info["track"]
+        p, quat = data.qpos[:3], data.qpos[3:7]
+        R = _quat_to_mat(quat)
+        Rt = R.T
+        k, phase = info["gate_index"], info["phase"]
+        tgt, nrm = self._target(track, k, phase)
+        has_next = (k + 1 < track.num_gates) & (phase == RACING)
+        nxt_gate, nxt_nrm = self._target(track, k + 1, phase)
+        last = track.num_gates - 1
+        nxt = jnp.where(has_next, nxt_gate, track.goal_pos)
+        nxt_n = jnp.where(has_next, nxt_nrm, track.gate_normal[last])
+        obs = jnp.concatenate(
+            [
+                Rt @ (tgt - p) / cfg.pos_scale,
+                Rt @ nrm,
+                Rt @ (nxt - p) / cfg.pos_scale,
+                Rt @ nxt_n,
+                Rt @ data.qvel[:3] / cfg.vel_scale,
+                R.reshape(-1),
+                data.qvel[3:6] / cfg.angvel_scale,
+                info["prev_action"],
+                phase.astype(jnp.float32)[None],
+                p[2:3] / cfg.pos_scale,
+            ]
+        )
+        obs = jnp.nan_to_num(obs, nan=0.0, posinf=cfg.obs_clip, neginf=-cfg.obs_clip)
+        return jnp.clip(obs, -cfg.obs_clip, cfg.obs_clip).astype(jnp.float32)
+
+    # --------------------------------------------------------------------- API
+    def reset(self, rng: jax.Array) -> brax_base.State:
+        """New track and start state: hovering U(1.5, 2.0) m before gate 0 at its
+        height, facing it, with small uniform perturbations (EnvConfig)."""
+        cfg = self._config
+        k_track, k_pos, k_att, k_vel, k_w, k_next = jax.random.split(rng, 6)
+        track = sample_track(k_track, self._scenario)
+        pos = track.start_pos + jax.random.uniform(
+            k_pos, (3,), minval=-cfg.start_pos_noise, maxval=cfg.start_pos_noise
+        )
+        tilt = jnp.deg2rad(cfg.start_tilt_noise_deg)
+        dyaw = jnp.deg2rad(cfg.start_yaw_noise_deg)
+        att = jax.random.uniform(k_att, (3,), minval=-1.0, maxval=1.0)
+        quat = _euler_to_quat(
+            att[0] * tilt, att[1] * tilt, track.start_yaw + att[2] * dyaw
+        )
+        vel = jax.random.uniform(
+            k_vel, (3,), minval=-cfg.start_vel_noise, maxval=cfg.start_vel_noise
+        )
+        angvel = jax.random.uniform(
+            k_w, (3,), minval=-cfg.start_angvel_noise, maxval=cfg.start_angvel_noise
+        )
+        return self.make_state(track, pos, quat, vel, angvel, k_next)
+
+    def step(self, state: brax_base.State, action: jax.Array) -> brax_base.State:
+        """One control step = one mjx.step (dt s). See docs/env.md for termination."""
+        cfg, w, dt = self._config, self._config.weights, self.dt
+        info = state.info
+        track: Track = info["track"]
+        d_prev: mjx.Data = state.pipeline_state
+
+        action_ok = jnp.all(jnp.isfinite(action))
+        action = jnp.where(action_ok, action, 0.0)
+        action = jnp.clip(action, -1.0, 1.0).astype(jnp.float32)
+        ctrl = quadrotor.action_to_ctrl(action, self._hover_ctrl, cfg.action_mapping)
+        data = mjx.step(self._mjx_model, d_prev.replace(ctrl=ctrl))
+
+        finite = (
+            jnp.all(jnp.isfinite(data.qpos))
+            & jnp.all(jnp.isfinite(data.qvel))
+            & jnp.all(jnp.isfinite(data.act))
+            & jnp.all(jnp.isfinite(data.qacc_warmstart))
+        )
+        data = _where_tree(finite, data, d_prev)
+
+        p_prev, p = d_prev.qpos[:3], data.qpos[:3]
+        k, phase = info["gate_index"], info["phase"]
+        racing = phase == RACING
+
+        # Gate crossing: the segment p_prev -> p crosses the active gate's plane forward.
+        g = track.gate_pos[jnp.clip(k, 0, track.num_gates - 1)]
+        yaw = track.gate_yaw[jnp.clip(k, 0, track.num_gates - 1)]
+        n = jnp.stack([jnp.cos(yaw), jnp.sin(yaw), 0.0])
+        lateral = jnp.stack([-jnp.sin(yaw), jnp.cos(yaw), 0.0])
+        s_prev, s_now = jnp.dot(p_prev - g, n), jnp.dot(p - g, n)
+        crossed = racing & (s_prev < 0.0) & (s_now >= 0.0) & finite
+        denom = s_prev - s_now
+        t = jnp.where(crossed, s_prev / jnp.where(crossed, denom, 1.0), 0.0)
+        p_cross = p_prev + t * (p - p_prev)
+        half = track.gate_radius - cfg.pass_margin
+        inside = (jnp.abs(jnp.dot(p_cross - g, lateral)) <= half) & (
+            jnp.abs(p_cross[2] - g[2]) <= half
+        )
+        passed = crossed & inside
+        miss = crossed & ~inside
+
+        # Contacts: only drone-vs-(floor, gate) pairs exist (collision filtering).
+        collision = jnp.any(data._impl.contact.dist < 0.0) & finite
+        low, high = jnp.asarray(ARENA_LOW), jnp.asarray(ARENA_HIGH)
+        oob = (jnp.any(p < low) | jnp.any(p > high)) & finite
+        terminated = collision | miss | oob | ~finite
+
+        # Shaping w.r.t. the target active during this step, then re-base.
+        phi_d, phi_c = self._potentials(track, p, k, phase)
+        r_dist_shaping = shaping(phi_d, info["phi_dist"], w.gamma)
+        r_center = shaping(phi_c, info["phi_center"], w.gamma)
+        tgt, _ = self._target(track, k, phase)
+        distance = jnp.linalg.norm(p - tgt)
+        speed = jnp.linalg.norm(data.qvel[:3])
+        r_dist, r_vd = distance_term(
+            self._reward_idx, w, r_dist_shaping, distance, speed, dt
+        )
+
+        gates_passed = info["gates_passed"] + passed.astype(jnp.int32)
+        new_k = k + passed.astype(jnp.int32)
+        new_phase = jnp.where(racing & (new_k >= track.num_gates), HOVER, phase).astype(
+            jnp.int32
+        )
+        phi_d_new, phi_c_new = self._potentials(track, p, new_k, new_phase)
+        phi_d_new = jnp.where(passed, phi_d_new, phi_d)
+        phi_c_new = jnp.where(passed, phi_c_new, phi_c)
+
+        r_gate = w.gate * passed
+        goal_dist = jnp.linalg.norm(p - track.goal_pos)
+        r_final = jnp.where(new_phase == HOVER, w.final * jnp.exp(-goal_dist) * dt, 0.0)
+        r_die = -w.die * terminated
+        reward = r_gate + r_final + r_dist + r_vd + r_center + r_die
+
+        steps = info["steps"] + 1
+        truncation = (steps >= self.episode_length) & ~terminated
+        done = terminated | truncation
+
+        f32 = lambda x: jnp.asarray(x, jnp.float32)  # noqa: E731
+        new_info = {
+            **info,
+            "gate_index": new_k.astype(jnp.int32),
+            "gates_passed": gates_passed,
+            "phase": new_phase,
+            "steps": steps,
+            "prev_action": action,
+            "phi_dist": f32(phi_d_new),
+            "phi_center": f32(phi_c_new),
+            "truncation": f32(truncation),
+        }
+        metrics = {
+            "reward/gate": f32(r_gate),
+            "reward/final": f32(r_final),
+            "reward/dist": f32(r_dist),
+            "reward/vd": f32(r_vd),
+            "reward/center": f32(r_center),
+            "reward/die": f32(r_die),
+            "reward/total": f32(reward),
+            "gates_passed": f32(gates_passed),
+            "collision": f32(collision),
+            "miss": f32(miss),
+            "out_of_bounds": f32(oob),
+            "nonfinite": f32(~finite),
+            "nonfinite_action": f32(~action_ok),
+            "success": f32(gates_passed >= track.num_gates),
+        }
+        obs = self._obs(data, new_info)
+        reward = jnp.nan_to_num(f32(reward))
+        return state.replace(
+            pipeline_state=data,
+            obs=obs,
+            reward=reward,
+            done=f32(done),
+            metrics=metrics,
+            info=new_info,
+        )
+
+
+def make(
+    scenario: str | Scenario = "easy", reward: str | int = "mamdani", **overrides: Any
+) -> RacingEnv:
+    """Builds the racing environment.
+
+    Args:
+        scenario: "easy", "medium", "hard" (SCENARIOS) or a Scenario.
+        reward: "nonfuzzy", "mamdani", "sugeno" (REWARDS) or an index into REWARDS.
+        **overrides: EnvConfig, RewardWeights or DroneParams fields (see make_config).
+
+    Raises:
+        ValueError: unknown scenario, reward or override name (lists valid choices).
+    """
+    get_scenario(scenario)
+    reward_index(reward)
+    return RacingEnv(scenario, reward, make_config(**overrides))
+
+
+__all__ = ["EnvConfig", "OBS_LAYOUT", "REWARDS", "RacingEnv", "make", "make_config"]

@@ -1,0 +1,112 @@
+"""The paper's three reward formulations (docs/rewards.md has every term).
+
+All three share r_gate, r_final, r_center and r_die; they differ only in the distance
+term: `nonfuzzy` (PFBRS) uses potential-based shaping of the distance to the active
+target, `mamdani` and `sugeno` the fuzzy velocity-distance reward r_vd of fars_jax.fuzzy.
+"""
+
+from __future__ import annotations
+
+import jax
+import jax.numpy as jnp
+from flax import struct
+
+REWARDS: tuple[str, ...] = ("nonfuzzy", "mamdani", "sugeno")
+"""Formulation names; `RacingEnv.with_reward` takes a name or an index into this."""
+
+
+@struct.dataclass
+class RewardWeights:
+    """Reward coefficients, the same for every scenario (traced: sweepable by vmap).
+
+    Attributes:
+        gate: c1, paid once per gate passed.
+        final: c2, r_final = c2 exp(-||p - p_goal||) dt each step after the last gate.
+        die: c3, r_die = -c3 on a crash (floor, gate frame), a miss, leaving the arena
+            or a non-finite state.
+        dist: weight of the distance potential Phi_d = -dist * ||p - target|| (reward
+            units per metre of progress), nonfuzzy only.
+        vd: weight of the fuzzy term, r_vd = vd * vd_reward(d, |v|) dt (reward units
+            per second at r_vd = 1), fuzzy formulations only.
+        center: weight of the centring potential Phi_c = -center * (distance of the
+            drone from the active gate's axis), m^-1.
+        gamma: discount of the shaping terms, r = gamma Phi(s_t) - Phi(s_{t-1}).
+    """
+
+    gate: jax.Array | float = 10.0
+    final: jax.Array | float = 2.0
+    die: jax.Array | float = 10.0
+    dist: jax.Array | float = 2.0
+    vd: jax.Array | float = 2.0
+    center: jax.Array | float = 1.0
+    gamma: jax.Array | float = 1.0
+
+
+def reward_index(reward: str | int | jax.Array) -> int | jax.Array:
+    """Resolves a formulation name or index to an index into REWARDS.
+
+    Args:
+        reward: a name in REWARDS, a Python int, or a traced integer (passed through
+            as int32; lax.switch clamps out-of-range values).
+
+    Raises:
+        ValueError: for an unknown name or an out-of-range Python int.
+    """
+    if isinstance(reward, str):
+        if reward not in REWARDS:
+            raise ValueError(f"unknown reward {reward!r}; valid choices: {REWARDS}")
+        return REWARDS.index(reward)
+    if isinstance(reward, int | jnp.integer) and not isinstance(reward, bool):
+        if not 0 <= int(reward) < len(REWARDS):
+            raise ValueError(
+                f"reward index {reward} out of range; valid: 0..{len(REWARDS) - 1} "
+                f"for {REWARDS}"
+            )
+        return int(reward)
+    return jnp.asarray(reward, jnp.int32)
+
+
+def shaping(phi_new: jax.Array, phi_prev: jax.Array, gamma: jax.Array) -> jax.Array:
+    """Potential-based shaping, gamma * Phi(s_t) - Phi(s_{t-1})."""
+    return gamma * phi_new - phi_prev
+
+
+def distance_term(
+    idx: int | jax.Array,
+    weights: RewardWeights,
+    dist_shaping: jax.Array,
+    distance: jax.Array,
+    speed: jax.Array,
+    dt: float,
+) -> tuple[jax.Array, jax.Array]:
+    """The formulation-specific term, through jax.lax.switch on `idx`.
+
+    Args:
+        idx: index into REWARDS (Python int or traced int32).
+        weights: reward coefficients.
+        dist_shaping: the nonfuzzy potential-based distance reward of this step, ().
+        distance: distance to the active target (gate or goal), m, ().
+        speed: drone speed, m/s, ().
+        dt: control period, s.
+
+    Returns:
+        (r_dist, r_vd): exactly one of the two is non-zero in general.
+    """
+    zero = jnp.zeros_like(dist_shaping)
+
+    def nonfuzzy(ops):
+        shp, _, _ = ops
+        return shp, zero
+
+    def fuzzy(method):
+        def branch(ops):
+            from fars_jax.fuzzy import vd_reward  # lazy: the fuzzy layer is optional
+
+            _, d, v = ops
+            r = vd_reward(d, v, method=method)
+            return zero, jnp.asarray(weights.vd * r * dt, zero.dtype)
+
+        return branch
+
+    ops = (dist_shaping, distance, speed)
+    return jax.lax.switch(idx, (nonfuzzy, fuzzy("mamdani"), fuzzy("sugeno")), ops)

@@ -1,0 +1,36 @@
+"""Training wrappers. Brax's AutoResetWrapper restores a cached first state (the track
+would never change), so this one draws a new track and start state on every reset."""
+
+from __future__ import annotations
+
+import jax
+import jax.numpy as jnp
+from brax.envs import base as brax_base
+
+
+class AutoReset(brax_base.Wrapper):
+    """Resets done environments with a fresh track and start state.
+
+    After a terminal step (done == 1) the returned state holds the *reset* obs,
+    pipeline_state and info, but the *terminal step's* reward, done and metrics, and
+    the terminal step's info["truncation"] (so PPO can still tell a time limit from a
+    crash). The reset key is split from info["rng"].
+    """
+
+    def reset(self, rng: jax.Array) -> brax_base.State:
+        return self.env.reset(rng)
+
+    def step(self, state: brax_base.State, action: jax.Array) -> brax_base.State:
+        state = self.env.step(state, action)
+        rng, sub = jax.random.split(state.info["rng"])
+        fresh = self.env.reset(sub)
+        done = state.done > 0.5
+
+        def sel(a, b):
+            return jnp.where(done, a, b)
+
+        pipeline_state = jax.tree.map(sel, fresh.pipeline_state, state.pipeline_state)
+        obs = sel(fresh.obs, state.obs)
+        info = jax.tree.map(sel, fresh.info, {**state.info, "rng": rng})
+        info["truncation"] = state.info["truncation"]
+        return state.replace(pipeline_state=pipeline_state, obs=obs, info=info)
