@@ -54,6 +54,8 @@ PRESETS: tuple[str, ...] = ("paper", "cpu")
 TRAIN_DONE = "train.done"
 NUM_TRACKS = 4
 """Tracks per trajectory figure."""
+DPI = 150
+"""Resolution of the saved PNGs."""
 
 CliRunner = Callable[[Sequence[str]], int]
 """Runs a CLI with an argv list (no program name), returns its exit code."""
@@ -468,7 +470,7 @@ def stage_figures(
     failed = 0
 
     def save(fig: Any, name: str) -> None:
-        log(f"figures: {fg.save_figure(fig, p.figures_dir / name)}")
+        log(f"figures: {fg.save_figure(fig, p.figures_dir / name, dpi=DPI)}")
 
     for scenario in fg.ordered([*metrics_by, *eval_by], SCENARIOS):
         start = time.perf_counter()

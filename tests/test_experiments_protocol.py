@@ -1,0 +1,324 @@
+"""The protocol runner (experiments/paper.py) with stand-ins for fars-train / fars-eval.
+
+The stand-ins write artifacts in the documented formats (docs/ARCHITECTURE.md), so the
+figures stage runs for real on them.
+"""
+
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+ROOT = Path(__file__).resolve().parents[1]
+if str(ROOT) not in sys.path:  # `make test` runs pytest from tests/
+    sys.path.insert(0, str(ROOT))
+
+from experiments import paper  # noqa: E402
+from experiments.paper_numbers import NUM_GATES  # noqa: E402
+
+
+@pytest.fixture(autouse=True)
+def _small_pngs(monkeypatch):
+    monkeypatch.setattr(paper, "DPI", 30)
+
+
+def _opt(argv, name, default=None):
+    return argv[argv.index(name) + 1] if name in argv else default
+
+
+class FakeCli:
+    """Records fars-train / fars-eval / trajectories calls and writes their outputs."""
+
+    def __init__(self, train_rc=0):
+        self.train_calls, self.eval_calls, self.traj_calls = [], [], []
+        self.train_rc = train_rc
+
+    def train(self, argv):
+        self.train_calls.append(list(argv))
+        if self.train_rc:
+            return self.train_rc
+        out = Path(_opt(argv, "--out"))
+        out.mkdir(parents=True, exist_ok="--resume" in argv)
+        seeds = [int(s) for s in _opt(argv, "--seeds").split(",")]
+        rewards = _opt(argv, "--rewards").split(",")
+        runs = [{"seed": s, "reward": r} for r in rewards for s in seeds]
+        config = {"train": {}, "env": {"scenario": _opt(argv, "--scenario")}}
+        (out / "config.json").write_text(json.dumps({**config, "runs": runs}))
+        rows = []
+        for it in range(int(_opt(argv, "--iterations", 3))):
+            for run in runs:
+                rows.append(
+                    {
+                        "iteration": it,
+                        "env_steps": 64 * (it + 1),
+                        **run,
+                        "reward/gate": 0.1 * it,
+                        "reward/final": 0.01 * it,
+                        "reward/total": 0.2 * it + run["seed"] * 1e-3,
+                        "gates_passed": float(it),
+                    }
+                )
+        (out / "metrics.jsonl").write_text("".join(json.dumps(r) + "\n" for r in rows))
+        (out / "checkpoints").mkdir(exist_ok=True)
+        (out / "checkpoints" / "final").write_text("params")
+        return 0
+
+    def evaluate(self, argv):
+        self.eval_calls.append(list(argv))
+        run_dir = Path(argv[0])
+        config = json.loads((run_dir / "config.json").read_text())
+        gates = NUM_GATES[config["env"]["scenario"]]
+        runs = []
+        for i, run in enumerate(config["runs"]):
+            final = 0.5 + 0.01 * i
+            runs.append(
+                {
+                    **run,
+                    "per_gate_success": [0.9] * (gates - 1) + [final],
+                    "final_gate_success": final,
+                    "mean_gates_passed": gates - 0.5,
+                    "collision_rate": 0.1,
+                    "mean_lap_time": None,
+                }
+            )
+        episodes = int(_opt(argv, "--episodes"))
+        result = {"scenario": config["env"]["scenario"], "episodes": episodes}
+        (run_dir / "eval.json").write_text(
+            json.dumps({**result, "runs": runs, "formulations": {}})
+        )
+        return None  # an entry point may return None for success
+
+    def trajectories(self, run_dir, run_index=0, num_tracks=4, seed=0):
+        self.traj_calls.append((run_dir, run_index, num_tracks, seed))
+        G, T = 3, 5
+        return {
+            "pos": np.random.default_rng(0).normal(size=(num_tracks, T, 3)),
+            "alive": np.ones((num_tracks, T), bool),
+            "gates_passed": np.tile(np.arange(T) // 2, (num_tracks, 1)),
+            "gate_pos": np.zeros((num_tracks, G, 3)) + np.arange(G)[:, None],
+            "gate_yaw": np.zeros((num_tracks, G)),
+            "gate_radius": 0.5,
+            "num_gates": G,
+        }
+
+
+ARGS = [
+    "--scenarios",
+    "easy,medium",
+    "--seeds",
+    "5,8",
+    "--rewards",
+    "mamdani,sugeno",
+    "--iterations",
+    "3",
+    "--preset",
+    "cpu",
+    "--num-envs",
+    "8",
+    "--episodes",
+    "16",
+]
+
+
+def run(tmp_path, fake, *extra):
+    return paper.main(
+        [*ARGS, "--results", str(tmp_path), *extra],
+        train=fake.train,
+        evaluate=fake.evaluate,
+        trajectories=fake.trajectories,
+    )
+
+
+def test_protocol_runs_every_stage_then_skips_everything(tmp_path, capsys):
+    fake = FakeCli()
+    assert run(tmp_path, fake) == 0
+    assert fake.train_calls == [
+        [
+            "--scenario",
+            s,
+            "--rewards",
+            "mamdani,sugeno",
+            "--seeds",
+            "5,8",
+            "--out",
+            str(tmp_path / s),
+            "--iterations",
+            "3",
+            "--preset",
+            "cpu",
+            "--num-envs",
+            "8",
+        ]
+        for s in ("easy", "medium")
+    ]
+    assert fake.eval_calls == [
+        [str(tmp_path / s), "--episodes", "16"] for s in ("easy", "medium")
+    ]
+    # Best run by final-gate success is the last one in config order (index 3).
+    assert fake.traj_calls == [
+        (str(tmp_path / s), 3, paper.NUM_TRACKS, 0) for s in ("easy", "medium")
+    ]
+    figs = tmp_path / "figures"
+    for s in ("easy", "medium"):
+        for name in ("training_curves", "per_gate", "trajectories"):
+            assert (figs / f"{name}_{s}.png").stat().st_size > 500
+        assert (tmp_path / s / "train.done").exists()
+        assert (tmp_path / s / "trajectories.npz").exists()
+    assert (figs / "training_curves_all.png").exists()
+    table = (tmp_path / "table.md").read_text()
+    assert "| easy | mamdani | 2 |" in table and "| medium | sugeno | 2 |" in table
+    rows = json.loads((tmp_path / "table.json").read_text())["rows"]
+    assert len(rows) == 4
+    timings = json.loads((tmp_path / "timings.json").read_text())
+    assert set(timings) == {"easy", "medium"}
+    assert set(timings["easy"]) == {"train", "eval", "figures"}
+    out = capsys.readouterr().out
+    assert "easy train: done in" in out and "medium eval: done in" in out
+
+    first = dict(timings)
+    (figs / "trajectories_easy.png").unlink()
+    again = FakeCli()
+    assert run(tmp_path, again) == 0
+    assert again.train_calls == again.eval_calls == again.traj_calls == []
+    out = capsys.readouterr().out
+    assert out.count("skipped") == 4
+    timings = json.loads((tmp_path / "timings.json").read_text())
+    assert timings["easy"]["train"] == first["easy"]["train"]
+    # Redrawn from the cached trajectories, without flying the policy again.
+    assert (figs / "trajectories_easy.png").exists()
+
+
+def test_stages_subset_and_figures_only(tmp_path):
+    fake = FakeCli()
+    assert run(tmp_path, fake, "--stages", "train") == 0
+    assert len(fake.train_calls) == 2 and not fake.eval_calls
+    assert not (tmp_path / "figures").exists()
+    assert run(tmp_path, fake, "--stages", "figures") == 0
+    assert not fake.eval_calls and not fake.traj_calls  # no eval.json: no per-gate
+    assert (tmp_path / "figures" / "training_curves_easy.png").exists()
+    assert not (tmp_path / "figures" / "per_gate_easy.png").exists()
+    assert "n/a" in (tmp_path / "table.md").read_text()
+
+
+def test_interrupted_run_is_resumed_or_moved_aside(tmp_path, capsys):
+    (tmp_path / "easy" / "checkpoints").mkdir(parents=True)
+    (tmp_path / "easy" / "checkpoints" / "10").write_text("partial")
+    (tmp_path / "medium").mkdir()
+    (tmp_path / "medium" / "config.json").write_text("{}")
+    fake = FakeCli()
+    assert run(tmp_path, fake, "--stages", "train") == 0
+    easy, medium = fake.train_calls
+    assert easy[-1] == "--resume"
+    assert "--resume" not in medium
+    moved = list(tmp_path.glob("medium.incomplete-*"))
+    assert len(moved) == 1 and (moved[0] / "config.json").exists()
+    assert "moved to" in capsys.readouterr().out
+
+
+def test_finished_run_with_other_settings_is_refused(tmp_path, capsys):
+    assert run(tmp_path, FakeCli(), "--stages", "train") == 0
+    fake = FakeCli()
+    rc = paper.main(
+        [*ARGS, "--seeds", "5", "--results", str(tmp_path)], train=fake.train
+    )
+    assert rc == 2 and fake.train_calls == []
+    assert "use another --results" in capsys.readouterr().out
+
+
+def test_failing_train_stops_before_eval(tmp_path, capsys):
+    fake = FakeCli(train_rc=3)
+    assert run(tmp_path, fake) == 3
+    assert len(fake.train_calls) == 1 and fake.eval_calls == []
+    assert not (tmp_path / "easy" / "train.done").exists()
+    assert "fars-train exited 3" in capsys.readouterr().out
+
+
+def test_missing_trajectories_function_is_reported_not_fatal(tmp_path, capsys):
+    fake = FakeCli()
+    rc = paper.main(
+        [*ARGS, "--scenarios", "easy", "--results", str(tmp_path)],
+        train=fake.train,
+        evaluate=fake.evaluate,
+        trajectories="fars_jax.ppo.evaluate.trajectories is unavailable (test)",
+    )
+    assert rc == 0
+    assert "trajectories skipped: fars_jax.ppo.evaluate" in capsys.readouterr().out
+    assert (tmp_path / "figures" / "per_gate_easy.png").exists()
+    assert not (tmp_path / "figures" / "trajectories_easy.png").exists()
+
+
+def test_failing_trajectories_exit_1_other_figures_drawn(tmp_path, capsys):
+    fake = FakeCli()
+
+    def broken(*args, **kwargs):
+        raise RuntimeError("boom")
+
+    rc = paper.main(
+        [*ARGS, "--scenarios", "easy", "--results", str(tmp_path)],
+        train=fake.train,
+        evaluate=fake.evaluate,
+        trajectories=broken,
+    )
+    assert rc == 1
+    assert "RuntimeError: boom" in capsys.readouterr().out
+    assert (tmp_path / "figures" / "per_gate_easy.png").exists()
+    assert (tmp_path / "table.md").exists()
+
+
+def test_best_run_index_follows_config_order():
+    ev = {
+        "runs": [
+            {"seed": 5, "reward": "mamdani", "final_gate_success": 0.2},
+            {"seed": 8, "reward": "mamdani", "final_gate_success": 0.9},
+        ]
+    }
+    config = {
+        "runs": [{"seed": 8, "reward": "mamdani"}, {"seed": 5, "reward": "mamdani"}]
+    }
+    assert paper.best_run_index(ev, config) == 0
+    assert paper.best_run_index(ev, None) == 1
+
+
+def test_default_runner_calls_the_console_entry_point(monkeypatch):
+    seen = []
+    monkeypatch.setattr(paper.subprocess, "call", lambda cmd: seen.append(cmd) or 0)
+    assert paper._subprocess_runner("eval_main")(["DIR", "--episodes", "5"]) == 0
+    (cmd,) = seen
+    assert cmd[0] == sys.executable and cmd[1] == "-c"
+    assert "from fars_jax.ppo.cli import eval_main" in cmd[2]
+    assert cmd[3:] == ["DIR", "--episodes", "5"]
+
+
+@pytest.mark.parametrize(
+    ("args", "message"),
+    [
+        (["--scenarios", "easy,moon"], "valid: easy, medium, hard"),
+        (["--rewards", "fuzzy"], "valid: nonfuzzy, mamdani, sugeno"),
+        (["--seeds", ""], "no seeds given"),
+        (["--seeds", "5,x"], "seeds must be integers"),
+        (["--seeds", "5,5"], "repeated seed"),
+        (["--stages", "plot"], "valid: train, eval, figures"),
+        (["--preset", "gpu"], "choose from"),
+        (["--episodes", "0"], "must be > 0"),
+    ],
+)
+def test_bad_arguments_exit_2(args, message, capsys):
+    with pytest.raises(SystemExit) as exc:
+        paper.parse_args(args)
+    assert exc.value.code == 2
+    assert message in capsys.readouterr().err
+
+
+def test_cli_bad_scenario_exit_2_in_a_subprocess(tmp_path):
+    proc = subprocess.run(
+        [sys.executable, "-m", "experiments.paper", "--scenarios", "moon"],
+        cwd=ROOT,
+        capture_output=True,
+        text=True,
+        timeout=60,
+    )
+    assert proc.returncode == 2
+    assert "unknown scenario 'moon' (valid: easy, medium, hard)" in proc.stderr
