@@ -339,9 +339,10 @@ def trajectory_plot(traj: Mapping[str, Any]) -> Figure:
     (gid ``gate:<i>:<status>``). Gates passed by the end of the flight are green, the
     active gate (the next unpassed one) yellow, the others red (:data:`GATE_COLORS`).
 
-    The number of gates passed on track n is the largest ``gates_passed[n, t]`` over
-    the alive steps and the first step after them (the terminal step, where the last
-    gate may have been passed); steps after that are ignored.
+    A track's flight is its steps up to the first one with ``alive`` False (as
+    ``fars_jax.ppo.evaluate.trajectories`` writes them, ``alive`` is True up to and
+    including the step that ends the episode); the number of gates passed is the
+    largest ``gates_passed`` over those steps. Steps after them are ignored.
 
     Args:
         traj: dict with ``pos`` (N, T, 3), ``alive`` (N, T) bool, ``gates_passed``
@@ -365,7 +366,7 @@ def trajectory_plot(traj: Mapping[str, Any]) -> Figure:
         ax = axes[n]
         dead = np.nonzero(~alive[n])[0]
         end = int(dead[0]) if dead.size else horizon
-        k = int(passed[n, : min(end + 1, horizon)].max(initial=0))
+        k = int(passed[n, :end].max(initial=0))
         k = min(max(k, 0), num_gates)
         path = pos[n, :end, :2]
         ax.plot(path[:, 0], path[:, 1], ls=":", color="black", lw=1.3, gid="path")

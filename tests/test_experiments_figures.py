@@ -352,15 +352,15 @@ def test_results_table_partial_artifacts():
 
 
 def hand_trajectory():
-    """Two tracks, 3 gates, 6 steps. Track 0 passes 2 gates and lives; track 1 dies at
-    step 3 after passing 1 gate (steps after death hold garbage, 3 gates)."""
+    """Two tracks, 3 gates, 6 steps. Track 0 passes 2 gates and lives; track 1 is
+    alive for 3 steps, passing 1 gate (steps from its death on hold garbage)."""
     T = 6
     pos = np.zeros((2, T, 3))
     pos[:, :, 0] = np.arange(T)
     pos[1, :, 1] = 1.0
     alive = np.ones((2, T), bool)
     alive[1, 3:] = False
-    passed = np.array([[0, 0, 1, 1, 2, 2], [0, 1, 1, 1, 3, 3]])
+    passed = np.array([[0, 0, 1, 1, 2, 2], [0, 1, 1, 2, 3, 3]])
     gate_pos = np.array([[[1.0, 0, 1], [3.0, 0, 1], [6.0, 0, 1]]] * 2)
     gate_yaw = np.zeros((2, 3))
     gate_yaw[0, 2] = np.pi / 2
