@@ -322,3 +322,12 @@ def test_cli_bad_scenario_exit_2_in_a_subprocess(tmp_path):
     )
     assert proc.returncode == 2
     assert "unknown scenario 'moon' (valid: easy, medium, hard)" in proc.stderr
+
+
+def test_names_match_the_environment():
+    env = pytest.importorskip("fars_jax.env")
+    from experiments.paper_numbers import FORMULATIONS, SCENARIOS
+
+    assert tuple(env.SCENARIOS) == SCENARIOS
+    assert tuple(env.REWARDS) == FORMULATIONS
+    assert {k: v.num_gates for k, v in env.SCENARIOS.items()} == NUM_GATES
