@@ -21,8 +21,19 @@ from experiments.paper_numbers import NUM_GATES  # noqa: E402
 
 
 @pytest.fixture(autouse=True)
-def _small_pngs(monkeypatch):
-    monkeypatch.setattr(paper, "DPI", 30)
+def _no_rendering(monkeypatch):
+    """Saving writes a stub: rendering is tested in test_experiments_figures.py and
+    costs ~0.5 s a figure on a shared 2-core CPU."""
+    from experiments import figures
+
+    def save(fig, path, dpi=150):
+        assert fig.get_axes()
+        path = Path(path)
+        path.parent.mkdir(parents=True, exist_ok=True)
+        path.write_bytes(b"PNG stub")
+        return path
+
+    monkeypatch.setattr(figures, "save_figure", save)
 
 
 def _opt(argv, name, default=None):
@@ -164,7 +175,7 @@ def test_protocol_runs_every_stage_then_skips_everything(tmp_path, capsys):
     figs = tmp_path / "figures"
     for s in ("easy", "medium"):
         for name in ("training_curves", "per_gate", "trajectories"):
-            assert (figs / f"{name}_{s}.png").stat().st_size > 500
+            assert (figs / f"{name}_{s}.png").exists()
         assert (tmp_path / s / "train.done").exists()
         assert (tmp_path / s / "trajectories.npz").exists()
     assert (figs / "training_curves_all.png").exists()
