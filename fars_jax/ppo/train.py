@@ -95,12 +95,24 @@ class Trainer:
 
     Nothing here holds training state: every method maps explicit pytrees to pytrees.
     The environment must follow docs/ARCHITECTURE.md: unbatched ``reset``/``step``,
-    auto-reset already applied, ``with_reward(index)`` and ``info["truncation"]``.
+    ``with_reward(index)`` and ``info["truncation"]``.
     """
 
-    def __init__(self, config: PPOConfig, env: Any):
+    def __init__(
+        self,
+        config: PPOConfig,
+        env: Any,
+        train_wrapper: Callable[[Any], Any] | None = None,
+    ):
+        """Args:
+        config: hyperparameters.
+        env: the (unwrapped) environment; evaluation uses it as it is.
+        train_wrapper: applied to ``env.with_reward(i)`` for training rollouts,
+            e.g. ``fars_jax.env.AutoReset`` (an env that resets itself needs none).
+        """
         self.config = config
         self.env = env
+        self.train_wrapper = train_wrapper or (lambda e: e)
         self.networks = make_networks(config, env)
         self.optimizer = optax.chain(
             optax.clip_by_global_norm(config.max_grad_norm), optax.scale_by_adam()
@@ -119,7 +131,7 @@ class Trainer:
         )
         obs_spec = jax.ShapeDtypeStruct((self.env.observation_size,), jnp.float32)
         normalizer = running_statistics.init_state(obs_spec)
-        env = self.env.with_reward(reward_index)
+        env = self.train_wrapper(self.env.with_reward(reward_index))
         env_state = jax.vmap(env.reset)(jax.random.split(k_env, cfg.num_envs))
         zeros = jnp.zeros((cfg.num_envs,), jnp.float32)
         return RunState(
@@ -142,7 +154,7 @@ class Trainer:
     # -- one iteration -----------------------------------------------------------------
     def _rollout(self, state: RunState, key: jax.Array):
         """Collect ``horizon`` steps from every env; returns data [T, N] and stats."""
-        env = self.env.with_reward(state.reward_index)
+        env = self.train_wrapper(self.env.with_reward(state.reward_index))
         policy = self._make_policy((state.normalizer, state.params.policy), False)
 
         def step(carry, k):
@@ -262,13 +274,14 @@ class Trainer:
         """One PPO iteration: rollout, normaliser update, SGD; scalar metrics."""
         key, k_roll, k_update = jax.random.split(state.key, 3)
         env_state, ep_ret, ep_len, data, stats, ends = self._rollout(state, k_roll)
+        data = self._bootstrap_truncation(state, data)
+        data = jax.tree_util.tree_map(lambda x: jnp.swapaxes(x, 0, 1), data)  # [N, T]
+        params, opt_state, lr, losses = self._update(state, data, k_update)
+        # The normaliser moves after the SGD, so the loss sees the observations as the
+        # behaviour policy saw them (else the first iterations' KL is pure rescaling).
         normalizer = state.normalizer
         if self.config.normalize_observations:
             normalizer = running_statistics.update(normalizer, data.observation)
-        data = self._bootstrap_truncation(state, data)
-        state = state.replace(normalizer=normalizer)
-        data = jax.tree_util.tree_map(lambda x: jnp.swapaxes(x, 0, 1), data)  # [N, T]
-        params, opt_state, lr, losses = self._update(state, data, k_update)
 
         episodes = ends.pop("episodes")
         denom = jnp.maximum(episodes, 1.0)
@@ -292,6 +305,7 @@ class Trainer:
         metrics["finite"] = finite.astype(jnp.float32)
         new_state = state.replace(
             params=params,
+            normalizer=normalizer,
             opt_state=opt_state,
             learning_rate=lr,
             env_state=env_state,

@@ -1,0 +1,139 @@
+"""Orbax checkpoints of stacked runs: atomic saves, validated restores.
+
+A checkpoint holds the whole stacked ``RunState`` (parameters, optimiser state,
+normaliser statistics, environment states, RNG keys, iteration, learning rates) plus a
+JSON ``meta`` item with the configuration, so a resumed run continues bit for bit.
+Orbax writes each step into a temporary folder and renames it when complete, so an
+interrupted save never replaces the last good checkpoint.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+from pathlib import Path
+from typing import Any
+
+import jax
+import jax.numpy as jnp
+import orbax.checkpoint as ocp
+
+
+class CheckpointError(RuntimeError):
+    """A checkpoint is missing, unreadable or does not match the requested run."""
+
+
+class Checkpoints:
+    """The checkpoints of one run folder (``DIR/checkpoints``)."""
+
+    def __init__(self, directory: str | Path, max_to_keep: int = 2):
+        self.directory = Path(directory).absolute()
+        self._manager = ocp.CheckpointManager(
+            self.directory,
+            options=ocp.CheckpointManagerOptions(
+                max_to_keep=max_to_keep, create=True, enable_async_checkpointing=False
+            ),
+            item_names=("state", "meta"),
+        )
+
+    def latest(self) -> int | None:
+        """The newest complete checkpoint's iteration, or None."""
+        self._manager.reload()
+        return self._manager.latest_step()
+
+    def save(self, iteration: int, state: Any, meta: dict[str, Any]) -> None:
+        """Save ``state`` (a pytree of arrays) at ``iteration`` and wait until durable."""
+        self._manager.save(
+            int(iteration),
+            args=ocp.args.Composite(
+                state=ocp.args.StandardSave(_to_flat(state)),
+                meta=ocp.args.JsonSave(meta),
+            ),
+            force=True,
+        )
+        self._manager.wait_until_finished()
+
+    def restore(
+        self, abstract_state: Any, iteration: int | None = None
+    ) -> tuple[Any, dict[str, Any]]:
+        """Restore onto ``abstract_state`` (e.g. from ``jax.eval_shape``).
+
+        Raises:
+            CheckpointError: nothing saved, or the saved arrays do not fit the tree.
+        """
+        step = self.latest() if iteration is None else iteration
+        if step is None:
+            raise CheckpointError(f"no checkpoint found in {self.directory}")
+        try:
+            restored = self._manager.restore(
+                step,
+                args=ocp.args.Composite(
+                    state=ocp.args.StandardRestore(_to_flat(abstract_state)),
+                    meta=ocp.args.JsonRestore(),
+                ),
+            )
+            restored["state"] = _from_flat(abstract_state, restored["state"])
+        except Exception as err:  # orbax raises many types; say what it means here
+            raise CheckpointError(
+                f"checkpoint {step} in {self.directory} is corrupt or does not match "
+                f"this run's configuration: {type(err).__name__}: {err}"
+            ) from err
+        _check_shapes(abstract_state, restored["state"], step, self.directory)
+        return restored["state"], dict(restored["meta"])
+
+    def close(self) -> None:
+        self._manager.close()
+
+
+def _to_flat(tree: Any) -> dict[str, Any]:
+    """``{path: leaf}`` without zero-size leaves (orbax refuses them; mjx.Data has
+    some, e.g. ``history`` when the model has no delays)."""
+    leaves = jax.tree_util.tree_flatten_with_path(tree)[0]
+    return {
+        jax.tree_util.keystr(path): leaf
+        for path, leaf in leaves
+        if math.prod(leaf.shape) > 0
+    }
+
+
+def _from_flat(abstract: Any, flat: dict[str, Any]) -> Any:
+    """Inverse of ``_to_flat`` onto ``abstract``'s structure (empty leaves rebuilt)."""
+    leaves, treedef = jax.tree_util.tree_flatten_with_path(abstract)
+    out = []
+    for path, leaf in leaves:
+        key = jax.tree_util.keystr(path)
+        out.append(flat[key] if key in flat else jnp.zeros(leaf.shape, leaf.dtype))
+    return jax.tree_util.tree_unflatten(treedef, out)
+
+
+def _check_shapes(abstract: Any, restored: Any, step: int, directory: Path) -> None:
+    want = jax.tree_util.tree_leaves(abstract)
+    got = jax.tree_util.tree_leaves(restored)
+    if len(want) != len(got):
+        raise CheckpointError(
+            f"checkpoint {step} in {directory} has {len(got)} arrays, expected "
+            f"{len(want)}: it was written by a different configuration"
+        )
+    for w, g in zip(want, got, strict=True):
+        if tuple(w.shape) != tuple(g.shape):
+            raise CheckpointError(
+                f"checkpoint {step} in {directory} holds an array of shape "
+                f"{tuple(g.shape)} where this configuration needs {tuple(w.shape)} "
+                "(different num_envs, runs or network sizes?)"
+            )
+
+
+def select_run(stacked: Any, index: int) -> Any:
+    """Run ``index`` of a pytree whose leaves are stacked along axis 0."""
+    return jax.tree_util.tree_map(lambda x: x[index], stacked)
+
+
+def read_json(path: Path) -> dict[str, Any]:
+    try:
+        return json.loads(Path(path).read_text())
+    except FileNotFoundError as err:
+        raise CheckpointError(
+            f"{path} not found: is this a fars-train folder?"
+        ) from err
+    except json.JSONDecodeError as err:
+        raise CheckpointError(f"{path} is not valid JSON: {err}") from err

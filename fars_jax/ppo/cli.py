@@ -1,0 +1,259 @@
+"""Console scripts ``fars-train`` and ``fars-eval``.
+
+Exit codes: 0 success, 1 the run failed (non-finite values), 2 bad input (unknown
+choice, existing --out without --resume, missing/mismatched checkpoint), 130
+interrupted (a checkpoint was saved; ``--resume`` continues).
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import json
+import sys
+import time
+from collections.abc import Sequence
+from pathlib import Path
+
+EXIT_FAILED, EXIT_USAGE, EXIT_INTERRUPTED = 1, 2, 130
+
+
+def _fail(message: str, code: int = EXIT_USAGE) -> None:
+    print(f"error: {message}", file=sys.stderr)
+    raise SystemExit(code)
+
+
+def _train_parser() -> argparse.ArgumentParser:
+    from fars_jax.env import REWARDS, SCENARIOS
+    from fars_jax.ppo.config import PRESETS
+
+    p = argparse.ArgumentParser(
+        prog="fars-train",
+        description=(
+            "Train PPO drone racers. All (reward, seed) pairs of --rewards x --seeds "
+            "train as ONE vmapped program. Writes DIR/config.json, DIR/metrics.jsonl, "
+            "DIR/tb/ (TensorBoard), DIR/checkpoints/ and DIR/timings.json."
+        ),
+        formatter_class=argparse.ArgumentDefaultsHelpFormatter,
+    )
+    p.add_argument("--scenario", choices=list(SCENARIOS), default="easy")
+    p.add_argument(
+        "--reward",
+        choices=list(REWARDS),
+        default="mamdani",
+        help="reward formulation (one run)",
+    )
+    p.add_argument(
+        "--rewards",
+        default=None,
+        help=f"comma list of formulations, from {','.join(REWARDS)}; "
+        "overrides --reward",
+    )
+    p.add_argument("--seed", type=int, default=0, help="seed (one run)")
+    p.add_argument(
+        "--seeds",
+        default=None,
+        help="comma list of integer seeds, e.g. 5,8,16,32,36; overrides --seed",
+    )
+    p.add_argument("--out", required=True, type=Path, help="run folder DIR")
+    p.add_argument(
+        "--preset",
+        choices=list(PRESETS),
+        default=None,
+        help="hyperparameter preset (default: paper on a GPU, cpu otherwise)",
+    )
+    p.add_argument("--num-envs", type=int, default=None)
+    p.add_argument("--horizon", type=int, default=None)
+    p.add_argument("--iterations", type=int, default=None)
+    p.add_argument(
+        "--chunk",
+        type=int,
+        default=None,
+        help="iterations per compiled chunk (log/checkpoint granularity)",
+    )
+    p.add_argument("--checkpoint-every", type=int, default=None)
+    p.add_argument(
+        "--resume",
+        action="store_true",
+        help="continue the run in --out from its latest checkpoint "
+        "(--iterations may extend it)",
+    )
+    p.add_argument("--no-progress", action="store_true", help="no progress bar")
+    return p
+
+
+def _spec_from_args(args: argparse.Namespace, parser: argparse.ArgumentParser):
+    import jax
+
+    from fars_jax.env import REWARDS
+    from fars_jax.ppo.config import preset
+    from fars_jax.ppo.run import SweepSpec, parse_list
+
+    try:
+        rewards = (
+            parse_list(args.rewards, str, "rewards", REWARDS)
+            if args.rewards
+            else (args.reward,)
+        )
+        seeds = parse_list(args.seeds, int, "seeds") if args.seeds else (args.seed,)
+        name = args.preset or ("cpu" if jax.default_backend() == "cpu" else "paper")
+        overrides = {
+            k: v
+            for k, v in {
+                "num_envs": args.num_envs,
+                "horizon": args.horizon,
+                "iterations": args.iterations,
+                "chunk_iterations": args.chunk,
+                "checkpoint_every": args.checkpoint_every,
+            }.items()
+            if v is not None
+        }
+        config = preset(name, **overrides)
+    except ValueError as err:
+        parser.error(str(err))
+    return SweepSpec(args.scenario, rewards, seeds, config)
+
+
+def train_main(argv: Sequence[str] | None = None) -> None:
+    """Entry point of ``fars-train``."""
+    parser = _train_parser()
+    args = parser.parse_args(argv)
+    from fars_jax.ppo.checkpoint import CheckpointError, read_json
+    from fars_jax.ppo.run import CONFIG_FILE, RunFailed, SweepSpec, train_folder
+
+    out: Path = args.out
+    if args.resume:
+        # Unspecified options come from the folder, so `--resume` alone suffices.
+        try:
+            saved = SweepSpec.from_dict(read_json(out / CONFIG_FILE))
+        except CheckpointError as err:
+            _fail(f"cannot resume: {err}")
+        given = {
+            a.dest
+            for a in parser._actions
+            if a.dest in vars(args) and getattr(args, a.dest) != a.default
+        }
+        if "scenario" not in given:
+            args.scenario = saved.scenario
+        if not {"reward", "rewards"} & given:
+            args.rewards = ",".join(saved.rewards)
+        if not {"seed", "seeds"} & given:
+            args.seeds = ",".join(map(str, saved.seeds))
+        spec = _spec_from_args(args, parser)
+        fields = {
+            "num_envs": "num_envs",
+            "horizon": "horizon",
+            "iterations": "iterations",
+            "chunk": "chunk_iterations",
+            "checkpoint_every": "checkpoint_every",
+        }
+        train = dataclasses.replace(
+            saved.train,
+            **{f: getattr(spec.train, f) for d, f in fields.items() if d in given},
+        )
+        spec = dataclasses.replace(spec, train=train)
+    else:
+        if out.exists() and any(out.iterdir()):
+            _fail(
+                f"--out {out} exists and is not empty; pass --resume to continue "
+                "it or choose another folder"
+            )
+        spec = _spec_from_args(args, parser)
+
+    runs = ", ".join(f"{r['reward']}/seed{r['seed']}" for r in spec.runs)
+    cfg = spec.train
+    print(
+        f"fars-train: {spec.scenario}, {len(spec.runs)} run(s) [{runs}], "
+        f"{cfg.num_envs} envs x {cfg.horizon} steps x {cfg.iterations} iterations "
+        f"-> {out}",
+        file=sys.stderr,
+    )
+    try:
+        timings = train_folder(
+            spec, out, resume=args.resume, progress=not args.no_progress
+        )
+    except CheckpointError as err:
+        _fail(str(err))
+    except RunFailed as err:
+        _fail(str(err), EXIT_FAILED)
+    except KeyboardInterrupt:
+        print(
+            f"interrupted; resume with: fars-train --out {out} --resume",
+            file=sys.stderr,
+        )
+        raise SystemExit(EXIT_INTERRUPTED) from None
+    print(
+        f"done: {timings['iterations']} iterations in {timings['train_s']:.1f}s "
+        f"(+{timings['compile_s']:.1f}s compile), "
+        f"{timings['env_steps_per_s']:,.0f} env-steps/s on {timings['device']}",
+        file=sys.stderr,
+    )
+
+
+def eval_main(argv: Sequence[str] | None = None) -> None:
+    """Entry point of ``fars-eval``."""
+    p = argparse.ArgumentParser(
+        prog="fars-eval",
+        description=(
+            "Evaluate every run of a fars-train folder deterministically on fresh "
+            "random tracks of its scenario; writes DIR/eval.json and prints a table."
+        ),
+        formatter_class=argparse.ArgumentDefaultsHelpFormatter,
+    )
+    p.add_argument("dir", type=Path, help="a fars-train output folder")
+    p.add_argument("--episodes", type=int, default=5000, help="episodes per run")
+    p.add_argument("--seed", type=int, default=1_000_003, help="seed of the tracks")
+    p.add_argument(
+        "--batch-size",
+        type=int,
+        default=None,
+        help="episodes per compiled call (default: all on GPU, 512 on CPU)",
+    )
+    p.add_argument("--out", type=Path, default=None, help="default: DIR/eval.json")
+    args = p.parse_args(argv)
+    if args.episodes < 1:
+        p.error(f"--episodes must be >= 1, got {args.episodes}")
+    if args.batch_size is not None and args.batch_size < 1:
+        p.error(f"--batch-size must be >= 1, got {args.batch_size}")
+
+    from fars_jax.ppo.checkpoint import CheckpointError
+    from fars_jax.ppo.evaluate import evaluate_runs, format_table, summarize
+    from fars_jax.ppo.run import load_run
+
+    try:
+        loaded = load_run(args.dir)
+    except CheckpointError as err:
+        _fail(str(err))
+    env = loaded.trainer.env
+    t0 = time.perf_counter()
+    outcomes = evaluate_runs(
+        loaded.trainer,
+        loaded.states,
+        args.episodes,
+        seed=args.seed,
+        batch_size=args.batch_size,
+    )
+    wall = time.perf_counter() - t0
+    from fars_jax.env import SCENARIOS
+
+    num_gates = SCENARIOS[loaded.spec.scenario].num_gates
+    result = {
+        "scenario": loaded.spec.scenario,
+        "episodes": args.episodes,
+        "iteration": loaded.iteration,
+        "seed": args.seed,
+        **summarize(outcomes, loaded.spec.runs, num_gates, float(env.dt)),
+        "wall_s": wall,
+    }
+    out = args.out or args.dir / "eval.json"
+    out.write_text(json.dumps(result, indent=2) + "\n")
+    print(format_table(result))
+    print(
+        f"wrote {out} ({args.episodes} episodes x {len(loaded.spec.runs)} runs "
+        f"in {wall:.1f}s)",
+        file=sys.stderr,
+    )
+
+
+if __name__ == "__main__":
+    train_main()

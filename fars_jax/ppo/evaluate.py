@@ -1,0 +1,247 @@
+"""Deterministic evaluation of trained runs on fresh random tracks.
+
+All runs of a folder and a batch of episodes are evaluated as one vmapped program. An
+episode ends at termination (crash, miss, leaving the arena), at the time limit, or
+when the lap is complete: the per-gate statistics are then known, so the hover phase
+is not simulated (it is trained, but not scored by ``fars-eval``).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from collections.abc import Sequence
+from pathlib import Path
+from typing import Any
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from fars_jax.ppo.checkpoint import select_run
+from fars_jax.ppo.train import RunState, Trainer
+
+
+@dataclasses.dataclass(frozen=True)
+class EpisodeOutcomes:
+    """Per-episode outcomes, numpy arrays of shape (runs, episodes)."""
+
+    gates_passed: np.ndarray  # int, gates passed before the episode ended
+    collision: np.ndarray  # bool, ended by a contact with a gate frame or the floor
+    lap_steps: np.ndarray  # int, steps to pass the last gate (-1 if never)
+
+
+def make_episode_fn(trainer: Trainer):
+    """``(run_state, keys (E, 2)) -> (gates (E,), collision (E,), lap_steps (E,))``.
+
+    Pure and unbatched over runs (the caller vmaps); episodes are vmapped inside.
+    """
+    base_env = trainer.env
+
+    def episodes(state: RunState, keys: jax.Array):
+        env = base_env.with_reward(state.reward_index)
+        policy = trainer.policy(state, deterministic=True)
+        env_state = jax.vmap(env.reset)(keys)
+        num_gates = env_state.info["track"].num_gates
+        n = keys.shape[0]
+
+        def cond(carry):
+            step, _, alive, *_ = carry
+            return (step < env.episode_length) & jnp.any(alive)
+
+        def body(carry):
+            step, s, alive, gates, collided, lap = carry
+            action, _ = policy(s.obs, jax.random.PRNGKey(0))
+            s = jax.vmap(env.step)(s, action)
+            g = s.metrics["gates_passed"].astype(jnp.int32)
+            gates = jnp.where(alive, g, gates)
+            finished = alive & (g >= num_gates)
+            lap = jnp.where(finished, step + 1, lap)
+            collided = collided | (alive & (s.done > 0) & (s.metrics["collision"] > 0))
+            alive = alive & (s.done == 0) & ~finished
+            return step + 1, s, alive, gates, collided, lap
+
+        carry = (
+            jnp.zeros((), jnp.int32),
+            env_state,
+            jnp.ones((n,), bool),
+            jnp.zeros((n,), jnp.int32),
+            jnp.zeros((n,), bool),
+            -jnp.ones((n,), jnp.int32),
+        )
+        _, _, _, gates, collided, lap = jax.lax.while_loop(cond, body, carry)
+        return gates, collided, lap
+
+    return episodes
+
+
+def evaluate_runs(
+    trainer: Trainer,
+    states: RunState,
+    episodes: int,
+    seed: int = 1_000_003,
+    batch_size: int | None = None,
+) -> EpisodeOutcomes:
+    """Evaluate every stacked run on ``episodes`` fresh tracks, in batches.
+
+    Args:
+        trainer: built for the run folder's environment and config.
+        states: stacked RunState, leading axis = runs.
+        episodes: episodes per run; every run sees the same tracks (paired comparison).
+        seed: seed of the evaluation tracks (independent of the training keys).
+        batch_size: episodes per compiled call (default: all at once on a GPU, 512
+            on CPU).
+    """
+    if episodes < 1:
+        raise ValueError(f"episodes must be >= 1, got {episodes}")
+    if batch_size is None:
+        batch_size = episodes if jax.default_backend() != "cpu" else min(episodes, 512)
+    fn = jax.jit(jax.vmap(make_episode_fn(trainer), in_axes=(0, None)))
+    keys = jax.random.split(jax.random.PRNGKey(seed), episodes)
+    out: list[tuple[np.ndarray, ...]] = []
+    for start in range(0, episodes, batch_size):
+        batch = keys[start : start + batch_size]
+        if batch.shape[0] < batch_size:  # pad to one compiled shape, then trim
+            pad = jnp.repeat(batch[-1:], batch_size - batch.shape[0], axis=0)
+            batch_padded = jnp.concatenate([batch, pad])
+        else:
+            batch_padded = batch
+        res = jax.device_get(fn(states, batch_padded))
+        out.append(tuple(np.asarray(r)[:, : batch.shape[0]] for r in res))
+    gates, collided, lap = (
+        np.concatenate(parts, axis=1) for parts in zip(*out, strict=True)
+    )
+    return EpisodeOutcomes(gates_passed=gates, collision=collided, lap_steps=lap)
+
+
+def summarize(
+    outcomes: EpisodeOutcomes,
+    runs: Sequence[dict[str, Any]],
+    num_gates: int,
+    dt: float,
+) -> dict[str, Any]:
+    """The eval.json body: per run and per formulation (mean/min/max over seeds)."""
+    per_run = []
+    for i, run in enumerate(runs):
+        gates = outcomes.gates_passed[i]
+        laps = outcomes.lap_steps[i]
+        per_gate = [float(np.mean(gates > g)) for g in range(num_gates)]
+        done = laps >= 0
+        per_run.append(
+            {
+                "seed": run["seed"],
+                "reward": run["reward"],
+                "per_gate_success": per_gate,
+                "final_gate_success": per_gate[-1],
+                "mean_gates_passed": float(np.mean(gates)),
+                "collision_rate": float(np.mean(outcomes.collision[i])),
+                "mean_lap_time": float(np.mean(laps[done]) * dt)
+                if done.any()
+                else None,
+            }
+        )
+    formulations: dict[str, Any] = {}
+    keys = (
+        "final_gate_success",
+        "mean_gates_passed",
+        "collision_rate",
+        "mean_lap_time",
+    )
+    for name in dict.fromkeys(r["reward"] for r in runs):
+        rows = [r for r in per_run if r["reward"] == name]
+        summary: dict[str, Any] = {"seeds": [r["seed"] for r in rows]}
+        for key in keys:
+            vals = [r[key] for r in rows if r[key] is not None]
+            summary[key] = (
+                {
+                    "mean": float(np.mean(vals)),
+                    "min": float(np.min(vals)),
+                    "max": float(np.max(vals)),
+                }
+                if vals
+                else None
+            )
+        gate_matrix = np.array([r["per_gate_success"] for r in rows])
+        summary["per_gate_success"] = {
+            "mean": gate_matrix.mean(0).tolist(),
+            "min": gate_matrix.min(0).tolist(),
+            "max": gate_matrix.max(0).tolist(),
+        }
+        formulations[name] = summary
+    return {"runs": per_run, "formulations": formulations}
+
+
+def format_table(result: dict[str, Any]) -> str:
+    """A plain-text table of eval.json for the terminal."""
+    lines = [
+        f"{'reward':<10} {'seed':>6} {'final gate':>11} {'gates':>7} "
+        f"{'collision':>10} {'lap time':>9}",
+    ]
+    for r in result["runs"]:
+        lap = "-" if r["mean_lap_time"] is None else f"{r['mean_lap_time']:.2f}s"
+        lines.append(
+            f"{r['reward']:<10} {r['seed']:>6} {r['final_gate_success']:>10.1%} "
+            f"{r['mean_gates_passed']:>7.2f} {r['collision_rate']:>9.1%} {lap:>9}"
+        )
+    for name, s in result["formulations"].items():
+        f = s["final_gate_success"]
+        lines.append(
+            f"{name:<10} {'all':>6} {f['mean']:>10.1%}  (min {f['min']:.1%}, "
+            f"max {f['max']:.1%} over {len(s['seeds'])} seeds)"
+        )
+    return "\n".join(lines)
+
+
+def rollout_trajectories(
+    trainer: Trainer, state: RunState, num_tracks: int, seed: int = 0
+) -> dict[str, Any]:
+    """Fly one run's deterministic policy on ``num_tracks`` fresh tracks.
+
+    Returns numpy arrays: ``pos`` (N, T, 3), ``alive`` (N, T) (True while the episode
+    runs, including the step that ends it), ``gates_passed`` (N, T), ``gate_pos``
+    (N, G, 3), ``gate_yaw`` (N, G), and scalars ``gate_radius``, ``num_gates``.
+    """
+    env = trainer.env.with_reward(state.reward_index)
+    policy = trainer.policy(state, deterministic=True)
+    keys = jax.random.split(jax.random.PRNGKey(seed), num_tracks)
+
+    def run(keys):
+        s0 = jax.vmap(env.reset)(keys)
+
+        def step(carry, _):
+            s, alive = carry
+            action, _ = policy(s.obs, jax.random.PRNGKey(0))
+            s = jax.vmap(env.step)(s, action)
+            out = (s.pipeline_state.qpos[:, :3], alive, s.metrics["gates_passed"])
+            return (s, alive & (s.done == 0)), out
+
+        _, (pos, alive, gates) = jax.lax.scan(
+            step, (s0, jnp.ones((num_tracks,), bool)), None, length=env.episode_length
+        )
+        start = s0.pipeline_state.qpos[:, :3]
+        return s0.info["track"], start, pos, alive, gates
+
+    track, start, pos, alive, gates = jax.device_get(jax.jit(run)(keys))
+    pos = np.concatenate([np.asarray(start)[None], np.asarray(pos)], axis=0)
+    alive = np.concatenate([np.ones((1, num_tracks), bool), np.asarray(alive)], axis=0)
+    gates = np.concatenate([np.zeros((1, num_tracks)), np.asarray(gates)], axis=0)
+    return {
+        "pos": pos.swapaxes(0, 1),
+        "alive": alive.swapaxes(0, 1),
+        "gates_passed": gates.swapaxes(0, 1).astype(int),
+        "gate_pos": np.asarray(track.gate_pos),
+        "gate_yaw": np.asarray(track.gate_yaw),
+        "gate_radius": float(np.asarray(track.gate_radius).reshape(-1)[0]),
+        "num_gates": int(np.asarray(track.num_gates).reshape(-1)[0]),
+    }
+
+
+def trajectories(
+    run_dir: str | Path, run_index: int = 0, num_tracks: int = 4, seed: int = 0
+) -> dict[str, Any]:
+    """Trajectories of run ``run_index`` of a fars-train folder (see
+    ``rollout_trajectories`` for the keys)."""
+    from fars_jax.ppo.run import load_run  # local: run.py imports this module
+
+    loaded = load_run(Path(run_dir))
+    state = select_run(loaded.states, run_index)
+    return rollout_trajectories(loaded.trainer, state, num_tracks, seed)

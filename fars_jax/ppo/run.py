@@ -1,0 +1,358 @@
+"""A training folder: create or resume it, train chunk by chunk, log, checkpoint.
+
+This is the host-side driver behind ``fars-train``; the numerics live in ``train.py``.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import math
+import signal
+import sys
+import time
+from collections.abc import Sequence
+from pathlib import Path
+from typing import Any
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from fars_jax.ppo.checkpoint import CheckpointError, Checkpoints, read_json
+from fars_jax.ppo.config import PPOConfig
+from fars_jax.ppo.train import RunState, Trainer
+
+CONFIG_FILE = "config.json"
+METRICS_FILE = "metrics.jsonl"
+
+
+class RunFailed(RuntimeError):
+    """Training stopped (non-finite values); the last good checkpoint is kept."""
+
+
+@dataclasses.dataclass(frozen=True)
+class SweepSpec:
+    """What a folder trains: one scenario, the product of rewards x seeds."""
+
+    scenario: str
+    rewards: tuple[str, ...]
+    seeds: tuple[int, ...]
+    train: PPOConfig
+    env_overrides: dict[str, Any] = dataclasses.field(default_factory=dict)
+
+    @property
+    def runs(self) -> list[dict[str, Any]]:
+        """Run order (the stacked axis of every array): rewards outer, seeds inner."""
+        return [{"reward": r, "seed": s} for r in self.rewards for s in self.seeds]
+
+    def to_dict(self) -> dict[str, Any]:
+        return {
+            "scenario": self.scenario,
+            "rewards": list(self.rewards),
+            "seeds": list(self.seeds),
+            "runs": self.runs,
+            "train": self.train.to_dict(),
+            "env": dict(self.env_overrides),
+        }
+
+    @classmethod
+    def from_dict(cls, data: dict[str, Any]) -> SweepSpec:
+        try:
+            return cls(
+                scenario=data["scenario"],
+                rewards=tuple(data["rewards"]),
+                seeds=tuple(int(s) for s in data["seeds"]),
+                train=PPOConfig.from_dict(data["train"]),
+                env_overrides=dict(data.get("env", {})),
+            )
+        except (KeyError, TypeError, ValueError) as err:
+            raise CheckpointError(
+                f"{CONFIG_FILE} is not a valid run config: {err}"
+            ) from err
+
+
+def build(spec: SweepSpec) -> tuple[Trainer, jax.Array, jax.Array]:
+    """Trainer, per-run keys (R, 2) and reward indices (R,) for ``spec``."""
+    from fars_jax.env import REWARDS, AutoReset, make
+
+    env = make(spec.scenario, spec.rewards[0], **spec.env_overrides)
+    trainer = Trainer(spec.train, env, train_wrapper=AutoReset)
+    runs = spec.runs
+    keys = jnp.stack([jax.random.PRNGKey(r["seed"]) for r in runs])
+    indices = jnp.asarray([REWARDS.index(r["reward"]) for r in runs], jnp.int32)
+    return trainer, keys, indices
+
+
+@dataclasses.dataclass
+class LoadedRun:
+    spec: SweepSpec
+    trainer: Trainer
+    states: RunState  # stacked over runs
+    iteration: int
+
+
+def load_run(run_dir: Path, iteration: int | None = None) -> LoadedRun:
+    """Load a fars-train folder's config and (latest) checkpoint."""
+    spec = SweepSpec.from_dict(read_json(run_dir / CONFIG_FILE))
+    trainer, keys, indices = build(spec)
+    abstract = jax.eval_shape(trainer.init_runs, keys, indices)
+    states, meta = Checkpoints(run_dir / "checkpoints").restore(abstract, iteration)
+    return LoadedRun(spec, trainer, states, int(meta["iteration"]))
+
+
+class _GracefulInterrupt:
+    """First Ctrl-C: finish the chunk, save, exit. Second Ctrl-C: abort at once."""
+
+    def __init__(self) -> None:
+        self.requested = False
+
+    def __enter__(self) -> _GracefulInterrupt:
+        self._previous = signal.signal(signal.SIGINT, self._handle)
+        return self
+
+    def _handle(self, signum, frame) -> None:
+        if self.requested:
+            raise KeyboardInterrupt
+        self.requested = True
+        print(
+            "\ninterrupt: finishing this chunk, then saving a checkpoint "
+            "(Ctrl-C again to abort without saving)",
+            file=sys.stderr,
+        )
+
+    def __exit__(self, *exc) -> None:
+        signal.signal(signal.SIGINT, self._previous)
+
+
+def _json_value(x: float) -> float | None:
+    return None if not math.isfinite(x) else float(x)
+
+
+class MetricsLog:
+    """metrics.jsonl + TensorBoard, one record per (iteration, run)."""
+
+    def __init__(self, run_dir: Path, spec: SweepSpec, resume_from: int):
+        self.path = run_dir / METRICS_FILE
+        self.spec = spec
+        if self.path.exists():  # drop records newer than the checkpoint we resume from
+            kept = [
+                line
+                for line in self.path.read_text().splitlines()
+                if line and json.loads(line)["iteration"] <= resume_from
+            ]
+            self.path.write_text("".join(line + "\n" for line in kept))
+        self._file = self.path.open("a")
+        try:
+            from tensorboardX import SummaryWriter
+
+            self._tb = SummaryWriter(str(run_dir / "tb"))
+        except ImportError:  # optional at runtime; declared as a dependency
+            self._tb = None
+
+    def write(
+        self, first_iteration: int, metrics: dict[str, np.ndarray], steps_per_s: float
+    ) -> None:
+        """``metrics[key]`` has shape (R runs, K iterations)."""
+        cfg = self.spec.train
+        num_iters = next(iter(metrics.values())).shape[1]
+        for j in range(num_iters):
+            iteration = first_iteration + j + 1
+            for r, run in enumerate(self.spec.runs):
+                record: dict[str, Any] = {
+                    "iteration": iteration,
+                    "env_steps": iteration * cfg.env_steps_per_iteration,
+                    "seed": run["seed"],
+                    "reward": run["reward"],
+                }
+                for key, value in metrics.items():
+                    if key in ("finite",):
+                        continue
+                    name = "success_rate" if key == "success" else key
+                    record[name] = _json_value(float(value[r, j]))
+                record["env_steps_per_s"] = steps_per_s
+                self._file.write(json.dumps(record) + "\n")
+                if self._tb is not None:
+                    tag = f"{run['reward']}/seed{run['seed']}"
+                    for name, value in record.items():
+                        if isinstance(value, float):
+                            self._tb.add_scalar(f"{tag}/{name}", value, iteration)
+        self._file.flush()
+
+    def close(self) -> None:
+        self._file.close()
+        if self._tb is not None:
+            self._tb.close()
+
+
+def _first_nonfinite(metrics: dict[str, np.ndarray]) -> tuple[int, int] | None:
+    bad = np.argwhere(metrics["finite"] < 0.5)
+    if bad.size == 0:
+        return None
+    first = bad[np.argmin(bad[:, 1])]  # rows are (run, iteration)
+    return int(first[1]), int(first[0])
+
+
+def _progress(total: int, initial: int):
+    from tqdm.auto import tqdm
+
+    return tqdm(
+        total=total,
+        initial=initial,
+        unit="it",
+        dynamic_ncols=True,
+        desc="train",
+        file=sys.stderr,
+    )
+
+
+def train_folder(
+    spec: SweepSpec, run_dir: Path, resume: bool = False, progress: bool = True
+) -> dict[str, Any]:
+    """Train (or resume) every run of ``spec`` in ``run_dir``. Returns timings.
+
+    Raises:
+        CheckpointError: on resume, a missing/corrupt/mismatched checkpoint.
+        RunFailed: a non-finite loss or parameter (the last good checkpoint is kept).
+    """
+    cfg = spec.train
+    run_dir.mkdir(parents=True, exist_ok=True)
+    trainer, keys, indices = build(spec)
+    ckpts = Checkpoints(run_dir / "checkpoints")
+    t_start = time.perf_counter()
+    if resume:
+        saved = SweepSpec.from_dict(read_json(run_dir / CONFIG_FILE))
+        _check_same(saved, spec)
+        abstract = jax.eval_shape(trainer.init_runs, keys, indices)
+        states, meta = ckpts.restore(abstract)
+        start = int(meta["iteration"])
+    else:
+        states = trainer.init_runs(keys, indices)
+        start = 0
+        ckpts.save(0, states, _meta(spec, 0))
+    (run_dir / CONFIG_FILE).write_text(json.dumps(spec.to_dict(), indent=2) + "\n")
+    log = MetricsLog(run_dir, spec, start)
+
+    num_runs = len(spec.runs)
+    steps_per_iter = num_runs * cfg.env_steps_per_iteration
+    compiled: dict[int, Any] = {}
+    compile_s = 0.0
+    train_s = 0.0
+    last_saved = start
+    bar = _progress(cfg.iterations, start) if progress else None
+    it = start
+    try:
+        with _GracefulInterrupt() as interrupt:
+            while it < cfg.iterations:
+                k = min(cfg.chunk_iterations, cfg.iterations - it)
+                if k not in compiled:
+                    t0 = time.perf_counter()
+                    compiled[k] = trainer.run_chunk.lower(states, k).compile()
+                    compile_s += time.perf_counter() - t0
+                t0 = time.perf_counter()
+                new_states, metrics = compiled[k](states)
+                metrics = jax.device_get(metrics)
+                dt = time.perf_counter() - t0
+                train_s += dt
+                bad = _first_nonfinite(metrics)
+                if bad is not None:
+                    j, r = bad
+                    run = spec.runs[r]
+                    raise RunFailed(
+                        f"non-finite loss or parameters at iteration {it + j + 1} "
+                        f"(run reward={run['reward']} seed={run['seed']}); the last "
+                        f"good checkpoint (iteration {last_saved}) is kept in "
+                        f"{run_dir / 'checkpoints'}"
+                    )
+                states = new_states
+                steps_per_s = steps_per_iter * k / dt
+                log.write(it, metrics, steps_per_s)
+                it += k
+                if bar is not None:
+                    bar.update(k)
+                    bar.set_postfix(_postfix(metrics, steps_per_s), refresh=False)
+                due = it - last_saved >= cfg.checkpoint_every or it == cfg.iterations
+                if due or interrupt.requested:
+                    ckpts.save(it, states, _meta(spec, it))
+                    last_saved = it
+                if interrupt.requested:
+                    raise KeyboardInterrupt
+    finally:
+        if bar is not None:
+            bar.close()
+        log.close()
+        ckpts.close()
+    timings = {
+        "iterations": it - start,
+        "compile_s": compile_s,
+        "train_s": train_s,
+        "wall_s": time.perf_counter() - t_start,
+        "env_steps_per_s": steps_per_iter * (it - start) / max(train_s, 1e-9),
+        "runs": num_runs,
+        "backend": jax.default_backend(),
+        "device": str(jax.devices()[0].device_kind),
+    }
+    (run_dir / "timings.json").write_text(json.dumps(timings, indent=2) + "\n")
+    return timings
+
+
+def _postfix(metrics: dict[str, np.ndarray], steps_per_s: float) -> dict[str, str]:
+    def last(key: str) -> str:
+        if key not in metrics:
+            return "-"
+        v = metrics[key][:, -1]
+        v = v[np.isfinite(v)]
+        return f"{v.mean():.2f}" if v.size else "-"
+
+    return {
+        "steps/s": f"{steps_per_s:,.0f}",
+        "gates": last("gates_passed"),
+        "success": last("success"),
+    }
+
+
+def _meta(spec: SweepSpec, iteration: int) -> dict[str, Any]:
+    return {"iteration": iteration, "config": spec.to_dict()}
+
+
+def _check_same(saved: SweepSpec, requested: SweepSpec) -> None:
+    """Resuming may extend ``iterations``; anything else must match the folder."""
+    a = dataclasses.replace(saved.train, iterations=requested.train.iterations)
+    diffs: list[str] = []
+    if saved.scenario != requested.scenario:
+        diffs.append(f"scenario {saved.scenario!r} vs {requested.scenario!r}")
+    if saved.runs != requested.runs:
+        diffs.append(f"runs {saved.runs} vs {requested.runs}")
+    if a != requested.train:
+        for f in dataclasses.fields(PPOConfig):
+            x, y = getattr(a, f.name), getattr(requested.train, f.name)
+            if x != y:
+                diffs.append(f"{f.name} {x!r} vs {y!r}")
+    if saved.env_overrides != requested.env_overrides:
+        diffs.append(f"env {saved.env_overrides} vs {requested.env_overrides}")
+    if diffs:
+        raise CheckpointError(
+            "the folder was trained with a different configuration (saved vs "
+            "requested): " + "; ".join(diffs)
+        )
+
+
+def parse_list(text: str, kind: type, name: str, valid: Sequence | None = None):
+    """Parse 'a,b,c' into a tuple, checking choices; ValueError names valid ones."""
+    items = [t.strip() for t in text.split(",") if t.strip()]
+    if not items:
+        raise ValueError(f"--{name} is empty")
+    try:
+        values = tuple(kind(t) for t in items)
+    except ValueError as err:
+        raise ValueError(f"--{name}: {err}") from err
+    if valid is not None:
+        unknown = [v for v in values if v not in valid]
+        if unknown:
+            raise ValueError(
+                f"--{name}: unknown {', '.join(map(str, unknown))}; "
+                f"valid: {', '.join(map(str, valid))}"
+            )
+    if len(set(values)) != len(values):
+        raise ValueError(f"--{name} has duplicates: {text}")
+    return values
