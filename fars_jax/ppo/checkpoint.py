@@ -42,7 +42,7 @@ class Checkpoints:
         return self._manager.latest_step()
 
     def save(self, iteration: int, state: Any, meta: dict[str, Any]) -> None:
-        """Save ``state`` (a pytree of arrays) at ``iteration`` and wait until durable."""
+        """Save ``state`` (a pytree of arrays) at ``iteration``; wait until durable."""
         self._manager.save(
             int(iteration),
             args=ocp.args.Composite(

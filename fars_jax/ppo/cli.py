@@ -119,7 +119,7 @@ def train_main(argv: Sequence[str] | None = None) -> None:
     parser = _train_parser()
     args = parser.parse_args(argv)
     from fars_jax.ppo.checkpoint import CheckpointError, read_json
-    from fars_jax.ppo.run import CONFIG_FILE, RunFailed, SweepSpec, train_folder
+    from fars_jax.ppo.run import CONFIG_FILE, RunFailedError, SweepSpec, train_folder
 
     out: Path = args.out
     if args.resume:
@@ -174,7 +174,7 @@ def train_main(argv: Sequence[str] | None = None) -> None:
         )
     except CheckpointError as err:
         _fail(str(err))
-    except RunFailed as err:
+    except RunFailedError as err:
         _fail(str(err), EXIT_FAILED)
     except KeyboardInterrupt:
         print(

@@ -27,7 +27,7 @@ CONFIG_FILE = "config.json"
 METRICS_FILE = "metrics.jsonl"
 
 
-class RunFailed(RuntimeError):
+class RunFailedError(RuntimeError):
     """Training stopped (non-finite values); the last good checkpoint is kept."""
 
 
@@ -213,7 +213,7 @@ def train_folder(
 
     Raises:
         CheckpointError: on resume, a missing/corrupt/mismatched checkpoint.
-        RunFailed: a non-finite loss or parameter (the last good checkpoint is kept).
+        RunFailedError: a non-finite loss or parameter (last good checkpoint kept).
     """
     cfg = spec.train
     run_dir.mkdir(parents=True, exist_ok=True)
@@ -258,7 +258,7 @@ def train_folder(
                 if bad is not None:
                     j, r = bad
                     run = spec.runs[r]
-                    raise RunFailed(
+                    raise RunFailedError(
                         f"non-finite loss or parameters at iteration {it + j + 1} "
                         f"(run reward={run['reward']} seed={run['seed']}); the last "
                         f"good checkpoint (iteration {last_saved}) is kept in "
