@@ -24,8 +24,10 @@ same command again:
   cheap and always redrawn.
 
 ``RESULTS/timings.json`` holds the wall seconds of each stage of each scenario
-(``{"easy": {"train": s, "eval": s, "figures": s}, ...}``); a skipped stage keeps the
-time of the run that did it. ``train`` and ``eval`` run ``fars-train`` /
+(``{"easy": {"train": s, "eval": s, "figures": s}, ...}``), plus, where the CLIs report
+them, ``train_compile`` / ``train_loop`` (from fars-train's ``timings.json``),
+``eval_loop`` (``eval.json``'s ``wall_s``) and the ``device``; a skipped stage keeps
+the values of the run that did it. ``train`` and ``eval`` run ``fars-train`` /
 ``fars-eval`` in a child process (JAX start-up and compilation included in their
 time; the GPU is free again when the child exits).
 
@@ -310,8 +312,10 @@ class Timings:
         if path.exists():
             self.data = _read_json(path)
 
-    def record(self, scenario: str, stage: str, seconds: float) -> None:
-        self.data.setdefault(scenario, {})[stage] = round(seconds, 3)
+    def record(self, scenario: str, stage: str, value: float | str) -> None:
+        if not isinstance(value, str):
+            value = round(float(value), 3)
+        self.data.setdefault(scenario, {})[stage] = value
         write_json(self.path, self.data)
 
 
@@ -373,6 +377,13 @@ def stage_train(p: Protocol, scenario: str, train: CliRunner, timings: Timings) 
         log(f"{scenario} train: fars-train exited {rc} after {seconds:.1f} s")
         return rc
     timings.record(scenario, "train", seconds)
+    inner = run_dir / "timings.json"  # fars-train's own: compile vs loop, device
+    detail = _read_json(inner) if inner.exists() else {}
+    for key, name in (("compile_s", "train_compile"), ("train_s", "train_loop")):
+        if isinstance(detail.get(key), int | float):
+            timings.record(scenario, name, detail[key])
+    if detail.get("device"):
+        timings.record(scenario, "device", str(detail["device"]))
     write_json(
         done,
         {
@@ -380,6 +391,7 @@ def stage_train(p: Protocol, scenario: str, train: CliRunner, timings: Timings) 
             "argv": argv,
             "seconds": round(seconds, 3),
             "finished": _now(),
+            "fars_train_timings": detail,
         },
     )
     log(f"{scenario} train: done in {seconds:.1f} s")
@@ -411,6 +423,9 @@ def stage_eval(
         log(f"{scenario} eval: fars-eval exited 0 but wrote no {out}")
         return 1
     timings.record(scenario, "eval", seconds)
+    wall = _read_json(out).get("wall_s")
+    if isinstance(wall, int | float):
+        timings.record(scenario, "eval_loop", wall)
     log(f"{scenario} eval: done in {seconds:.1f} s")
     return 0
 

@@ -73,6 +73,9 @@ class FakeCli:
                     }
                 )
         (out / "metrics.jsonl").write_text("".join(json.dumps(r) + "\n" for r in rows))
+        (out / "timings.json").write_text(
+            json.dumps({"compile_s": 1.5, "train_s": 2.5, "device": "cpu"})
+        )
         (out / "checkpoints").mkdir(exist_ok=True)
         (out / "checkpoints" / "final").write_text("params")
         return 0
@@ -96,7 +99,11 @@ class FakeCli:
                 }
             )
         episodes = int(_opt(argv, "--episodes"))
-        result = {"scenario": config["env"]["scenario"], "episodes": episodes}
+        result = {
+            "scenario": config["env"]["scenario"],
+            "episodes": episodes,
+            "wall_s": 0.75,
+        }
         (run_dir / "eval.json").write_text(
             json.dumps({**result, "runs": runs, "formulations": {}})
         )
@@ -185,7 +192,12 @@ def test_protocol_runs_every_stage_then_skips_everything(tmp_path, capsys):
     assert len(rows) == 4
     timings = json.loads((tmp_path / "timings.json").read_text())
     assert set(timings) == {"easy", "medium"}
-    assert set(timings["easy"]) == {"train", "eval", "figures"}
+    assert set(timings["easy"]) == {
+        *("train", "train_compile", "train_loop", "device"),
+        *("eval", "eval_loop", "figures"),
+    }
+    assert timings["easy"]["train_compile"] == 1.5
+    assert timings["easy"]["eval_loop"] == 0.75 and timings["easy"]["device"] == "cpu"
     out = capsys.readouterr().out
     assert "easy train: done in" in out and "medium eval: done in" in out
 
