@@ -1,4 +1,4 @@
-"""MJX quadrotor racing: procedural zigzag tracks and the three FARS reward formulations.
+"""MJX quadrotor racing: procedural zigzag tracks, the three FARS reward formulations.
 
 from fars_jax.env import make, REWARDS, SCENARIOS, AutoReset, sample_track
 env = make("easy", "mamdani")

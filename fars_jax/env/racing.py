@@ -397,7 +397,7 @@ class RacingEnv(brax_base.Env):
         k, phase = info["gate_index"], info["phase"]
         racing = phase == RACING
 
-        # Gate crossing: the segment p_prev -> p crosses the active gate's plane forward.
+        # Gate crossing: segment p_prev -> p crosses the active gate plane forward.
         g = track.gate_pos[jnp.clip(k, 0, track.num_gates - 1)]
         yaw = track.gate_yaw[jnp.clip(k, 0, track.num_gates - 1)]
         n = jnp.stack([jnp.cos(yaw), jnp.sin(yaw), 0.0])

@@ -2,7 +2,7 @@
 
 All three share r_gate, r_final, r_center and r_die; they differ only in the distance
 term: `nonfuzzy` (PFBRS) uses potential-based shaping of the distance to the active
-target, `mamdani` and `sugeno` the fuzzy velocity-distance reward r_vd of fars_jax.fuzzy.
+target, `mamdani` and `sugeno` the fuzzy velocity-distance reward r_vd (fars_jax.fuzzy).
 """
 
 from __future__ import annotations
@@ -79,7 +79,8 @@ def distance_term(
     speed: jax.Array,
     dt: float,
 ) -> tuple[jax.Array, jax.Array]:
-    """The formulation-specific term, through jax.lax.switch on `idx`.
+    """The formulation-specific term, through jax.lax.switch on a traced `idx`
+    (a Python int calls its branch directly: same values, one branch compiled).
 
     Args:
         idx: index into REWARDS (Python int or traced int32).
@@ -109,4 +110,7 @@ def distance_term(
         return branch
 
     ops = (dist_shaping, distance, speed)
-    return jax.lax.switch(idx, (nonfuzzy, fuzzy("mamdani"), fuzzy("sugeno")), ops)
+    branches = (nonfuzzy, fuzzy("mamdani"), fuzzy("sugeno"))
+    if isinstance(idx, int):  # static choice: compile only the branch in use
+        return branches[idx](ops)
+    return jax.lax.switch(idx, branches, ops)
