@@ -271,6 +271,11 @@ def train_folder(
                 if bar is not None:
                     bar.update(k)
                     bar.set_postfix(_postfix(metrics, steps_per_s), refresh=False)
+                else:  # logs and CI: one plain line per chunk
+                    fields = " ".join(
+                        f"{k_}={v}" for k_, v in _postfix(metrics, steps_per_s).items()
+                    )
+                    print(f"iteration {it}/{cfg.iterations} {fields}", file=sys.stderr)
                 due = it - last_saved >= cfg.checkpoint_every or it == cfg.iterations
                 if due or interrupt.requested:
                     ckpts.save(it, states, _meta(spec, it))

@@ -1,0 +1,266 @@
+"""Performance benchmark: ``python -m fars_jax.bench [--quick] [--out FILE]``.
+
+Measures, in one process on the current device, side by side:
+
+1. bare ``mjx.step`` rollout of the racing model (vmap over envs, ``lax.scan``),
+2. ``env.step`` of the training env (AutoReset + rewards + observations),
+3. the fuzzy r_vd reward for ``num_envs`` (distance, speed) pairs,
+4. the PPO update alone (samples/s),
+5. end-to-end training iterations for 1 run and for ``--runs`` vmapped runs,
+
+and prints each ratio to its floor: env.step against mjx.step, and end-to-end against
+rollout (env.step x horizon) plus update. Each timing is the best of ``--repeats``
+calls after a warm-up call, with ``block_until_ready``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import platform
+import sys
+import time
+from collections.abc import Callable
+from typing import Any
+
+import jax
+import jax.numpy as jnp
+
+
+def _best_time(fn: Callable[[], Any], repeats: int) -> float:
+    jax.block_until_ready(fn())  # compile + warm up
+    best = float("inf")
+    for _ in range(repeats):
+        t0 = time.perf_counter()
+        jax.block_until_ready(fn())
+        best = min(best, time.perf_counter() - t0)
+    return best
+
+
+def _timed_compile(fn, *args) -> tuple[Any, float]:
+    t0 = time.perf_counter()
+    compiled = fn.lower(*args).compile()
+    return compiled, time.perf_counter() - t0
+
+
+def run(
+    scenario: str = "easy",
+    num_envs: int = 2048,
+    horizon: int = 128,
+    runs: int = 15,
+    iterations: int = 5,
+    repeats: int = 3,
+) -> dict[str, Any]:
+    from mujoco import mjx
+
+    from fars_jax.env import AutoReset, make
+    from fars_jax.fuzzy import vd_reward
+    from fars_jax.ppo.config import preset
+    from fars_jax.ppo.train import Trainer
+
+    env = make(scenario, "mamdani")
+    train_env = AutoReset(env)
+    keys = jax.random.split(jax.random.PRNGKey(0), num_envs)
+    state = jax.jit(jax.vmap(train_env.reset))(keys)
+    model = env.mjx_model
+    steps = horizon
+    results: dict[str, Any] = {}
+
+    # 1. bare mjx.step
+    @jax.jit
+    def mjx_rollout(data):
+        def body(d, _):
+            return jax.vmap(mjx.step, in_axes=(None, 0))(model, d), None
+
+        return jax.lax.scan(body, data, None, length=steps)[0]
+
+    t = _best_time(lambda: mjx_rollout(state.pipeline_state), repeats)
+    results["mjx_step"] = {
+        "s_per_step": t / steps,
+        "env_steps_per_s": num_envs * steps / t,
+    }
+
+    # 2. env.step (hover command plus noise so drones move and some episodes end)
+    @jax.jit
+    def env_rollout(s, key):
+        def body(s, k):
+            a = env.hover_action + 0.3 * jax.random.normal(k, (num_envs, 4))
+            return jax.vmap(train_env.step)(s, jnp.clip(a, -1, 1)), None
+
+        return jax.lax.scan(body, s, jax.random.split(key, steps))[0]
+
+    t = _best_time(lambda: env_rollout(state, jax.random.PRNGKey(1)), repeats)
+    results["env_step"] = {
+        "s_per_step": t / steps,
+        "env_steps_per_s": num_envs * steps / t,
+    }
+    results["ratio_env_to_mjx"] = (
+        results["env_step"]["env_steps_per_s"] / results["mjx_step"]["env_steps_per_s"]
+    )
+
+    # 3. fuzzy r_vd, Mamdani and Sugeno, the env's batch size; a scan of `steps` calls
+    # amortises launch latency the way the env's own scan does.
+    d = jax.random.uniform(jax.random.PRNGKey(2), (num_envs,), maxval=6.0)
+    v = jax.random.uniform(jax.random.PRNGKey(3), (num_envs,), maxval=8.0)
+    for method in ("mamdani", "sugeno"):
+
+        @jax.jit
+        def fuzzy_scan(d, v, method=method):
+            def body(acc, i):
+                return acc + vd_reward(d + 1e-3 * i, v, method=method), None
+
+            return jax.lax.scan(body, jnp.zeros_like(d), jnp.arange(steps))[0]
+
+        t = _best_time(lambda: fuzzy_scan(d, v), repeats)
+        results[f"fuzzy_{method}"] = {
+            "s_per_call": t / steps,
+            "fraction_of_mjx_step": (t / steps) / results["mjx_step"]["s_per_step"],
+        }
+
+    # 4 + 5. PPO: update alone and whole iterations, 1 run and `runs` runs
+    cfg = preset(
+        "paper", num_envs=num_envs, horizon=horizon, chunk_iterations=iterations
+    )
+    trainer = Trainer(cfg, env, train_wrapper=AutoReset)
+    for num_runs in sorted({1, runs}):
+        results[f"ppo_{num_runs}_runs"] = _ppo_timings(
+            trainer, num_runs, iterations, repeats
+        )
+    results["meta"] = {
+        "backend": jax.default_backend(),
+        "device": jax.devices()[0].device_kind,
+        "jax": jax.__version__,
+        "mujoco_mjx": _version("mujoco-mjx"),
+        "mujoco": _version("mujoco"),
+        "brax": _version("brax"),
+        "python": platform.python_version(),
+        "scenario": scenario,
+        "num_envs": num_envs,
+        "horizon": horizon,
+        "iterations_timed": iterations,
+    }
+    return results
+
+
+def _ppo_timings(trainer, num_runs: int, iterations: int, repeats: int) -> dict:
+    """Update alone, rollout alone and whole chunks of ``num_runs`` vmapped runs."""
+    from fars_jax.env import REWARDS
+
+    cfg = trainer.config
+    rkeys = jax.random.split(jax.random.PRNGKey(4), num_runs)
+    ridx = jnp.arange(num_runs, dtype=jnp.int32) % len(REWARDS)
+    states = trainer.init_runs(rkeys, ridx)
+
+    def rollout_only(s):
+        return trainer._rollout(s, s.key)[3]
+
+    roll = jax.jit(jax.vmap(rollout_only))
+    data = jax.block_until_ready(roll(states))
+    data = jax.tree_util.tree_map(lambda x: jnp.swapaxes(x, 1, 2), data)  # [R, N, T]
+    update = jax.jit(jax.vmap(lambda s, dd: trainer._update(s, dd, s.key)[:3]))
+    t_update = _best_time(lambda: update(states, data), repeats)
+    t_roll = _best_time(lambda: roll(states), repeats)
+    chunk, compile_s = _timed_compile(trainer.run_chunk, states, iterations)
+    t_chunk = _best_time(lambda: chunk(states), repeats)
+    samples = num_runs * cfg.batch_size
+    per_iter = t_chunk / iterations
+    floor = t_roll + t_update
+    return {
+        "runs": num_runs,
+        "update_s": t_update,
+        "update_samples_per_s": samples / t_update,
+        "rollout_s": t_roll,
+        "iteration_s": per_iter,
+        "end_to_end_env_steps_per_s": samples / per_iter,
+        "floor_s": floor,
+        "ratio_end_to_end_to_floor": floor / per_iter,
+        "chunk_compile_s": compile_s,
+        "projected_paper_run_s": per_iter * 400,
+    }
+
+
+def _version(dist: str) -> str:
+    from importlib.metadata import PackageNotFoundError, version
+
+    try:
+        return version(dist)
+    except PackageNotFoundError:
+        return "?"
+
+
+def format_results(r: dict[str, Any]) -> str:
+    m = r["meta"]
+    lines = [
+        f"device: {m['device']} ({m['backend']}), jax {m['jax']}, mujoco-mjx "
+        f"{m['mujoco_mjx']}, mujoco {m['mujoco']}, brax {m['brax']}",
+        f"{m['num_envs']} envs, horizon {m['horizon']}, scenario {m['scenario']}",
+        "",
+        f"mjx.step rollout     {r['mjx_step']['env_steps_per_s'] / 1e6:8.3f} "
+        "M env-steps/s"
+        f"  ({r['mjx_step']['s_per_step'] * 1e3:.3f} ms/step)",
+        f"env.step rollout     {r['env_step']['env_steps_per_s'] / 1e6:8.3f} "
+        "M env-steps/s"
+        f"  ({r['env_step']['s_per_step'] * 1e3:.3f} ms/step)",
+        f"  ratio env.step / mjx.step = {r['ratio_env_to_mjx']:.2f}",
+    ]
+    for method in ("mamdani", "sugeno"):
+        f = r[f"fuzzy_{method}"]
+        lines.append(
+            f"fuzzy r_vd {method:<8}  {f['s_per_call'] * 1e3:8.4f} ms/call"
+            f" = {f['fraction_of_mjx_step']:.2%} of one mjx.step"
+        )
+    for key in sorted(k for k in r if k.startswith("ppo_")):
+        p = r[key]
+        lines += [
+            f"PPO, {p['runs']} run(s) vmapped:",
+            f"  update               {p['update_s'] * 1e3:8.1f} ms/iter "
+            f"({p['update_samples_per_s'] / 1e6:.2f} M samples/s)",
+            f"  rollout              {p['rollout_s'] * 1e3:8.1f} ms/iter",
+            f"  end-to-end iteration {p['iteration_s'] * 1e3:8.1f} ms/iter "
+            f"({p['end_to_end_env_steps_per_s'] / 1e6:.2f} M env-steps/s)",
+            f"  floor / end-to-end = {p['ratio_end_to_end_to_floor']:.2f};"
+            f" chunk compile {p['chunk_compile_s']:.1f}s;"
+            f" 400 iterations would take {p['projected_paper_run_s']:.1f}s",
+        ]
+    return "\n".join(lines)
+
+
+def main(argv: list[str] | None = None) -> None:
+    p = argparse.ArgumentParser(
+        prog="python -m fars_jax.bench",
+        description=__doc__,
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+    )
+    p.add_argument("--scenario", default="easy", choices=["easy", "medium", "hard"])
+    p.add_argument("--num-envs", type=int, default=2048)
+    p.add_argument("--horizon", type=int, default=128)
+    p.add_argument(
+        "--runs", type=int, default=15, help="runs vmapped in the sweep test"
+    )
+    p.add_argument(
+        "--iterations", type=int, default=5, help="iterations per timed chunk"
+    )
+    p.add_argument("--repeats", type=int, default=3)
+    p.add_argument(
+        "--quick",
+        action="store_true",
+        help="CPU-sized: 64 envs, horizon 16, 3 runs, 2 iterations",
+    )
+    p.add_argument("--out", default=None, help="also write the results as JSON here")
+    a = p.parse_args(argv)
+    if a.quick:
+        a.num_envs, a.horizon, a.runs, a.iterations, a.repeats = 64, 16, 3, 2, 2
+    for name in ("num_envs", "horizon", "runs", "iterations", "repeats"):
+        if getattr(a, name) < 1:
+            p.error(f"--{name.replace('_', '-')} must be >= 1")
+    r = run(a.scenario, a.num_envs, a.horizon, a.runs, a.iterations, a.repeats)
+    text = format_results(r)
+    print(text)
+    if a.out:
+        with open(a.out, "w") as f:
+            json.dump(r, f, indent=2)
+        print(f"wrote {a.out}", file=sys.stderr)
+
+
+if __name__ == "__main__":
+    main()
