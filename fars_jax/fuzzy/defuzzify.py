@@ -20,7 +20,8 @@ DEFUZZIFY_METHODS: tuple[str, ...] = ("centroid", "bisector", "mom", "som", "lom
 
 
 def _segments(x: jax.Array, mu: jax.Array):
-    x1, x2 = x[:-1], x[1:]
+    x = jnp.broadcast_to(x, jnp.broadcast_shapes(x.shape, mu.shape))
+    x1, x2 = x[..., :-1], x[..., 1:]
     y1, y2 = mu[..., :-1], mu[..., 1:]
     return x1, x2, x2 - x1, y1, y2
 
@@ -31,7 +32,7 @@ def centroid(
     """Exact centroid of the piecewise-linear curve through (x, mu).
 
     Args:
-      x: (U,) increasing universe samples.
+      x: (U,) or (..., U) non-decreasing universe samples.
       mu: (..., U) membership values >= 0.
       default: value where the area is zero.
     Returns:
@@ -52,7 +53,7 @@ def bisector(
     """Point that splits the area under the piecewise-linear curve in halves.
 
     Args:
-      x: (U,) increasing universe samples.
+      x: (U,) or (..., U) non-decreasing universe samples.
       mu: (..., U) membership values >= 0.
       default: value where the area is zero.
     Returns:
@@ -68,8 +69,7 @@ def bisector(
     take = lambda a: jnp.take_along_axis(a, idx[..., None], axis=-1)[..., 0]  # noqa: E731
     before = take(cum) - take(area)
     sub = jnp.maximum(half - before, 0.0)  # area still needed inside the segment
-    xa = jnp.take(x1, idx)
-    ha = jnp.take(h, idx)
+    xa, ha = take(x1), take(h)
     ya, yb = take(y1), take(y2)
     m = (yb - ya) / ha
     # Solve ya t + m t^2 / 2 = sub for t in [0, h]; the rationalized root
@@ -93,6 +93,7 @@ def _maxima(x: jax.Array, mu: jax.Array):
 def mom(x: jax.Array, mu: jax.Array, default: float | jax.Array = 0.0) -> jax.Array:
     """Mean of the universe points where mu (..., U) is maximal -> (...,)."""
     at_max, fired = _maxima(x, mu)
+    x = jnp.broadcast_to(x, mu.shape)
     count = jnp.sum(at_max, axis=-1)
     mean = jnp.sum(jnp.where(at_max, x, 0.0), axis=-1) / jnp.maximum(count, 1)
     return jnp.where(fired, mean, default)

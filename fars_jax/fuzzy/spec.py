@@ -170,10 +170,16 @@ def system_from_spec(spec: Spec) -> FuzzySystem:
     )
 
 
+def _floats(a: Any) -> list[float]:
+    """Shortest decimal that round-trips at the array's own precision (so a
+    float32 0.96 is written 0.96, not 0.9599999785)."""
+    return [float(str(v)) for v in np.asarray(a).ravel()]
+
+
 def _terms_spec(var: Variable) -> dict[str, Any]:
-    params = np.asarray(var.params, dtype=float)
+    params = np.asarray(var.params)
     return {
-        term: {"mf": mf, "params": params[t, : membership.num_params(mf)].tolist()}
+        term: {"mf": mf, "params": _floats(params[t, : membership.num_params(mf)])}
         for t, (term, mf) in enumerate(zip(var.terms, var.mfs, strict=True))
     }
 
@@ -183,8 +189,8 @@ def spec_from_system(system: FuzzySystem) -> Spec:
     inputs = [
         {
             "name": v.name,
-            "scale": float(v.scale),
-            "universe": np.asarray(v.universe, dtype=float).tolist(),
+            "scale": _floats(v.scale)[0],
+            "universe": _floats(v.universe),
             "terms": _terms_spec(v),
         }
         for v in system.inputs
@@ -193,18 +199,18 @@ def spec_from_system(system: FuzzySystem) -> Spec:
     ante, neg = np.asarray(r.antecedents), np.asarray(r.negated)
     if isinstance(system, SugenoSystem):
         out_terms = system.output_terms
-        coef = np.asarray(system.coefficients, dtype=float)
+        coef = np.asarray(system.coefficients)
         terms = {}
         for k, term in enumerate(out_terms):
             if np.all(coef[k, :-1] == 0):
-                terms[term] = {"constant": float(coef[k, -1])}
+                terms[term] = {"constant": _floats(coef[k, -1])[0]}
             else:
-                terms[term] = {"linear": coef[k].tolist()}
+                terms[term] = {"linear": _floats(coef[k])}
         output: dict[str, Any] = {"terms": terms}
     else:
         out_terms = system.output.terms
         output = {
-            "universe": np.asarray(system.output.universe, dtype=float).tolist(),
+            "universe": _floats(system.output.universe),
             "resolution": system.resolution,
             "terms": _terms_spec(system.output),
         }
@@ -218,7 +224,7 @@ def spec_from_system(system: FuzzySystem) -> Spec:
         rule: dict[str, Any] = {
             "if": cond,
             "then": out_terms[int(r.consequents[i])],
-            "weight": float(r.weights[i]),
+            "weight": _floats(r.weights[i])[0],
         }
         if bool(r.use_or[i]):
             rule["op"] = "or"
