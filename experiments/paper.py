@@ -31,8 +31,9 @@ the values of the run that did it. ``train`` and ``eval`` run ``fars-train`` /
 ``fars-eval`` in a child process (JAX start-up and compilation included in their
 time; the GPU is free again when the child exits).
 
-Exit codes: 0 done; 2 bad arguments; otherwise the failing stage's exit code (1 for a
-figure that could not be drawn; the other figures are still drawn).
+Exit codes: 0 done; 2 bad arguments; 130 interrupted (Ctrl-C: fars-train saves a
+checkpoint, and the same command continues); otherwise the failing stage's exit code
+(1 for a figure that could not be drawn; the other figures are still drawn).
 """
 
 from __future__ import annotations
@@ -261,11 +262,26 @@ def parse_args(argv: Sequence[str] | None = None) -> Protocol:
 
 
 def _subprocess_runner(entry: str) -> CliRunner:
-    """Runs ``fars_jax.ppo.cli.<entry>`` (a console-script entry) in a child Python."""
+    """Runs ``fars_jax.ppo.cli.<entry>`` (a console-script entry) in a child Python.
+
+    On Ctrl-C the child (same process group) gets the SIGINT too; fars-train then saves
+    a checkpoint and exits 130. So the first KeyboardInterrupt here waits for the child
+    to finish (``subprocess.call`` would kill it mid-save); a second one kills it.
+    """
     code = f"import sys; from fars_jax.ppo.cli import {entry}; sys.exit({entry}())"
 
     def run(argv: Sequence[str]) -> int:
-        return subprocess.call([sys.executable, "-c", code, *argv])
+        proc = subprocess.Popen([sys.executable, "-c", code, *argv])
+        try:
+            return proc.wait()
+        except KeyboardInterrupt:
+            log("interrupted: waiting for the child to exit (Ctrl-C again kills it)")
+            try:
+                return proc.wait()
+            except KeyboardInterrupt:
+                proc.kill()
+                proc.wait()
+                raise
 
     return run
 
@@ -568,17 +584,21 @@ def main(
         f"{','.join(p.rewards)}, seeds {','.join(map(str, p.seeds))}, stages "
         f"{','.join(p.stages)}"
     )
-    for scenario in p.scenarios:
-        if "train" in p.stages:
-            rc = stage_train(p, scenario, train, timings)
-            if rc:
-                return rc
-        if "eval" in p.stages:
-            rc = stage_eval(p, scenario, evaluate, timings)
-            if rc:
-                return rc
-    if "figures" in p.stages:
-        return stage_figures(p, timings, trajectories)
+    try:
+        for scenario in p.scenarios:
+            if "train" in p.stages:
+                rc = stage_train(p, scenario, train, timings)
+                if rc:
+                    return rc
+            if "eval" in p.stages:
+                rc = stage_eval(p, scenario, evaluate, timings)
+                if rc:
+                    return rc
+        if "figures" in p.stages:
+            return stage_figures(p, timings, trajectories)
+    except KeyboardInterrupt:
+        log("interrupted; run the same command again to continue")
+        return 130
     return 0
 
 

@@ -305,11 +305,29 @@ def test_best_run_index_follows_config_order():
     assert paper.best_run_index(ev, None) == 1
 
 
+class FakePopen:
+    """A child that is interrupted once (Ctrl-C), then exits 130 after saving."""
+
+    seen: list = []
+
+    def __init__(self, cmd):
+        self.seen.append(cmd)
+        self.waits = 0
+
+    def wait(self):
+        self.waits += 1
+        if self.waits == 1:
+            raise KeyboardInterrupt
+        return 130
+
+    def kill(self):
+        raise AssertionError("the child must not be killed on the first Ctrl-C")
+
+
 def test_default_runner_calls_the_console_entry_point(monkeypatch):
-    seen = []
-    monkeypatch.setattr(paper.subprocess, "call", lambda cmd: seen.append(cmd) or 0)
-    assert paper._subprocess_runner("eval_main")(["DIR", "--episodes", "5"]) == 0
-    (cmd,) = seen
+    monkeypatch.setattr(paper.subprocess, "Popen", FakePopen)
+    assert paper._subprocess_runner("eval_main")(["DIR", "--episodes", "5"]) == 130
+    (cmd,) = FakePopen.seen
     assert cmd[0] == sys.executable and cmd[1] == "-c"
     assert "from fars_jax.ppo.cli import eval_main" in cmd[2]
     assert cmd[3:] == ["DIR", "--episodes", "5"]
