@@ -420,10 +420,18 @@ def stage_eval(
     run_dir = p.run_dir(scenario)
     out = run_dir / "eval.json"
     if out.exists():
-        episodes = _read_json(out).get("episodes")
-        note = "" if episodes == p.episodes else f" (with {episodes} episodes)"
-        log(f"{scenario} eval: done already{note} ({out}), skipped")
-        return 0
+        try:
+            episodes = _read_json(out).get("episodes")
+        except json.JSONDecodeError:
+            log(
+                f"{scenario} eval: {out} is not valid JSON (cut short?), evaluating"
+                " again"
+            )
+            out.unlink()
+        else:
+            note = "" if episodes == p.episodes else f" (with {episodes} episodes)"
+            log(f"{scenario} eval: done already{note} ({out}), skipped")
+            return 0
     if not (run_dir / "config.json").exists():
         log(f"{scenario} eval: no trained run in {run_dir}; run the train stage first")
         return 1

@@ -241,6 +241,16 @@ def test_interrupted_run_is_resumed_or_moved_aside(tmp_path, capsys):
     assert "moved to" in capsys.readouterr().out
 
 
+def test_cut_short_eval_json_is_evaluated_again(tmp_path):
+    fake = FakeCli()
+    assert run(tmp_path, fake, "--stages", "train,eval") == 0
+    (tmp_path / "easy" / "eval.json").write_text('{"scenario": "ea')
+    again = FakeCli()
+    assert run(tmp_path, again, "--stages", "train,eval") == 0
+    assert again.train_calls == [] and len(again.eval_calls) == 1
+    assert json.loads((tmp_path / "easy" / "eval.json").read_text())["runs"]
+
+
 def test_finished_run_with_other_settings_is_refused(tmp_path, capsys):
     assert run(tmp_path, FakeCli(), "--stages", "train") == 0
     fake = FakeCli()
