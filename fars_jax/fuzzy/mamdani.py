@@ -65,6 +65,24 @@ def _imply_aggregate(system: MamdaniSystem, level: jax.Array, mu: jax.Array):
     return 1.0 - jnp.prod(1.0 - implied, axis=-1)
 
 
+def _sort_last(a: jax.Array) -> jax.Array:
+    """Sort a short last axis with a transposition network of min/max.
+
+    XLA's general sort is slow for millions of 4-element rows (about 40 ms for
+    2048 x 100 rows on CPU); n(n-1)/2 compare-exchanges fuse into one kernel.
+    """
+    cols = [a[..., i] for i in range(a.shape[-1])]
+    n = len(cols)
+    for p in range(n):
+        for i in range(p % 2, n - 1, 2):
+            lo, hi = (
+                jnp.minimum(cols[i], cols[i + 1]),
+                jnp.maximum(cols[i], cols[i + 1]),
+            )
+            cols[i], cols[i + 1] = lo, hi
+    return jnp.stack(cols, axis=-1)
+
+
 def aggregate(
     system: MamdaniSystem, xs: Sequence[jax.Array], refine: bool = True
 ) -> tuple[jax.Array, jax.Array]:
@@ -96,7 +114,7 @@ def aggregate(
     t = (lv - y1) / jnp.where(sloped, dy, 1.0)  # crossing as a fraction of h
     t = jnp.where(sloped & (t > 0) & (t < 1), t, 0.0)  # else a duplicate of x1
     frac = jnp.concatenate([jnp.zeros_like(t[..., :1]), t], axis=-1)
-    frac = jnp.sort(frac, axis=-1)  # (..., U-1, C+1) sorted within the segment
+    frac = _sort_last(frac)  # (..., U-1, C+1) sorted within the segment
     # Sampled sets are linear inside a segment: evaluate them at the new points.
     mu = y1[:, None, :] + frac[..., None] * dy[:, None, :]  # (..., U-1, C+1, C)
     curve = _imply_aggregate(system, level[..., None, None, :], mu)

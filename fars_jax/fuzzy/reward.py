@@ -148,5 +148,13 @@ def vd_reward(
     want = MamdaniSystem if method == "mamdani" else SugenoSystem
     if not isinstance(system, want):
         raise ValueError(f"method {method!r} needs a {want.__name__}")
-    infer = mamdani if method == "mamdani" else sugeno
+    return _vd_jit(system, distance_m, speed_mps)
+
+
+@jax.jit
+def _vd_jit(system: FuzzySystem, distance_m: jax.Array, speed_mps: jax.Array):
+    # One jit at the entry point: eager callers (CLI, notebook, tests) get one
+    # compiled program per shape instead of dozens of op-by-op dispatches;
+    # inside a caller's jit this is simply inlined.
+    infer = mamdani if isinstance(system, MamdaniSystem) else sugeno
     return infer(system, distance_m, speed_mps)
