@@ -1,0 +1,359 @@
+"""The racing environment: scripted flights, termination, AutoReset, batching.
+
+Compiles are the cost on CPU (~15 s each), so the module shares two programs:
+STEP3 (one step of 3 copies of a state, one per reward formulation, traced index)
+and the 64-env AutoReset step.
+"""
+
+from __future__ import annotations
+
+import chex
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+from fars_jax.env import REWARDS, SCENARIOS, AutoReset, Track, make
+from fars_jax.env.racing import HOVER, METRIC_KEYS, OBS_LAYOUT, RACING
+from fars_jax.env.scenarios import MAX_GATES, PARK_POS
+
+ENV = make("easy", "nonfuzzy")
+IDX3 = jnp.arange(3, dtype=jnp.int32)
+
+
+@chex.assert_max_traces(n=1)
+def _step_one(idx, state, action):
+    return ENV.with_reward(idx).step(state, action)
+
+
+STEP3 = jax.jit(jax.vmap(_step_one))
+
+
+def make_track(gates, yaws=None, num_gates=None, radius=0.30) -> Track:
+    """A hand-written track: gates (list of (x, y, z)), the rest parked."""
+    n = len(gates) if num_gates is None else num_gates
+    pos = np.tile(np.asarray(PARK_POS, np.float32), (MAX_GATES, 1))
+    pos[: len(gates)] = gates
+    yaw = np.zeros(MAX_GATES, np.float32)
+    if yaws is not None:
+        yaw[: len(yaws)] = yaws
+    last = np.asarray(gates[n - 1], np.float32)
+    goal = last + 1.5 * np.array([np.cos(yaw[n - 1]), np.sin(yaw[n - 1]), 0.0])
+    return Track(
+        gate_pos=jnp.asarray(pos),
+        gate_yaw=jnp.asarray(yaw),
+        num_gates=jnp.asarray(n, jnp.int32),
+        gate_radius=jnp.asarray(radius, jnp.float32),
+        goal_pos=jnp.asarray(goal, jnp.float32),
+        start_pos=jnp.asarray(pos[0] - np.array([1.75, 0, 0]), jnp.float32),
+        start_yaw=jnp.asarray(yaw[0]),
+    )
+
+
+TRACK = make_track([(0.0, 0.0, 1.0), (2.0, 1.0, 1.0), (4.0, -1.0, 1.0)])
+
+
+def yaw_quat(yaw: float) -> jnp.ndarray:
+    return jnp.array([np.cos(yaw / 2), 0.0, 0.0, np.sin(yaw / 2)], jnp.float32)
+
+
+def start3(track, pos, vel, yaw=0.0):
+    s = ENV.make_state(
+        track,
+        jnp.asarray(pos, jnp.float32),
+        yaw_quat(yaw),
+        jnp.asarray(vel, jnp.float32),
+        jnp.zeros(3, jnp.float32),
+        jax.random.PRNGKey(0),
+    )
+    return jax.tree.map(lambda x: jnp.stack([x] * 3), s)
+
+
+def fly(state3, n_steps, actions=None):
+    """Steps the 3 copies with hover actions (or the given (T, 4) actions) until done.
+    Returns the list of per-step states (numpy)."""
+    hist = []
+    for t in range(n_steps):
+        a = jnp.zeros((3, 4)) if actions is None else jnp.tile(actions[t], (3, 1))
+        state3 = STEP3(IDX3, state3, a)
+        hist.append(jax.tree.map(np.asarray, state3))
+        if hist[-1].done[0]:
+            break
+    return hist
+
+
+def first(hist, key):
+    return np.array([h.metrics[key][0] for h in hist])
+
+
+def test_api_sizes():
+    assert ENV.action_size == 4
+    assert ENV.dt == pytest.approx(0.01)
+    assert ENV.episode_length == 1500
+    assert ENV.observation_size == sum(n for _, n in OBS_LAYOUT) == 33
+    shape = jax.eval_shape(ENV.reset, jax.random.PRNGKey(0)).obs.shape
+    assert shape == (ENV.observation_size,)
+    assert REWARDS == ("nonfuzzy", "mamdani", "sugeno")
+
+
+def test_observation_layout_at_known_pose():
+    s = ENV.make_state(
+        TRACK,
+        jnp.array([-1.0, 0.0, 1.0]),
+        yaw_quat(0.0),
+        jnp.array([1.0, 0.0, 0.0]),
+        jnp.zeros(3),
+        jax.random.PRNGKey(0),
+    )
+    o = np.asarray(s.obs)
+    cfg = ENV.config
+    np.testing.assert_allclose(o[0:3], [1.0 / cfg.pos_scale, 0, 0], atol=1e-6)
+    np.testing.assert_allclose(o[3:6], [1, 0, 0], atol=1e-6)
+    np.testing.assert_allclose(o[6:9], np.array([3.0, 1.0, 0.0]) / 2, atol=1e-6)
+    np.testing.assert_allclose(o[12:15], [1 / cfg.vel_scale, 0, 0], atol=1e-6)
+    np.testing.assert_allclose(o[15:24], np.eye(3).ravel(), atol=1e-6)
+    np.testing.assert_allclose(o[27:31], ENV.hover_action)
+    assert o[31] == 0.0 and o[32] == pytest.approx(0.5)
+    # a body rotated by 90 deg yaw sees the gate at its right (-y)
+    s = ENV.make_state(
+        TRACK,
+        jnp.array([-1.0, 0.0, 1.0]),
+        yaw_quat(np.pi / 2),
+        jnp.zeros(3),
+        jnp.zeros(3),
+        jax.random.PRNGKey(0),
+    )
+    np.testing.assert_allclose(s.obs[0:3], [0, -0.5, 0], atol=1e-6)
+
+
+def test_reset_start_pose_and_metric_keys():
+    s = jax.jit(ENV.reset)(jax.random.PRNGKey(1))
+    tr = s.info["track"]
+    p = s.pipeline_state.qpos[:3]
+    assert float(jnp.abs(p - tr.start_pos).max()) <= ENV.config.start_pos_noise + 1e-6
+    assert set(s.metrics) == set(METRIC_KEYS)
+    assert set(s.info) >= {
+        "track",
+        "gate_index",
+        "gates_passed",
+        "phase",
+        "steps",
+        "prev_action",
+        "phi_dist",
+        "phi_center",
+        "rng",
+        "truncation",
+    }
+    np.testing.assert_array_equal(s.pipeline_state.mocap_pos, tr.gate_pos)
+    assert float(s.done) == 0.0
+
+
+def test_flight_through_gate_centre_counts_a_pass_and_rebases():
+    hist = fly(start3(TRACK, (-0.3, 0.0, 1.0), (3.0, 0.0, 0.0)), 25)
+    gate = first(hist, "reward/gate")
+    assert gate.sum() == pytest.approx(10.0) and (gate > 0).sum() == 1
+    t = int(np.argmax(gate))
+    h = hist[t]
+    assert h.info["gate_index"][0] == 1 and h.metrics["gates_passed"][0] == 1
+    assert not any(x.done[0] for x in hist)
+    assert all(x.metrics["collision"][0] == 0 for x in hist)
+    # the shaping never jumps: |r_dist| <= w_dist * (distance moved) + tiny
+    w = ENV.config.weights.dist
+    rd = first(hist, "reward/dist")
+    assert np.all(np.abs(rd) <= w * 3.2 * ENV.dt + 1e-4), rd
+    # ... and the potential is re-based on gate 1 at the pass
+    p = h.pipeline_state.qpos[0, :3]
+    expect = -w * np.linalg.norm(p - np.asarray(TRACK.gate_pos[1]))
+    np.testing.assert_allclose(h.info["phi_dist"][0], expect, rtol=1e-5)
+
+
+def test_flight_through_yawed_gate_and_backwards_crossing():
+    yaw = np.deg2rad(40.0)
+    nrm = np.array([np.cos(yaw), np.sin(yaw), 0.0])
+    track = make_track([(0.0, 0.0, 1.0), (2.0, 1.0, 1.0)], yaws=[yaw, 0.0])
+    start = np.array([0.0, 0.0, 1.0]) - 0.3 * nrm
+    hist = fly(start3(track, start, 3.0 * nrm, yaw=yaw), 25)
+    assert first(hist, "reward/gate").sum() == pytest.approx(10.0)
+    # flying backwards through the opening is neither a pass nor a miss
+    back = np.array([0.0, 0.0, 1.0]) + 0.3 * nrm
+    hist = fly(start3(track, back, -3.0 * nrm, yaw=yaw), 25)
+    assert first(hist, "reward/gate").sum() == 0.0
+    assert first(hist, "miss").sum() == 0.0 and not hist[-1].done[0]
+
+
+def test_flight_beside_gate_is_a_miss():
+    hist = fly(start3(TRACK, (-0.3, 0.8, 1.0), (3.0, 0.0, 0.0)), 25)
+    last = hist[-1]
+    assert last.done[0] == 1.0
+    assert last.metrics["miss"][0] == 1.0 and last.metrics["collision"][0] == 0.0
+    assert last.metrics["reward/die"][0] == -ENV.config.weights.die
+    assert last.metrics["gates_passed"][0] == 0.0
+    assert last.info["truncation"][0] == 0.0
+
+
+def test_flight_into_frame_is_a_collision():
+    hist = fly(start3(TRACK, (-0.5, 0.33, 1.0), (3.0, 0.0, 0.0)), 30)
+    last = hist[-1]
+    assert last.done[0] == 1.0
+    assert last.metrics["collision"][0] == 1.0 and last.metrics["miss"][0] == 0.0
+    assert last.metrics["reward/die"][0] == -ENV.config.weights.die
+    # top bar
+    hist = fly(start3(TRACK, (-0.5, 0.0, 1.33), (3.0, 0.0, 0.0)), 30)
+    assert hist[-1].metrics["collision"][0] == 1.0
+
+
+def test_floor_contact_terminates():
+    hist = fly(start3(TRACK, (-1.5, 0.0, 0.3), (0.0, 0.0, -3.0)), 30)
+    assert hist[-1].metrics["collision"][0] == 1.0 and hist[-1].done[0] == 1.0
+
+
+def test_last_gate_switches_to_hover_phase():
+    track = make_track([(0.0, 0.0, 1.0)], num_gates=1)
+    hist = fly(start3(track, (-0.3, 0.0, 1.0), (2.0, 0.0, 0.0)), 40)
+    t = int(np.argmax(first(hist, "reward/gate")))
+    assert hist[t].info["phase"][0] == HOVER and hist[t - 1].info["phase"][0] == RACING
+    assert (
+        first(hist, "success")[t:].min() == 1.0
+        and first(hist, "success")[:t].max() == 0
+    )
+    assert np.all(first(hist, "reward/final")[t:] > 0)
+    assert np.all(first(hist, "reward/final")[:t] == 0)
+    assert hist[-1].obs[0, 31] == 1.0  # phase in the observation
+    assert not hist[-1].done[0]
+
+
+def test_formulations_differ_only_in_distance_term():
+    """Same state and actions for idx 0, 1, 2 (traced): identical physics and terms
+    except reward/dist (nonfuzzy) vs reward/vd (mamdani, sugeno)."""
+    from fars_jax.fuzzy import vd_reward
+
+    rng = np.random.default_rng(0)
+    acts = np.concatenate([np.zeros((12, 4)), rng.uniform(-0.3, 0.3, (10, 4))])
+    hist = fly(start3(TRACK, (-0.3, 0.0, 1.0), (3.0, 0.0, 0.0)), 22, jnp.asarray(acts))
+    assert first(hist, "reward/gate").sum() > 0  # the flight includes a pass
+    w, dt = ENV.config.weights, ENV.dt
+    for h in hist:
+        m = h.metrics
+        np.testing.assert_array_equal(
+            h.pipeline_state.qpos[0], h.pipeline_state.qpos[1]
+        )
+        np.testing.assert_array_equal(
+            h.pipeline_state.qpos[0], h.pipeline_state.qpos[2]
+        )
+        for key in METRIC_KEYS:
+            if key not in ("reward/dist", "reward/vd", "reward/total"):
+                np.testing.assert_array_equal(m[key], m[key][0], err_msg=key)
+        assert m["reward/vd"][0] == 0.0 and np.all(m["reward/dist"][1:] == 0.0)
+        rest = m["reward/total"] - m["reward/dist"] - m["reward/vd"]
+        np.testing.assert_allclose(rest, rest[0], atol=1e-6)
+    # the fuzzy terms are the fuzzy layer's values: w_vd * r_vd(d, |v|) * dt
+    h, prev = hist[5], hist[4]
+    k = prev.info["gate_index"][0]
+    p = h.pipeline_state.qpos[0, :3]
+    d = np.linalg.norm(p - np.asarray(TRACK.gate_pos[k]))
+    v = np.linalg.norm(h.pipeline_state.qvel[0, :3])
+    for i, method in ((1, "mamdani"), (2, "sugeno")):
+        expect = w.vd * float(vd_reward(jnp.asarray(d), jnp.asarray(v), method=method))
+        np.testing.assert_allclose(h.metrics["reward/vd"][i], expect * dt, rtol=1e-4)
+    assert np.any(first(hist, "reward/dist") != 0.0)
+
+
+def test_nonfinite_action_and_state_never_poison():
+    s3 = start3(TRACK, (-1.5, 0.0, 1.0), (0.0, 0.0, 0.0))
+    out = jax.tree.map(
+        np.asarray, STEP3(IDX3, s3, jnp.full((3, 4), jnp.nan, jnp.float32))
+    )
+    assert np.all(out.metrics["nonfinite_action"] == 1.0)
+    assert np.all(np.isfinite(out.obs)) and np.all(np.isfinite(out.reward))
+    np.testing.assert_array_equal(out.info["prev_action"], 0.0)
+    bad = s3.replace(
+        pipeline_state=s3.pipeline_state.replace(
+            qvel=s3.pipeline_state.qvel.at[:, 3:].set(3e38)
+        )
+    )
+    out = jax.tree.map(np.asarray, STEP3(IDX3, bad, jnp.zeros((3, 4))))
+    assert np.all(out.metrics["nonfinite"] == 1.0) and np.all(out.done == 1.0)
+    for x in (out.obs, out.reward, out.pipeline_state.qpos, out.pipeline_state.qvel):
+        assert np.all(np.isfinite(x))
+
+
+def test_no_retracing():
+    """STEP3 is traced once for the whole module (chex.assert_max_traces(n=1) on the
+    stepped function): new states, tracks and actions of the same shapes reuse it."""
+    track = make_track([(0.5, 0.0, 1.5), (2.0, -1.0, 0.5)], yaws=[0.1, -0.2])
+    for pos in ((-1.0, 0.2, 1.0), (-0.5, 0.0, 1.4)):
+        s3 = start3(track, pos, (0.5, 0.0, 0.0))
+        a = jax.random.uniform(jax.random.PRNGKey(len(pos)), (3, 4), minval=-1.0)
+        STEP3(IDX3, STEP3(IDX3, s3, a), a)
+
+
+def test_64_envs_autoreset_random_actions_stay_finite():
+    env = AutoReset(ENV)
+    n, steps = 64, 40
+    reset = jax.jit(jax.vmap(env.reset))
+    step = jax.jit(jax.vmap(env.step))
+    s = reset(jax.random.split(jax.random.PRNGKey(0), n))
+    old_track = np.asarray(s.info["track"].gate_pos)
+    old_rng = np.asarray(s.info["rng"])
+    # env 0 leaves the arena at once, env 1 hits the time limit, env 2 gets NaN
+    ps = s.pipeline_state
+    s = s.replace(
+        pipeline_state=ps.replace(qpos=ps.qpos.at[0, 2].set(10.0)),
+        info={**s.info, "steps": s.info["steps"].at[1].set(ENV.episode_length - 1)},
+    )
+    a = jax.random.uniform(jax.random.PRNGKey(1), (n, 4), minval=-1, maxval=1)
+    s1 = jax.tree.map(np.asarray, step(s, a.at[2].set(jnp.nan)))
+    assert s1.done[0] == 1.0 and s1.metrics["out_of_bounds"][0] == 1.0
+    assert s1.reward[0] <= -ENV.config.weights.die + 1.0
+    assert s1.info["truncation"][0] == 0.0
+    assert s1.done[1] == 1.0 and s1.info["truncation"][1] == 1.0
+    assert s1.metrics["reward/die"][1] == 0.0
+    assert s1.metrics["nonfinite_action"][2] == 1.0
+    for i in (0, 1):  # a new track and start state, counters reset
+        assert not np.allclose(s1.info["track"].gate_pos[i], old_track[i])
+        assert s1.info["steps"][i] == 0 and s1.info["gate_index"][i] == 0
+        assert not np.array_equal(s1.info["rng"][i], old_rng[i])
+        np.testing.assert_array_equal(
+            s1.pipeline_state.mocap_pos[i], s1.info["track"].gate_pos[i]
+        )
+    assert np.all(s1.info["steps"][2:] == 1)
+    np.testing.assert_array_equal(s1.info["track"].gate_pos[2:], old_track[2:])
+
+    keys = jax.random.split(jax.random.PRNGKey(2), steps)
+    s = jax.tree.map(jnp.asarray, s1)
+    dones = 0.0
+    for k in keys:
+        s = step(s, jax.random.uniform(k, (n, 4), minval=-1.0, maxval=1.0))
+        dones += float(s.done.sum())
+    for x in (s.obs, s.reward, s.pipeline_state.qpos, s.pipeline_state.qvel):
+        assert bool(jnp.all(jnp.isfinite(x)))
+    assert float(jnp.abs(s.obs).max()) <= ENV.config.obs_clip
+    assert dones < n * steps  # not everything dies at once
+    assert float(s.metrics["nonfinite"].sum()) == 0.0
+
+
+def test_unknown_names_raise_value_error_listing_choices():
+    with pytest.raises(ValueError, match="easy.*medium.*hard"):
+        make("extreme", "mamdani")
+    with pytest.raises(ValueError, match="nonfuzzy.*mamdani.*sugeno"):
+        make("easy", "fuzzy")
+    with pytest.raises(ValueError, match="nonfuzzy.*mamdani.*sugeno"):
+        ENV.with_reward("tsk")
+    with pytest.raises(ValueError, match="out of range"):
+        ENV.with_reward(3)
+    with pytest.raises(ValueError, match="episode_seconds"):
+        make("easy", "mamdani", bogus=1.0)
+    with pytest.raises(ValueError, match="hover"):
+        make("easy", "mamdani", action_mapping="rates")
+    assert set(SCENARIOS) == {"easy", "medium", "hard"}
+
+
+def test_with_reward_and_overrides():
+    env = ENV.with_reward("sugeno")
+    assert env.reward_index == 2 and ENV.reward_index == 0
+    assert ENV.with_reward(1).reward_index == 1
+    env = make("hard", "mamdani", gate=12.0, episode_seconds=5.0, mass=0.75)
+    assert env.config.weights.gate == 12.0
+    assert env.episode_length == 500
+    assert env.config.drone.mass == 0.75
+    assert env.scenario.gate_diameter == 0.45

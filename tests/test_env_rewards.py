@@ -1,0 +1,102 @@
+"""The reward formulations as pure functions (env-level checks: test_env_racing.py)."""
+
+from __future__ import annotations
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+from fars_jax.env import REWARDS, SCENARIOS, RewardWeights
+from fars_jax.env.racing import EnvConfig
+from fars_jax.env.rewards import distance_term, reward_index, shaping
+from fars_jax.fuzzy import vd_reward
+
+DT = 0.01
+
+
+def test_reward_index():
+    assert [reward_index(r) for r in REWARDS] == [0, 1, 2]
+    assert reward_index(2) == 2
+    traced = jax.jit(lambda i: reward_index(i) + 0)(jnp.int32(1))
+    assert int(traced) == 1
+    with pytest.raises(ValueError, match=r"nonfuzzy.*mamdani.*sugeno"):
+        reward_index("pfbrs")
+    with pytest.raises(ValueError, match="out of range"):
+        reward_index(-1)
+
+
+def test_shaping_form_and_telescoping():
+    w = RewardWeights()
+    assert float(shaping(jnp.float32(-1.0), jnp.float32(-2.0), 0.9)) == pytest.approx(
+        1.1
+    )
+    # gamma = 1 (default): the shaping sums to Phi(end) - Phi(start) along any path
+    d = jnp.array([2.0, 1.7, 1.9, 1.2, 0.4])
+    phi = -w.dist * d
+    total = jnp.sum(jax.vmap(shaping, (0, 0, None))(phi[1:], phi[:-1], w.gamma))
+    np.testing.assert_allclose(total, phi[-1] - phi[0], rtol=1e-6)
+
+
+@pytest.mark.parametrize("idx", [0, 1, 2])
+def test_distance_term_static_matches_switch(idx):
+    w = RewardWeights()
+    d = jnp.linspace(0.0, 6.0, 7)
+    v = jnp.linspace(0.0, 8.0, 7)
+    shp = jnp.linspace(-0.05, 0.05, 7)
+
+    def run(i, s, dd, vv):
+        return distance_term(i, w, s, dd, vv, DT)
+
+    static = jax.vmap(lambda s, dd, vv: run(idx, s, dd, vv))(shp, d, v)
+    traced = jax.jit(jax.vmap(run, (None, 0, 0, 0)))(jnp.int32(idx), shp, d, v)
+    np.testing.assert_allclose(static[0], traced[0], atol=1e-7)
+    np.testing.assert_allclose(static[1], traced[1], atol=1e-7)
+    r_dist, r_vd = static
+    if idx == 0:
+        np.testing.assert_array_equal(r_dist, shp)
+        np.testing.assert_array_equal(r_vd, 0.0)
+    else:
+        np.testing.assert_array_equal(r_dist, 0.0)
+        expect = w.vd * vd_reward(d, v, method=REWARDS[idx]) * DT
+        np.testing.assert_allclose(r_vd, expect, rtol=1e-6)
+        assert np.all((r_vd >= 0.0) & (r_vd <= w.vd * DT))
+
+
+def test_distance_term_vmaps_over_formulations_and_weights():
+    idx = jnp.arange(3, dtype=jnp.int32)
+    weights = jax.tree.map(lambda x: jnp.full((3,), x), RewardWeights())
+    weights = weights.replace(vd=jnp.array([1.0, 2.0, 4.0]))
+    out = jax.jit(
+        jax.vmap(
+            lambda i, w: distance_term(
+                i, w, jnp.float32(0.01), jnp.float32(1.0), jnp.float32(2.0), DT
+            )
+        )
+    )(idx, weights)
+    r_dist, r_vd = np.asarray(out[0]), np.asarray(out[1])
+    assert r_dist[0] == pytest.approx(0.01) and np.all(r_dist[1:] == 0)
+    assert r_vd[0] == 0.0 and np.all(r_vd[1:] > 0)
+
+
+def test_fuzzy_gradients_are_finite():
+    w = RewardWeights()
+    g = jax.grad(
+        lambda d, v: distance_term(1, w, jnp.float32(0.0), d, v, DT)[1], (0, 1)
+    )(jnp.float32(1.2), jnp.float32(2.5))
+    assert all(np.isfinite(np.asarray(x)) for x in g)
+
+
+def test_coefficients_keep_gates_dominant():
+    """Design guard (docs/rewards.md): over a whole episode, loitering at the best
+    r_vd (at most 1) earns less than the gate bonuses of the shortest track, and one
+    second of it is worth far less than one gate."""
+    w = RewardWeights()
+    cfg = EnvConfig()
+    n_min = min(s.num_gates for s in SCENARIOS.values())
+    assert w.vd * 1.0 * cfg.episode_seconds < w.gate * n_min
+    assert w.vd * 1.0 < 0.25 * w.gate
+    assert w.die >= w.gate
+    # progress shaping: approaching a gate from 2 m pays a few units, below the bonus
+    assert 1.0 <= 2.0 * w.dist < w.gate
+    assert w.gamma == 1.0
