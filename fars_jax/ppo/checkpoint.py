@@ -72,14 +72,14 @@ class Checkpoints:
                     meta=ocp.args.JsonRestore(),
                 ),
             )
-            restored["state"] = _from_flat(abstract_state, restored["state"])
         except Exception as err:  # orbax raises many types; say what it means here
             raise CheckpointError(
                 f"checkpoint {step} in {self.directory} is corrupt or does not match "
                 f"this run's configuration: {type(err).__name__}: {err}"
             ) from err
-        _check_shapes(abstract_state, restored["state"], step, self.directory)
-        return restored["state"], dict(restored["meta"])
+        state = _from_flat(abstract_state, restored["state"])
+        _check_shapes(abstract_state, state, step, self.directory)
+        return state, dict(restored["meta"])
 
     def close(self) -> None:
         self._manager.close()

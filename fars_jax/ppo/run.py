@@ -11,7 +11,7 @@ import math
 import signal
 import sys
 import time
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from pathlib import Path
 from typing import Any
 
@@ -72,12 +72,21 @@ class SweepSpec:
             ) from err
 
 
-def build(spec: SweepSpec) -> tuple[Trainer, jax.Array, jax.Array]:
-    """Trainer, per-run keys (R, 2) and reward indices (R,) for ``spec``."""
+def build(
+    spec: SweepSpec, env: Any | None = None
+) -> tuple[Trainer, jax.Array, jax.Array]:
+    """Trainer, per-run keys (R, 2) and reward indices (R,) for ``spec``.
+
+    ``env`` replaces the racing env of ``spec.scenario`` (tests pass a probe env,
+    which resets itself).
+    """
     from fars_jax.env import REWARDS, AutoReset, make
 
-    env = make(spec.scenario, spec.rewards[0], **spec.env_overrides)
-    trainer = Trainer(spec.train, env, train_wrapper=AutoReset)
+    if env is None:
+        env = make(spec.scenario, spec.rewards[0], **spec.env_overrides)
+        trainer = Trainer(spec.train, env, train_wrapper=AutoReset)
+    else:
+        trainer = Trainer(spec.train, env)
     runs = spec.runs
     keys = jnp.stack([jax.random.PRNGKey(r["seed"]) for r in runs])
     indices = jnp.asarray([REWARDS.index(r["reward"]) for r in runs], jnp.int32)
@@ -92,10 +101,12 @@ class LoadedRun:
     iteration: int
 
 
-def load_run(run_dir: Path, iteration: int | None = None) -> LoadedRun:
+def load_run(
+    run_dir: Path, iteration: int | None = None, env: Any | None = None
+) -> LoadedRun:
     """Load a fars-train folder's config and (latest) checkpoint."""
     spec = SweepSpec.from_dict(read_json(run_dir / CONFIG_FILE))
-    trainer, keys, indices = build(spec)
+    trainer, keys, indices = build(spec, env)
     abstract = jax.eval_shape(trainer.init_runs, keys, indices)
     states, meta = Checkpoints(run_dir / "checkpoints").restore(abstract, iteration)
     return LoadedRun(spec, trainer, states, int(meta["iteration"]))
@@ -207,9 +218,17 @@ def _progress(total: int, initial: int):
 
 
 def train_folder(
-    spec: SweepSpec, run_dir: Path, resume: bool = False, progress: bool = True
+    spec: SweepSpec,
+    run_dir: Path,
+    resume: bool = False,
+    progress: bool = True,
+    env: Any | None = None,
+    on_chunk: Callable[[int], None] | None = None,
 ) -> dict[str, Any]:
     """Train (or resume) every run of ``spec`` in ``run_dir``. Returns timings.
+
+    ``env`` overrides the scenario's env (see ``build``); ``on_chunk(iteration)`` is
+    called after each chunk is logged (tests use it to interrupt at a known point).
 
     Raises:
         CheckpointError: on resume, a missing/corrupt/mismatched checkpoint.
@@ -217,7 +236,7 @@ def train_folder(
     """
     cfg = spec.train
     run_dir.mkdir(parents=True, exist_ok=True)
-    trainer, keys, indices = build(spec)
+    trainer, keys, indices = build(spec, env)
     ckpts = Checkpoints(run_dir / "checkpoints")
     t_start = time.perf_counter()
     if resume:
@@ -268,6 +287,8 @@ def train_folder(
                 steps_per_s = steps_per_iter * k / dt
                 log.write(it, metrics, steps_per_s)
                 it += k
+                if on_chunk is not None:
+                    on_chunk(it)
                 if bar is not None:
                     bar.update(k)
                     bar.set_postfix(_postfix(metrics, steps_per_s), refresh=False)

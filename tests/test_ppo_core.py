@@ -1,0 +1,231 @@
+"""PPO numerics: GAE against a plain loop, config validation, learning on a probe task,
+seeds and formulations vmapped in one program."""
+
+from __future__ import annotations
+
+import dataclasses
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+from brax.training.agents.ppo.losses import compute_gae
+
+from fars_jax.ppo.config import PRESETS, PPOConfig, preset
+from fars_jax.ppo.probe import TargetProbe
+from fars_jax.ppo.train import Trainer, adapt_learning_rate, make_train
+
+
+def gae_loop(rewards, values, bootstrap, termination, truncation, gamma, lam):
+    """Textbook GAE, one env at a time, written as plainly as possible.
+
+    A terminated step has no future; a truncated step's transition is dropped
+    (Brax's convention) and the recursion restarts there.
+    """
+    T, B = rewards.shape
+    adv = np.zeros((T, B))
+    for b in range(B):
+        acc = 0.0
+        for t in reversed(range(T)):
+            next_v = values[t + 1, b] if t + 1 < T else bootstrap[b]
+            if truncation[t, b]:
+                acc = 0.0
+                adv[t, b] = 0.0
+                continue
+            nonterminal = 1.0 - termination[t, b]
+            delta = rewards[t, b] + gamma * nonterminal * next_v - values[t, b]
+            acc = delta + gamma * lam * nonterminal * acc
+            adv[t, b] = acc
+    return adv + values, adv
+
+
+def test_gae_matches_plain_loop():
+    rng = np.random.default_rng(0)
+    T, B = 12, 5
+    rewards = rng.normal(size=(T, B))
+    values = rng.normal(size=(T, B))
+    bootstrap = rng.normal(size=(B,))
+    termination = (rng.random((T, B)) < 0.15).astype(np.float64)
+    truncation = ((rng.random((T, B)) < 0.1) & (termination == 0)).astype(np.float64)
+    vs, adv = compute_gae(
+        jnp.asarray(truncation, jnp.float32),
+        jnp.asarray(termination, jnp.float32),
+        jnp.asarray(rewards, jnp.float32),
+        jnp.asarray(values, jnp.float32),
+        jnp.asarray(bootstrap, jnp.float32),
+        lambda_=0.9,
+        discount=0.97,
+    )
+    vs_ref, adv_ref = gae_loop(
+        rewards, values, bootstrap, termination, truncation, 0.97, 0.9
+    )
+    # Brax's advantages use the lambda-return of the next step; vs are the targets.
+    np.testing.assert_allclose(
+        np.asarray(vs),
+        vs_ref * (1 - truncation) + values * truncation,
+        rtol=1e-5,
+        atol=1e-5,
+    )
+    mask = truncation == 0
+    np.testing.assert_allclose(
+        np.asarray(adv)[mask],
+        (
+            rewards
+            + 0.97
+            * (1 - termination)
+            * np.concatenate([vs_ref[1:], bootstrap[None]], 0)
+            - values
+        )[mask],
+        rtol=1e-5,
+        atol=1e-5,
+    )
+
+
+def test_gae_hand_computed():
+    # One env, 3 steps, no termination: lambda = 1 gives discounted returns.
+    r = jnp.array([[1.0], [2.0], [3.0]])
+    v = jnp.zeros((3, 1))
+    vs, adv = compute_gae(
+        jnp.zeros((3, 1)),
+        jnp.zeros((3, 1)),
+        r,
+        v,
+        jnp.array([10.0]),
+        lambda_=1.0,
+        discount=0.5,
+    )
+    # G2 = 3 + 0.5*10 = 8; G1 = 2 + 0.5*8 = 6; G0 = 1 + 0.5*6 = 4
+    np.testing.assert_allclose(np.asarray(vs)[:, 0], [4.0, 6.0, 8.0], rtol=1e-6)
+
+
+def test_truncation_bootstrap_folds_value_into_reward():
+    cfg = PPOConfig(num_envs=4, horizon=4, num_minibatches=2, discount=0.9)
+    trainer = Trainer(cfg, TargetProbe(episode_length=3))
+    state = trainer.init(jax.random.PRNGKey(0), 0)
+    _, _, _, data, _, _ = trainer._rollout(state, jax.random.PRNGKey(1))
+    out = trainer._bootstrap_truncation(state, data)
+    trunc = np.asarray(data.extras["state_extras"]["truncation"])
+    values = np.asarray(
+        trainer.networks.value_network.apply(
+            state.normalizer, state.params.value, data.observation
+        )
+    )
+    np.testing.assert_allclose(
+        np.asarray(out.reward),
+        np.asarray(data.reward) + 0.9 * trunc * values,
+        rtol=1e-6,
+    )
+    assert trunc.sum() > 0
+    assert np.all(np.asarray(out.extras["state_extras"]["truncation"]) == 0)
+    # A truncated step is terminal for GAE after folding: discount = 0 there.
+    assert np.all(np.asarray(out.discount)[trunc > 0] == 0)
+
+
+def test_kl_adaptive_schedule():
+    cfg = PPOConfig(kl_target=0.01, learning_rate=1e-3)
+    lr = jnp.asarray(1e-3)
+    assert float(adapt_learning_rate(lr, jnp.asarray(0.05), cfg)) == pytest.approx(
+        1e-3 / 1.5
+    )
+    assert float(adapt_learning_rate(lr, jnp.asarray(0.001), cfg)) == pytest.approx(
+        1.5e-3
+    )
+    assert float(adapt_learning_rate(lr, jnp.asarray(0.01), cfg)) == pytest.approx(1e-3)
+    fixed = dataclasses.replace(cfg, kl_target=None)
+    assert float(adapt_learning_rate(lr, jnp.asarray(1.0), fixed)) == pytest.approx(
+        1e-3
+    )
+
+
+@pytest.mark.parametrize(
+    ("overrides", "message"),
+    [
+        ({"num_envs": 10, "num_minibatches": 4}, "does not split"),
+        ({"horizon": 0}, "horizon must be a positive integer"),
+        ({"discount": 1.5}, "discount must be in"),
+        ({"activation": "gelu"}, "valid: elu"),
+        ({"learning_rate": 1.0}, "must lie in"),
+    ],
+)
+def test_config_rejects_impossible_settings(overrides, message):
+    with pytest.raises(ValueError, match=message):
+        PPOConfig(**overrides)
+
+
+def test_presets_and_round_trip():
+    paper = PRESETS["paper"]
+    assert (paper.num_envs, paper.horizon, paper.iterations) == (2048, 128, 400)
+    assert paper.policy_hidden == (128, 128) and paper.learning_rate == 4e-4
+    assert paper.clip_epsilon == 0.2 and paper.entropy_cost == 0.01
+    assert paper.batch_size == 2048 * 128 and paper.minibatch_envs == 512
+    assert PPOConfig.from_dict(paper.to_dict()) == paper
+    with pytest.raises(ValueError, match="valid: paper, cpu"):
+        preset("gpu")
+    with pytest.raises(ValueError, match="unknown PPOConfig fields"):
+        PPOConfig.from_dict({"num_env": 3})
+
+
+# The probe is a contextual bandit: discount 0 makes its optimal return exactly 1
+# per step and lets a few iterations find it.
+PROBE_CFG = PPOConfig(
+    num_envs=64,
+    horizon=16,
+    iterations=30,
+    update_epochs=4,
+    num_minibatches=4,
+    learning_rate=1e-3,
+    entropy_cost=0.0,
+    kl_target=0.02,
+    discount=0.0,
+    chunk_iterations=10,
+)
+
+
+@pytest.fixture(scope="module")
+def probe_sweep():
+    """Four runs in one program: (seed, formulation) = (0, 0), (1, 0), (0, 1), (0, 0)."""
+    train = jax.jit(jax.vmap(make_train(PROBE_CFG, TargetProbe())))
+    keys = jnp.stack([jax.random.PRNGKey(s) for s in (0, 1, 0, 0)])
+    final, metrics = train(keys, jnp.array([0, 0, 1, 0]))
+    return final, jax.device_get(metrics)
+
+
+def test_ppo_learns_probe_to_near_optimum(probe_sweep):
+    final, metrics = probe_sweep
+    reward = metrics["reward/total"]  # (runs, iterations); optimum is exactly 1
+    assert np.all(reward[:, 0] < 0.75)
+    assert np.all(reward[:, -3:].mean(axis=1) > 0.9), reward[:, -3:]
+    # The deterministic policies solve their own formulation: a = +x or a = -x.
+    trainer = Trainer(PROBE_CFG, TargetProbe())
+    x = jnp.array([[0.5, -0.3, 0.0], [-0.6, 0.2, 0.0]])
+    for run, sign in ((0, 1.0), (2, -1.0)):
+        state = jax.tree_util.tree_map(lambda a, r=run: a[r], final)
+        action, _ = trainer.policy(state)(x, jax.random.PRNGKey(0))
+        np.testing.assert_allclose(
+            np.asarray(action), sign * np.asarray(x[:, :2]), atol=0.2
+        )
+
+
+def test_seeds_differ_and_same_seed_repeats(probe_sweep):
+    final, metrics = probe_sweep
+    params = [np.asarray(a) for a in jax.tree_util.tree_leaves(final.params)]
+    assert any(not np.allclose(a[0], a[1]) for a in params)  # seed 0 vs seed 1
+    assert any(not np.allclose(a[0], a[2]) for a in params)  # formulation 0 vs 1
+    for a in params:  # the same (seed, formulation) twice in one program: identical
+        np.testing.assert_array_equal(a[0], a[3])
+    np.testing.assert_array_equal(
+        metrics["reward/total"][0], metrics["reward/total"][3]
+    )
+
+
+def test_chunks_equal_one_scan():
+    cfg = dataclasses.replace(PROBE_CFG, iterations=4, num_envs=8, num_minibatches=2)
+    trainer = Trainer(cfg, TargetProbe())
+    keys = jnp.stack([jax.random.PRNGKey(3)])
+    s = trainer.init_runs(keys, jnp.array([0]))
+    a, _ = trainer.run_chunk(s, 4)
+    b, _ = trainer.run_chunk(trainer.run_chunk(s, 1)[0], 3)
+    for x, y in zip(
+        jax.tree_util.tree_leaves(a), jax.tree_util.tree_leaves(b), strict=True
+    ):
+        np.testing.assert_allclose(np.asarray(x), np.asarray(y), rtol=1e-5, atol=1e-6)

@@ -1,0 +1,182 @@
+"""Run folders: checkpoints, resume equality, Ctrl-C, non-finite stops, bad input.
+
+These use the probe env (fast); tests/test_ppo_cli.py drives the real CLIs."""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import shutil
+import signal
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+from brax.envs.base import State
+
+from fars_jax.ppo.checkpoint import CheckpointError, Checkpoints
+from fars_jax.ppo.config import PPOConfig
+from fars_jax.ppo.probe import TargetProbe
+from fars_jax.ppo.run import (
+    RunFailedError,
+    SweepSpec,
+    load_run,
+    parse_list,
+    train_folder,
+)
+
+CFG = PPOConfig(
+    num_envs=8,
+    horizon=8,
+    iterations=6,
+    update_epochs=2,
+    num_minibatches=2,
+    chunk_iterations=2,
+    checkpoint_every=2,
+)
+SPEC = SweepSpec("easy", ("nonfuzzy", "mamdani"), (1, 2), CFG)
+ENV = TargetProbe()
+
+
+def leaves(tree):
+    return [np.asarray(x) for x in jax.tree_util.tree_leaves(tree)]
+
+
+def assert_trees_equal(a, b):
+    for x, y in zip(leaves(a), leaves(b), strict=True):
+        np.testing.assert_array_equal(x, y)
+
+
+@pytest.fixture(scope="module")
+def straight(tmp_path_factory):
+    run_dir = tmp_path_factory.mktemp("straight")
+    train_folder(SPEC, run_dir, progress=False, env=ENV)
+    return run_dir
+
+
+def test_folder_artifacts(straight):
+    config = json.loads((straight / "config.json").read_text())
+    assert config["runs"] == SPEC.runs and config["train"]["num_envs"] == 8
+    lines = [
+        json.loads(x) for x in (straight / "metrics.jsonl").read_text().splitlines()
+    ]
+    assert len(lines) == CFG.iterations * len(SPEC.runs)
+    assert {(r["iteration"], r["seed"], r["reward"]) for r in lines} == {
+        (i, r["seed"], r["reward"]) for i in range(1, 7) for r in SPEC.runs
+    }
+    for key in (
+        "env_steps",
+        "reward/total",
+        "loss/policy",
+        "loss/value",
+        "kl",
+        "learning_rate",
+        "env_steps_per_s",
+        "success_rate",
+        "episode_length",
+    ):
+        assert key in lines[-1], key
+    assert lines[-1]["env_steps"] == 6 * 8 * 8
+    assert Checkpoints(straight / "checkpoints").latest() == 6
+    assert list((straight / "tb").iterdir())
+    assert json.loads((straight / "timings.json").read_text())["iterations"] == 6
+
+
+def test_checkpoint_round_trip_and_single_run(straight):
+    loaded = load_run(straight, env=ENV)
+    assert loaded.iteration == 6
+    assert loaded.states.params.policy["params"]["hidden_0"]["kernel"].shape[0] == 4
+    assert np.asarray(loaded.states.iteration).tolist() == [6, 6, 6, 6]
+    assert np.asarray(loaded.states.reward_index).tolist() == [0, 0, 1, 1]
+    from fars_jax.ppo.checkpoint import select_run
+
+    one = select_run(loaded.states, 3)
+    action, _ = loaded.trainer.policy(one)(jnp.zeros((2, 3)), jax.random.PRNGKey(0))
+    assert action.shape == (2, 2)
+
+
+def test_resume_equals_uninterrupted(straight, tmp_path):
+    part = tmp_path / "part"
+    train_folder(
+        dataclasses.replace(SPEC, train=dataclasses.replace(CFG, iterations=2)),
+        part,
+        progress=False,
+        env=ENV,
+    )
+    train_folder(SPEC, part, resume=True, progress=False, env=ENV)
+    assert_trees_equal(
+        load_run(part, env=ENV).states, load_run(straight, env=ENV).states
+    )
+    n = len((part / "metrics.jsonl").read_text().splitlines())
+    assert n == CFG.iterations * len(SPEC.runs)
+
+
+def test_ctrl_c_saves_and_resume_continues(straight, tmp_path):
+    run_dir = tmp_path / "interrupted"
+
+    def interrupt_after_first_chunk(iteration):
+        if iteration == 2:
+            signal.raise_signal(signal.SIGINT)
+
+    with pytest.raises(KeyboardInterrupt):
+        train_folder(
+            SPEC, run_dir, progress=False, env=ENV, on_chunk=interrupt_after_first_chunk
+        )
+    assert Checkpoints(run_dir / "checkpoints").latest() == 2
+    train_folder(SPEC, run_dir, resume=True, progress=False, env=ENV)
+    assert_trees_equal(
+        load_run(run_dir, env=ENV).states, load_run(straight, env=ENV).states
+    )
+
+
+def test_resume_rejects_mismatch_and_missing(straight, tmp_path):
+    other = dataclasses.replace(SPEC, seeds=(1, 3))
+    with pytest.raises(CheckpointError, match="different configuration.*runs"):
+        train_folder(other, straight, resume=True, progress=False, env=ENV)
+    bigger = dataclasses.replace(SPEC, train=dataclasses.replace(CFG, num_envs=16))
+    with pytest.raises(CheckpointError, match="num_envs 8 vs 16"):
+        train_folder(bigger, straight, resume=True, progress=False, env=ENV)
+    with pytest.raises(CheckpointError, match="not found"):
+        train_folder(SPEC, tmp_path / "nothing", resume=True, progress=False, env=ENV)
+
+
+def test_corrupt_checkpoint_is_reported(straight, tmp_path):
+    copy = tmp_path / "copy"
+    shutil.copytree(straight, copy)
+    step = copy / "checkpoints" / "6" / "state"
+    for f in step.rglob("*"):
+        if f.is_file() and f.stat().st_size > 100:
+            f.write_bytes(b"\0garbage" * 4)
+    with pytest.raises(CheckpointError, match="corrupt or does not match"):
+        load_run(copy, env=ENV)
+
+
+@dataclasses.dataclass(frozen=True)
+class PoisonProbe(TargetProbe):
+    """Rewards turn NaN after the first step of every episode."""
+
+    def step(self, state: State, action: jax.Array) -> State:
+        out = super().step(state, action)
+        bad = state.info["steps"] > 0
+        return out.replace(reward=jnp.where(bad, jnp.nan, out.reward))
+
+
+def test_nonfinite_stops_and_keeps_last_good_checkpoint(tmp_path):
+    with pytest.raises(
+        RunFailedError,
+        match="iteration 1 .*last good checkpoint "
+        r"\(iteration 0\)",
+    ):
+        train_folder(SPEC, tmp_path / "nan", progress=False, env=PoisonProbe())
+    assert Checkpoints(tmp_path / "nan" / "checkpoints").latest() == 0
+
+
+def test_parse_list_names_valid_choices():
+    assert parse_list("5, 8,16", int, "seeds") == (5, 8, 16)
+    with pytest.raises(ValueError, match="valid: a, b"):
+        parse_list("a,c", str, "rewards", ("a", "b"))
+    with pytest.raises(ValueError, match="duplicates"):
+        parse_list("1,1", int, "seeds")
+    with pytest.raises(ValueError, match="empty"):
+        parse_list(" , ", int, "seeds")
