@@ -183,7 +183,7 @@ PROBE_CFG = PPOConfig(
 
 @pytest.fixture(scope="module")
 def probe_sweep():
-    """Four runs in one program: (seed, formulation) = (0, 0), (1, 0), (0, 1), (0, 0)."""
+    """Four runs in one program: (seed, formulation) (0, 0), (1, 0), (0, 1), (0, 0)."""
     train = jax.jit(jax.vmap(make_train(PROBE_CFG, TargetProbe())))
     keys = jnp.stack([jax.random.PRNGKey(s) for s in (0, 1, 0, 0)])
     final, metrics = train(keys, jnp.array([0, 0, 1, 0]))
