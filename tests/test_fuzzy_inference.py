@@ -303,12 +303,14 @@ def test_no_rule_fires_default_value_and_grad(kind):
     spec["default"] = 0.0
     system = system_from_spec(spec)
     infer = mamdani if kind == "mamdani" else sugeno
-    f = lambda x, y: infer(system, x, y)  # noqa: E731
-    assert float(f(0.9, 0.9)) == 0.0
-    gx, gy = jax.jit(jax.grad(f, (0, 1)))(0.9, 0.9)
+    # One compiled program: value and gradients w.r.t. the inputs and the system.
+    vg = jax.jit(
+        jax.value_and_grad(lambda s, x, y: infer(s, x, y), (0, 1, 2), allow_int=True)
+    )
+    value, (gs, gx, gy) = vg(system, 0.9, 0.9)
+    assert float(value) == 0.0
     assert float(gx) == 0.0 and float(gy) == 0.0
-    # Gradient w.r.t. the system's own parameters: finite, zero.
-    gs = jax.jit(jax.grad(lambda s: infer(s, 0.9, 0.9), allow_int=True))(system)
+    # Gradient w.r.t. the system's own parameters: finite.
     for leaf in jax.tree_util.tree_leaves(gs):
         if jnp.issubdtype(leaf.dtype, jnp.floating):
             assert bool(jnp.all(jnp.isfinite(leaf)))
@@ -333,9 +335,8 @@ def test_mamdani_operator_variants_finite_and_in_universe(implication, aggregati
     system = system_from_spec(spec)
     pts = jnp.linspace(0, 1, 23)
     f = lambda x, y: mamdani(system, x, y)  # noqa: E731
-    out = jax.jit(f)(pts[:, None], pts[None, :])
+    out, g = jax.jit(jax.vmap(jax.value_and_grad(f, (0, 1))))(pts, pts[::-1])
     assert bool(jnp.all(jnp.isfinite(out))) and bool(jnp.all((out >= 0) & (out <= 1)))
-    g = jax.jit(jax.vmap(jax.grad(f, (0, 1))))(pts, pts[::-1])
     assert all(bool(jnp.all(jnp.isfinite(gi))) for gi in g)
 
 

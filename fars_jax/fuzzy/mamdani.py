@@ -71,8 +71,10 @@ def _sort_last(a: jax.Array) -> jax.Array:
     XLA's general sort is slow for millions of 4-element rows (about 40 ms for
     2048 x 100 rows on CPU); n(n-1)/2 compare-exchanges fuse into one kernel.
     """
-    cols = [a[..., i] for i in range(a.shape[-1])]
-    n = len(cols)
+    n = a.shape[-1]
+    if n > 6:  # the network grows as n^2; XLA's sort is fine for long rows
+        return jnp.sort(a, axis=-1)
+    cols = [a[..., i] for i in range(n)]
     for p in range(n):
         for i in range(p % 2, n - 1, 2):
             lo, hi = (
