@@ -161,8 +161,7 @@ def _euler_to_quat(roll: jax.Array, pitch: jax.Array, yaw: jax.Array) -> jax.Arr
     )
 
 
-def _where_tree(pred: jax.Array, a: Any, b: Any) -> Any:
-    return jax.tree.map(lambda x, y: jnp.where(pred, x, y), a, b)
+_STATE_FIELDS = ("time", "qpos", "qvel", "act", "ctrl", "qacc", "qacc_warmstart")
 
 
 class RacingEnv(brax_base.Env):
@@ -391,7 +390,15 @@ class RacingEnv(brax_base.Env):
             & jnp.all(jnp.isfinite(data.act))
             & jnp.all(jnp.isfinite(data.qacc_warmstart))
         )
-        data = _where_tree(finite, data, d_prev)
+        # Keep the previous (finite) state. Only the fields mjx.step integrates from
+        # are restored; derived ones (xpos, contacts, ...) are recomputed by the next
+        # mjx.step, and AutoReset replaces the whole terminal state anyway.
+        data = data.replace(
+            **{
+                f: jnp.where(finite, getattr(data, f), getattr(d_prev, f))
+                for f in _STATE_FIELDS
+            }
+        )
 
         p_prev, p = d_prev.qpos[:3], data.qpos[:3]
         k, phase = info["gate_index"], info["phase"]
