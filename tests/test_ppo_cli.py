@@ -1,0 +1,139 @@
+"""fars-train and fars-eval end to end on the racing env (tiny sizes), and bad input."""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pytest
+
+from fars_jax.ppo.cli import eval_main, train_main
+
+TINY = [
+    "--scenario",
+    "easy",
+    "--rewards",
+    "mamdani,nonfuzzy",
+    "--seeds",
+    "3,4",
+    "--num-envs",
+    "8",
+    "--horizon",
+    "8",
+    "--iterations",
+    "2",
+    "--chunk",
+    "1",
+    "--checkpoint-every",
+    "1",
+    "--preset",
+    "cpu",
+    "--no-progress",
+]
+
+
+@pytest.fixture(scope="module")
+def trained(tmp_path_factory):
+    out = tmp_path_factory.mktemp("cli") / "run"
+    train_main([*TINY, "--out", str(out)])
+    return out
+
+
+def test_train_writes_every_artifact(trained):
+    config = json.loads((trained / "config.json").read_text())
+    assert config["scenario"] == "easy"
+    assert [(r["reward"], r["seed"]) for r in config["runs"]] == [
+        ("mamdani", 3),
+        ("mamdani", 4),
+        ("nonfuzzy", 3),
+        ("nonfuzzy", 4),
+    ]
+    records = [
+        json.loads(x) for x in (trained / "metrics.jsonl").read_text().splitlines()
+    ]
+    assert len(records) == 2 * 4
+    rec = records[-1]
+    for key in (
+        "iteration",
+        "env_steps",
+        "seed",
+        "reward",
+        "reward/gate",
+        "reward/final",
+        "reward/dist",
+        "reward/vd",
+        "reward/center",
+        "reward/die",
+        "reward/total",
+        "gates_passed",
+        "episode_length",
+        "success_rate",
+        "loss/policy",
+        "loss/value",
+        "kl",
+        "learning_rate",
+        "env_steps_per_s",
+    ):
+        assert key in rec, key
+    by_reward = {r["reward"]: r for r in records if r["iteration"] == 2}
+    assert by_reward["nonfuzzy"]["reward/vd"] == 0.0
+    assert by_reward["mamdani"]["reward/dist"] == 0.0
+    assert by_reward["mamdani"]["reward/vd"] > 0.0
+    assert sorted(p.name for p in (trained / "checkpoints").iterdir()) == ["1", "2"]
+    assert any(p.name.startswith("events") for p in (trained / "tb").iterdir())
+
+
+def test_eval_writes_valid_json(trained, capsys):
+    eval_main([str(trained), "--episodes", "6", "--batch-size", "4"])
+    result = json.loads((trained / "eval.json").read_text())
+    assert result["scenario"] == "easy" and result["episodes"] == 6
+    assert len(result["runs"]) == 4
+    for run in result["runs"]:
+        gates = run["per_gate_success"]
+        assert len(gates) == 6  # easy has 6 gates
+        assert all(0.0 <= g <= 1.0 for g in gates)
+        assert all(a >= b for a, b in zip(gates, gates[1:], strict=False))
+        assert run["final_gate_success"] == gates[-1]
+        assert 0.0 <= run["collision_rate"] <= 1.0
+        assert 0.0 <= run["mean_gates_passed"] <= 6.0
+    for name in ("mamdani", "nonfuzzy"):
+        summary = result["formulations"][name]
+        assert summary["seeds"] == [3, 4]
+        vals = [r["final_gate_success"] for r in result["runs"] if r["reward"] == name]
+        assert summary["final_gate_success"]["mean"] == pytest.approx(np.mean(vals))
+        assert summary["final_gate_success"]["min"] == min(vals)
+    assert "final gate" in capsys.readouterr().out
+
+
+def test_existing_out_is_refused(trained, capsys):
+    with pytest.raises(SystemExit) as err:
+        train_main([*TINY, "--out", str(trained)])
+    assert err.value.code == 2
+    assert "--resume" in capsys.readouterr().err
+
+
+@pytest.mark.parametrize(
+    ("args", "needle"),
+    [
+        (["--scenario", "moon"], "invalid choice: 'moon'"),
+        (["--reward", "fuzzy"], "invalid choice: 'fuzzy'"),
+        (["--rewards", "mamdani,fuzzy"], "valid: nonfuzzy, mamdani, sugeno"),
+        (["--num-envs", "10"], "does not split"),
+    ],
+)
+def test_bad_arguments_exit_2(tmp_path, capsys, args, needle):
+    with pytest.raises(SystemExit) as err:
+        train_main([*TINY, *args, "--out", str(tmp_path / "x")])
+    assert err.value.code == 2
+    assert needle in capsys.readouterr().err
+
+
+def test_resume_and_eval_without_checkpoint_fail_clearly(tmp_path, capsys):
+    with pytest.raises(SystemExit) as err:
+        train_main(["--out", str(tmp_path / "none"), "--resume"])
+    assert err.value.code == 2
+    assert "cannot resume" in capsys.readouterr().err
+    with pytest.raises(SystemExit) as err:
+        eval_main([str(tmp_path / "none")])
+    assert err.value.code == 2
+    assert "config.json not found" in capsys.readouterr().err
