@@ -30,6 +30,7 @@ from typing import Any
 import numpy as np
 from matplotlib.figure import Figure
 from matplotlib.lines import Line2D
+from matplotlib.ticker import MaxNLocator
 
 from experiments.paper_numbers import FORMULATIONS, SCENARIOS, claim
 
@@ -206,6 +207,10 @@ def gates_convergence(
 # --------------------------------------------------------------------------- figures
 
 
+def _seeds(n: int) -> str:
+    return f"{n} seed" if n == 1 else f"{n} seeds"
+
+
 def save_figure(fig: Figure, path: str | Path, dpi: int = 150) -> Path:
     """Writes ``fig`` as PNG (creating folders), returns the path."""
     path = Path(path)
@@ -244,6 +249,7 @@ def training_curves(
             ax = axes[r, c]
             ax.set_title(f"{scenario}: {title}")
             ax.set_xlabel("iteration (epoch)")
+            ax.xaxis.set_major_locator(MaxNLocator(integer=True))
             ax.set_ylabel("mean per env step")
             ax.grid(alpha=0.3)
             for f in formulations:
@@ -260,7 +266,7 @@ def training_curves(
                     mean,
                     color=color,
                     lw=2.2,
-                    label=f"{f} ({len(seeds)} seeds)",
+                    label=f"{f} ({_seeds(len(seeds))})",
                     gid=f"mean:{f}",
                 )
             if not formulations:
@@ -308,7 +314,7 @@ def per_gate_success(eval_by_scenario: Mapping[str, Mapping[str, Any]]) -> Figur
                 ls="none",
                 marker="o",
                 color=color,
-                label=f"{f} ({len(rates)} seeds)",
+                label=f"{f} ({_seeds(len(rates))})",
                 gid=f"mean:{f}",
             )
         ax.set_title(f"{scenario}: per-gate success")

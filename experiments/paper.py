@@ -237,7 +237,10 @@ def build_parser() -> argparse.ArgumentParser:
         "--stages",
         type=_choices("stage", STAGES),
         default=STAGES,
-        help=f"comma-separated, from {','.join(STAGES)} (default: all)",
+        help=(
+            f"comma-separated, from {','.join(STAGES)} (default: all); figures "
+            "covers every scenario found under --results"
+        ),
     )
     return parser
 
