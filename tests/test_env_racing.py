@@ -14,7 +14,8 @@ import numpy as np
 import pytest
 
 from fars_jax.env import REWARDS, SCENARIOS, AutoReset, Track, make
-from fars_jax.env.racing import HOVER, METRIC_KEYS, OBS_LAYOUT, RACING
+from fars_jax.env import quadrotor as quad
+from fars_jax.env.racing import HOVER, METRIC_KEYS, OBS_LAYOUT, RACING, _quat_to_mat
 from fars_jax.env.scenarios import MAX_GATES, PARK_POS
 
 ENV = make("easy", "nonfuzzy")
@@ -357,3 +358,75 @@ def test_with_reward_and_overrides():
     assert env.episode_length == 500
     assert env.config.drone.mass == 0.75
     assert env.scenario.gate_diameter == 0.45
+
+
+def make_expert(env, v_ref=2.0, lookahead=0.8):
+    """A hand-written geometric controller (tests only): fly to a point 0.7 m before
+    the active gate, slow down, then along the gate axis through it; after the last
+    gate, hover at the goal. Velocity loop -> thrust vector -> attitude PD -> mixer."""
+    p = env.config.drone
+    a, kap = p.motor_xy, p.kappa
+    mixer = np.array(  # (collective, tau_x, tau_y, tau_z) from (FL, FR, RL, RR)
+        [[1, 1, 1, 1], [a, -a, a, -a], [-a, -a, a, a], [kap, -kap, -kap, kap]]
+    )
+    unmix = jnp.asarray(np.linalg.inv(mixer), jnp.float32)
+    inertia = jnp.asarray(p.inertia)
+    wn = jnp.array([15.0, 15.0, 5.0])
+    k_att, k_rate = inertia * wn**2, 2 * 0.8 * wn * inertia
+    u_h = p.hover_ctrl
+
+    def policy(state):
+        d, info = state.pipeline_state, state.info
+        tr = info["track"]
+        pos, v, w = d.qpos[:3], d.qvel[:3], d.qvel[3:6]
+        R = _quat_to_mat(d.qpos[3:7])
+        k = jnp.clip(info["gate_index"], 0, tr.num_gates - 1)
+        hovering = info["phase"] == HOVER
+        g, yaw = tr.gate_pos[k], tr.gate_yaw[k]
+        n = jnp.stack([jnp.cos(yaw), jnp.sin(yaw), 0.0])
+        s = jnp.dot(pos - g, n)
+        rho = jnp.linalg.norm((pos - g) - n * s)
+        approach = g - 0.7 * n
+        lam = jnp.where(s > -0.3, 1.0, jnp.clip((0.35 - rho) / 0.25, 0.0, 1.0))
+        axis = g + n * jnp.minimum(s + lookahead, 0.6)
+        carrot = jnp.where(hovering, tr.goal_pos, lam * axis + (1 - lam) * approach)
+        err = carrot - pos
+        slow = jnp.where(
+            lam < 1.0, jnp.clip(jnp.linalg.norm(approach - pos) / 0.6, 0.3, 1.0), 1.0
+        )
+        v_des = v_ref * slow * err / jnp.maximum(jnp.linalg.norm(err), 1e-3)
+        v_des = jnp.where(hovering, 1.5 * err, v_des)
+        acc = 4.0 * (v_des - v) + jnp.array([0.0, 0.0, quad.GRAVITY])
+        acc = acc.at[2].add(jnp.where(hovering, 0.0, 3.0 * err[2]))
+        force = p.mass * acc
+        zb = force / jnp.linalg.norm(force)
+        psi = jnp.where(hovering, tr.gate_yaw[tr.num_gates - 1], yaw)
+        yb = jnp.cross(zb, jnp.stack([jnp.cos(psi), jnp.sin(psi), 0.0]))
+        yb = yb / jnp.linalg.norm(yb)
+        Rd = jnp.stack([jnp.cross(yb, zb), yb, zb], axis=1)
+        E = 0.5 * (Rd.T @ R - R.T @ Rd)
+        tau = -k_att * jnp.array([E[2, 1], E[0, 2], E[1, 0]]) - k_rate * w
+        thrust = unmix @ jnp.concatenate([jnp.dot(force, R[:, 2])[None], tau])
+        u = jnp.clip(thrust / p.thrust_max, 0.0, 1.0)
+        return jnp.where(u < u_h, u / u_h - 1.0, (u - u_h) / (1 - u_h))  # inverse map
+
+    return policy
+
+
+def test_expert_controller_completes_easy_tracks():
+    """The env is solvable as specified: a hand-written controller passes all 6 gates
+    of sampled Easy tracks without contact, then hovers at the goal; every formulation
+    pays it far more than the gate bonuses alone."""
+    policy = jax.jit(jax.vmap(make_expert(ENV)))
+    keys = jax.random.split(jax.random.PRNGKey(11), 3)
+    s3 = jax.jit(jax.vmap(ENV.reset))(keys)
+    total = np.zeros(3)
+    for _ in range(1100):
+        s3 = STEP3(IDX3, s3, policy(s3))
+        total += np.asarray(s3.reward)
+        assert not np.any(np.asarray(s3.done))
+    m = jax.tree.map(np.asarray, s3.metrics)
+    np.testing.assert_array_equal(m["gates_passed"], 6.0)
+    np.testing.assert_array_equal(m["success"], 1.0)
+    assert np.all(np.asarray(s3.info["phase"]) == HOVER)
+    assert np.all(total > 6 * ENV.config.weights.gate + 5.0), total
