@@ -4,7 +4,8 @@ The output sets are sampled on ``resolution`` points of the output universe and
 treated as piecewise linear between samples. With min implication, a clipped
 set has a corner where its edge crosses the cut level, usually between two
 samples; like scikit-fuzzy's ControlSystem, :func:`aggregate` inserts those
-crossing points, so centroid and bisector integrate the clipped curve exactly
+crossing points (min implication with max aggregation, scikit-fuzzy's case),
+so centroid and bisector integrate the clipped curve exactly
 (without them the centroid is off by up to ~h/4 for low cuts, h the spacing).
 Crossings *between* two different sets are not inserted (nor by scikit-fuzzy).
 """
@@ -65,24 +66,93 @@ def _imply_aggregate(system: MamdaniSystem, level: jax.Array, mu: jax.Array):
     return 1.0 - jnp.prod(1.0 - implied, axis=-1)
 
 
-def _sort_last(a: jax.Array) -> jax.Array:
-    """Sort a short last axis with a transposition network of min/max.
+def _sort_network(cols: list[jax.Array]) -> list[jax.Array]:
+    """Sort a few same-shape arrays elementwise (odd-even transposition network).
 
-    XLA's general sort is slow for millions of 4-element rows (about 40 ms for
-    2048 x 100 rows on CPU); n(n-1)/2 compare-exchanges fuse into one kernel.
+    n(n-1)/2 min/max pairs fuse into one kernel; XLA's general sort over
+    millions of 4-element rows is an order of magnitude slower.
     """
-    n = a.shape[-1]
-    if n > 6:  # the network grows as n^2; XLA's sort is fine for long rows
-        return jnp.sort(a, axis=-1)
-    cols = [a[..., i] for i in range(n)]
+    cols = list(cols)
+    n = len(cols)
     for p in range(n):
         for i in range(p % 2, n - 1, 2):
-            lo, hi = (
-                jnp.minimum(cols[i], cols[i + 1]),
-                jnp.maximum(cols[i], cols[i + 1]),
-            )
-            cols[i], cols[i + 1] = lo, hi
-    return jnp.stack(cols, axis=-1)
+            a, b = cols[i], cols[i + 1]
+            cols[i], cols[i + 1] = jnp.minimum(a, b), jnp.maximum(a, b)
+    return cols
+
+
+def _combine(system: MamdaniSystem, levels, mus) -> jax.Array:
+    """Imply each level onto its set's value and aggregate: lists of C arrays."""
+    if system.implication == "min":
+        implied = [jnp.minimum(lv, mu) for lv, mu in zip(levels, mus, strict=True)]
+    else:
+        implied = [lv * mu for lv, mu in zip(levels, mus, strict=True)]
+    out = implied[0]
+    for x in implied[1:]:
+        if system.aggregation == "max":
+            out = jnp.maximum(out, x)
+        elif system.aggregation == "sum":
+            out = out + x
+        else:
+            out = out + x - out * x
+    return out
+
+
+def _refined(system: MamdaniSystem, level: jax.Array, sets: jax.Array, grid):
+    """The aggregated curve with the cut crossing points, segment by segment.
+
+    Every array is (..., U-1) (one entry per segment of the universe, the
+    minor axis, so that CPU code vectorizes); one Python entry per implied set.
+
+    Returns:
+      x1, h: (U-1,) segment starts and widths.
+      fracs: C + 1 arrays (..., U-1), sorted positions in [0, 1) of the points
+        inside each segment (the segment start and the crossings).
+      vals: C + 1 arrays, the aggregated curve at those points.
+      right: (..., U-1) the curve at each segment's end.
+    """
+    x1, h = grid[:-1], grid[1:] - grid[:-1]
+    n_sets = sets.shape[-1]
+    y1 = [sets[:-1, c] for c in range(n_sets)]
+    dy = [sets[1:, c] - sets[:-1, c] for c in range(n_sets)]
+    lv = [level[..., c, None] for c in range(n_sets)]  # (..., 1)
+    fracs = [jnp.zeros(jnp.broadcast_shapes(level.shape[:-1] + (1,), x1.shape))]
+    for c in range(n_sets):
+        sloped = dy[c] != 0
+        t = (lv[c] - y1[c]) / jnp.where(sloped, dy[c], 1.0)
+        # No crossing inside the segment: a duplicate of its start (zero width).
+        fracs.append(jnp.where(sloped & (t > 0) & (t < 1), t, 0.0))
+    fracs = _sort_network(fracs) if len(fracs) <= 8 else _sort_stack(fracs)
+    # Sampled sets are linear inside a segment: evaluate them at the new points.
+    vals = [
+        _combine(system, lv, [y1[c] + f * dy[c] for c in range(n_sets)]) for f in fracs
+    ]
+    right = _combine(system, lv, [y1[c] + dy[c] for c in range(n_sets)])
+    return x1, h, fracs, vals, right
+
+
+def _sort_stack(cols: list[jax.Array]) -> list[jax.Array]:
+    srt = jnp.sort(jnp.stack(cols, axis=-1), axis=-1)
+    return [srt[..., i] for i in range(len(cols))]
+
+
+def _refinable(system: MamdaniSystem) -> bool:
+    # Corners at the cuts exist only with min implication; with max aggregation
+    # the rules merge per output term, so there are C = K crossing candidates
+    # per segment (scikit-fuzzy's ControlSystem is this case). With sum or
+    # probsum each rule would need its own, R per segment: not worth the cost.
+    return system.implication == "min" and system.aggregation == "max"
+
+
+def _levels(system: MamdaniSystem, xs: Sequence[jax.Array]):
+    _check(system)
+    u = normalized_inputs(system.inputs, xs)  # (..., n)
+    alpha = firing_strengths(
+        system.inputs, system.rules, u, system.and_method, system.or_method
+    )  # (..., R)
+    grid = system.universe()  # (U,)
+    level, sets = _cuts(system, alpha, system.output.memberships(grid))
+    return grid, level, sets
 
 
 def aggregate(
@@ -93,41 +163,41 @@ def aggregate(
     Args:
       system: the Mamdani system.
       xs: one physical-unit array per input, broadcastable to a batch shape (...).
-      refine: insert the cut crossing points (min implication only). Then the
-        curve has P = (U - 1)(C + 1) + 1 points with C = K output terms (max
-        aggregation) or R rules; otherwise P = U.
+      refine: insert the cut crossing points (min implication with max
+        aggregation only). Then the curve has P = (U - 1)(K + 1) + 1 points for
+        K output terms; otherwise P = U.
     Returns:
       points and curve, both (..., P) (points is (U,) when not refined).
     """
-    _check(system)
-    u = normalized_inputs(system.inputs, xs)  # (..., n)
-    alpha = firing_strengths(
-        system.inputs, system.rules, u, system.and_method, system.or_method
-    )  # (..., R)
-    grid = system.universe()  # (U,)
-    level, sets = _cuts(system, alpha, system.output.memberships(grid))
-    if not (refine and system.implication == "min"):
+    grid, level, sets = _levels(system, xs)
+    if not (refine and _refinable(system)):
         return grid, _imply_aggregate(system, level[..., None, :], sets)
-
-    x1, h = grid[:-1], grid[1:] - grid[:-1]  # (U-1,)
-    y1, dy = sets[:-1], sets[1:] - sets[:-1]  # (U-1, C)
-    lv = level[..., None, :]  # (..., 1, C)
-    sloped = dy != 0
-    t = (lv - y1) / jnp.where(sloped, dy, 1.0)  # crossing as a fraction of h
-    t = jnp.where(sloped & (t > 0) & (t < 1), t, 0.0)  # else a duplicate of x1
-    frac = jnp.concatenate([jnp.zeros_like(t[..., :1]), t], axis=-1)
-    frac = _sort_last(frac)  # (..., U-1, C+1) sorted within the segment
-    # Sampled sets are linear inside a segment: evaluate them at the new points.
-    mu = y1[:, None, :] + frac[..., None] * dy[:, None, :]  # (..., U-1, C+1, C)
-    curve = _imply_aggregate(system, level[..., None, None, :], mu)
-    points = x1[:, None] + frac * h[:, None]  # (..., U-1, C+1)
+    x1, h, fracs, vals, right = _refined(system, level, sets, grid)
+    points = jnp.stack([x1 + f * h for f in fracs], axis=-1)  # (..., U-1, C+1)
+    curve = jnp.stack(vals, axis=-1)
     batch = curve.shape[:-2]
-    last_mu = _imply_aggregate(system, level[..., None, :], sets[-1:])  # (..., 1)
     points = jnp.concatenate(
         [points.reshape(*batch, -1), jnp.broadcast_to(grid[-1], (*batch, 1))], -1
     )
-    curve = jnp.concatenate([curve.reshape(*batch, -1), last_mu], axis=-1)
+    curve = jnp.concatenate([curve.reshape(*batch, -1), right[..., -1:]], axis=-1)
     return points, curve
+
+
+def _refined_centroid(system: MamdaniSystem, xs: Sequence[jax.Array]) -> jax.Array:
+    """Centroid of the refined curve without materializing it (the hot path)."""
+    grid, level, sets = _levels(system, xs)
+    x1, h, fracs, vals, right = _refined(system, level, sets, grid)
+    pts = [x1 + f * h for f in fracs] + [x1 + h]
+    ys = [*vals, right]
+    num = den = 0.0
+    for j in range(len(pts) - 1):
+        a, b, ya, yb = pts[j], pts[j + 1], ys[j], ys[j + 1]
+        w = b - a
+        num = num + w / 6.0 * (ya * (2.0 * a + b) + yb * (a + 2.0 * b))
+        den = den + w / 2.0 * (ya + yb)
+    num, den = jnp.sum(num, axis=-1), jnp.sum(den, axis=-1)
+    ok = den > 0
+    return jnp.where(ok, num / jnp.where(ok, den, 1.0), system.default)
 
 
 def mamdani(system: MamdaniSystem, *xs: jax.Array) -> jax.Array:
@@ -141,6 +211,8 @@ def mamdani(system: MamdaniSystem, *xs: jax.Array) -> jax.Array:
       centroid and bisector use the refined curve; mom, som and lom the plain
       universe samples (inserted points would duplicate samples in the mean).
     """
-    refine = system.defuzzify in ("centroid", "bisector")
+    if system.defuzzify == "centroid" and _refinable(system):
+        return _refined_centroid(system, xs)
+    refine = system.defuzzify == "bisector"
     points, curve = aggregate(system, xs, refine=refine)
     return _defuzzify.defuzz(points, curve, system.defuzzify, system.default)
