@@ -350,6 +350,9 @@ def test_unknown_names_raise_value_error_listing_choices():
 
 
 def test_with_reward_and_overrides():
+    wrapped = AutoReset(ENV).with_reward("mamdani")
+    assert isinstance(wrapped, AutoReset) and wrapped.env.reward_index == 1
+    assert wrapped.episode_length == ENV.episode_length and wrapped.dt == ENV.dt
     env = ENV.with_reward("sugeno")
     assert env.reward_index == 2 and ENV.reward_index == 0
     assert ENV.with_reward(1).reward_index == 1

@@ -20,6 +20,10 @@ class AutoReset(brax_base.Wrapper):
     def reset(self, rng: jax.Array) -> brax_base.State:
         return self.env.reset(rng)
 
+    def with_reward(self, reward) -> AutoReset:
+        """AutoReset around `env.with_reward(reward)` (stays wrapped)."""
+        return AutoReset(self.env.with_reward(reward))
+
     def step(self, state: brax_base.State, action: jax.Array) -> brax_base.State:
         state = self.env.step(state, action)
         rng, sub = jax.random.split(state.info["rng"])
