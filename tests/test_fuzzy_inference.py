@@ -87,10 +87,10 @@ def _random_spec(seed, n_rules=None, weights=False):
     }
 
 
-def _skfuzzy_mamdani(spec, points):
+def _skfuzzy_mamdani(spec, points, method="centroid"):
     grid = np.linspace(0.0, 1.0, 101)
     x, y = ctrl.Antecedent(grid, "x"), ctrl.Antecedent(grid, "y")
-    z = ctrl.Consequent(grid, "z", defuzzify_method="centroid")
+    z = ctrl.Consequent(grid, "z", defuzzify_method=method)
     for var, s in ((x, spec["inputs"][0]), (y, spec["inputs"][1])):
         for n, t in s["terms"].items():
             var[n] = skf.trimf(grid, t["params"])
@@ -126,6 +126,21 @@ def test_mamdani_centroid_vs_skfuzzy(seed):
     np.testing.assert_allclose(ours[fired], ref[fired], atol=1e-5)
     # Where skfuzzy found no firing rule, we return the documented default.
     np.testing.assert_array_equal(ours[~fired & (ours != 0.0)], [])
+
+
+@pytest.mark.parametrize("seed", range(2))
+def test_mamdani_bisector_vs_skfuzzy(seed):
+    spec = _random_spec(seed)
+    spec["defuzzify"] = "bisector"
+    pts = np.random.default_rng(300 + seed).uniform(0, 1, (8, 2)).round(3)
+    ref = _skfuzzy_mamdani(spec, pts, "bisector")
+    ours = np.asarray(jax.jit(mamdani)(system_from_spec(spec), pts[:, 0], pts[:, 1]))
+    fired = np.isfinite(ref)
+    # Mostly equal to 1e-6; skfuzzy's bisector sometimes snaps to a sample
+    # (its running area skips zero-area segments), e.g. 0.41 where the exact
+    # split of the same curve is 0.4085: hence the looser bound.
+    np.testing.assert_allclose(ours[fired], ref[fired], atol=2e-3)
+    assert np.median(np.abs(ours[fired] - ref[fired])) < 1e-5
 
 
 def _simpful_sugeno(spec, points, weights=None):
