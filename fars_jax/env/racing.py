@@ -8,6 +8,7 @@ from typing import Any
 
 import jax
 import jax.numpy as jnp
+import numpy as np
 from brax.envs import base as brax_base
 from mujoco import mjx
 
@@ -183,7 +184,11 @@ class RacingEnv(brax_base.Env):
             self._scenario.gate_diameter, self._config.drone
         )
         self._mjx_model = mjx.put_model(self._mj_model)
-        self._data0 = mjx.make_data(self._mjx_model)
+        # Uncommitted copies: states built eagerly (make_state) and under jit then
+        # hit the same compiled step.
+        self._data0 = jax.tree.map(
+            lambda x: jnp.asarray(np.asarray(x)), mjx.make_data(self._mjx_model)
+        )
         self._hover_ctrl = self._config.drone.hover_ctrl
         self._hover_action = quadrotor.hover_action(
             self._hover_ctrl, self._config.action_mapping
