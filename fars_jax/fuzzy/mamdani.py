@@ -116,13 +116,15 @@ def _refined(system: MamdaniSystem, level: jax.Array, sets: jax.Array, grid):
     y1 = [sets[:-1, c] for c in range(n_sets)]
     dy = [sets[1:, c] - sets[:-1, c] for c in range(n_sets)]
     lv = [level[..., c, None] for c in range(n_sets)]  # (..., 1)
-    fracs = [jnp.zeros(jnp.broadcast_shapes(level.shape[:-1] + (1,), x1.shape))]
+    cross = []
     for c in range(n_sets):
         sloped = dy[c] != 0
         t = (lv[c] - y1[c]) / jnp.where(sloped, dy[c], 1.0)
         # No crossing inside the segment: a duplicate of its start (zero width).
-        fracs.append(jnp.where(sloped & (t > 0) & (t < 1), t, 0.0))
-    fracs = _sort_network(fracs) if len(fracs) <= 8 else _sort_stack(fracs)
+        cross.append(jnp.where(sloped & (t > 0) & (t < 1), t, 0.0))
+    cross = _sort_network(cross) if len(cross) <= 8 else _sort_stack(cross)
+    # The segment start (0) precedes every crossing (>= 0): no need to sort it.
+    fracs = [jnp.zeros_like(cross[0]), *cross]
     # Sampled sets are linear inside a segment: evaluate them at the new points.
     vals = [
         _combine(system, lv, [y1[c] + f * dy[c] for c in range(n_sets)]) for f in fracs
