@@ -48,6 +48,14 @@ class PPOConfig:
     policy_hidden: tuple[int, ...] = (128, 128)
     value_hidden: tuple[int, ...] = (128, 128)
     activation: str = "elu"
+    policy_last_layer_scale: float = 0.01
+    """The policy's output layer starts scaled by this (Andrychowicz et al. 2021,
+    "What matters in on-policy RL"): the initial mean action is ~0, which the racing
+    env maps to hover thrust, instead of a random motor differential that flips the
+    drone within half a second."""
+    action_std_scale: float = 1.0
+    """Multiplies the policy's Gaussian std (Brax's ``var_scale``): the initial
+    pre-tanh std is ``0.69 * action_std_scale``."""
     chunk_iterations: int = 10
     """Iterations per jitted ``lax.scan`` chunk: the host logs, shows progress and may
     checkpoint between chunks without retracing."""
@@ -98,7 +106,13 @@ class PPOConfig:
                 f"num_minibatches={self.num_minibatches}: choose num_envs divisible by "
                 f"{self.num_minibatches} (minibatches hold whole env trajectories)"
             )
-        for name in ("learning_rate", "lr_min", "lr_max", "max_grad_norm"):
+        for name in (
+            "learning_rate",
+            "lr_min",
+            "lr_max",
+            "max_grad_norm",
+            "action_std_scale",
+        ):
             if not getattr(self, name) > 0:
                 raise ValueError(f"{name} must be > 0, got {getattr(self, name)!r}")
         if not self.lr_min <= self.learning_rate <= self.lr_max:

@@ -23,7 +23,7 @@ import jax
 import jax.numpy as jnp
 import optax
 from brax.envs.base import State
-from brax.training import types
+from brax.training import distribution, types
 from brax.training.acme import running_statistics
 from brax.training.agents.ppo import losses as ppo_losses
 from brax.training.agents.ppo import networks as ppo_networks
@@ -62,7 +62,7 @@ def make_networks(config: PPOConfig, env: Any) -> ppo_networks.PPONetworks:
         if config.normalize_observations
         else types.identity_observation_preprocessor
     )
-    return ppo_networks.make_ppo_networks(
+    networks = ppo_networks.make_ppo_networks(
         env.observation_size,
         env.action_size,
         preprocess_observations_fn=preprocess,
@@ -70,6 +70,12 @@ def make_networks(config: PPOConfig, env: Any) -> ppo_networks.PPONetworks:
         value_hidden_layer_sizes=config.value_hidden,
         activation=_ACTIVATION[config.activation],
     )
+    if config.action_std_scale != 1.0:
+        dist = distribution.NormalTanhDistribution(
+            event_size=env.action_size, var_scale=config.action_std_scale
+        )
+        networks = networks.replace(parametric_action_distribution=dist)
+    return networks
 
 
 def adapt_learning_rate(lr: jax.Array, kl: jax.Array, config: PPOConfig) -> jax.Array:
@@ -79,6 +85,14 @@ def adapt_learning_rate(lr: jax.Array, kl: jax.Array, config: PPOConfig) -> jax.
     lr = jnp.where(kl > 2.0 * config.kl_target, lr / 1.5, lr)
     lr = jnp.where(kl < 0.5 * config.kl_target, lr * 1.5, lr)
     return jnp.clip(lr, config.lr_min, config.lr_max)
+
+
+def _scale_last_layer(params: Any, scale: float) -> Any:
+    """Scale the kernel of the MLP's last Dense layer (``hidden_<n>``, highest n)."""
+    layers = params["params"]
+    last = max(layers, key=lambda name: int(name.split("_")[-1]))
+    scaled = {**layers[last], "kernel": layers[last]["kernel"] * scale}
+    return {**params, "params": {**layers, last: scaled}}
 
 
 def _tree_all_finite(tree: Any) -> jax.Array:
@@ -126,7 +140,10 @@ class Trainer:
         reward_index = jnp.asarray(reward_index, jnp.int32)
         key, k_policy, k_value, k_env = jax.random.split(key, 4)
         params = ppo_losses.PPONetworkParams(
-            policy=self.networks.policy_network.init(k_policy),
+            policy=_scale_last_layer(
+                self.networks.policy_network.init(k_policy),
+                cfg.policy_last_layer_scale,
+            ),
             value=self.networks.value_network.init(k_value),
         )
         obs_spec = jax.ShapeDtypeStruct((self.env.observation_size,), jnp.float32)
