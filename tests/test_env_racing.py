@@ -142,6 +142,7 @@ def test_reset_start_pose_and_metric_keys():
         "prev_action",
         "phi_dist",
         "phi_center",
+        "phi_vd",
         "rng",
         "truncation",
     }
@@ -232,7 +233,7 @@ def test_formulations_differ_only_in_distance_term():
     acts = np.concatenate([np.zeros((12, 4)), rng.uniform(-0.3, 0.3, (10, 4))])
     hist = fly(start3(TRACK, (-0.3, 0.0, 1.0), (3.0, 0.0, 0.0)), 22, jnp.asarray(acts))
     assert first(hist, "reward/gate").sum() > 0  # the flight includes a pass
-    w, dt = ENV.config.weights, ENV.dt
+    w = ENV.config.weights
     for h in hist:
         m = h.metrics
         np.testing.assert_array_equal(
@@ -247,15 +248,28 @@ def test_formulations_differ_only_in_distance_term():
         assert m["reward/vd"][0] == 0.0 and np.all(m["reward/dist"][1:] == 0.0)
         rest = m["reward/total"] - m["reward/dist"] - m["reward/vd"]
         np.testing.assert_allclose(rest, rest[0], atol=1e-6)
-    # the fuzzy terms are the fuzzy layer's values: w_vd * r_vd(d, |v|) * dt
+    # the fuzzy terms are potential-based on the fuzzy layer's values:
+    # w_vd * (gamma r_vd(d, |v|) - r_vd(previous state)), re-based at a gate pass
     h, prev = hist[5], hist[4]
     k = prev.info["gate_index"][0]
     p = h.pipeline_state.qpos[0, :3]
     d = np.linalg.norm(p - np.asarray(TRACK.gate_pos[k]))
     v = np.linalg.norm(h.pipeline_state.qvel[0, :3])
+    assert ENV.config.vd_mode == "potential"
     for i, method in ((1, "mamdani"), (2, "sugeno")):
-        expect = w.vd * float(vd_reward(jnp.asarray(d), jnp.asarray(v), method=method))
-        np.testing.assert_allclose(h.metrics["reward/vd"][i], expect * dt, rtol=1e-4)
+        now = float(vd_reward(jnp.asarray(d), jnp.asarray(v), method=method))
+        expect = w.vd * (w.gamma * now - float(prev.info["phi_vd"][i]))
+        np.testing.assert_allclose(
+            h.metrics["reward/vd"][i], expect, rtol=1e-4, atol=1e-6
+        )
+    passes = [j for j, x in enumerate(hist) if x.metrics["reward/gate"][1] > 0]
+    j = passes[0]
+    p = hist[j].pipeline_state.qpos[1, :3]
+    v = np.linalg.norm(hist[j].pipeline_state.qvel[1, :3])
+    k_new = int(hist[j].info["gate_index"][1])
+    d_new = np.linalg.norm(p - np.asarray(TRACK.gate_pos[k_new]))
+    rebased = float(vd_reward(jnp.asarray(d_new), jnp.asarray(v), method="mamdani"))
+    np.testing.assert_allclose(hist[j].info["phi_vd"][1], rebased, rtol=1e-4)
     assert np.any(first(hist, "reward/dist") != 0.0)
 
 

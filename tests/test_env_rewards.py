@@ -9,7 +9,7 @@ import pytest
 
 from fars_jax.env import REWARDS, SCENARIOS, RewardWeights
 from fars_jax.env.racing import EnvConfig
-from fars_jax.env.rewards import distance_term, reward_index, shaping
+from fars_jax.env.rewards import distance_term, reward_index, shaping, vd_value
 from fars_jax.fuzzy import vd_reward
 
 DT = 0.01
@@ -39,28 +39,39 @@ def test_shaping_form_and_telescoping():
 
 
 @pytest.mark.parametrize("idx", [0, 1, 2])
-def test_distance_term_static_matches_switch(idx):
-    w = RewardWeights()
+def test_vd_value_static_matches_switch(idx):
     d = jnp.linspace(0.0, 6.0, 7)
     v = jnp.linspace(0.0, 8.0, 7)
+    static = vd_value(idx, d, v)
+    traced = jax.jit(vd_value)(jnp.int32(idx), d, v)
+    np.testing.assert_allclose(static, traced, atol=1e-7)
+    if idx == 0:
+        np.testing.assert_array_equal(static, 0.0)
+    else:
+        np.testing.assert_allclose(
+            static, vd_reward(d, v, method=REWARDS[idx]), rtol=1e-6
+        )
+
+
+@pytest.mark.parametrize("idx", [0, 1, 2])
+@pytest.mark.parametrize("mode", ["potential", "per_step"])
+def test_distance_term_modes(idx, mode):
+    w = RewardWeights()
     shp = jnp.linspace(-0.05, 0.05, 7)
-
-    def run(i, s, dd, vv):
-        return distance_term(i, w, s, dd, vv, DT)
-
-    static = jax.vmap(lambda s, dd, vv: run(idx, s, dd, vv))(shp, d, v)
-    traced = jax.jit(jax.vmap(run, (None, 0, 0, 0)))(jnp.int32(idx), shp, d, v)
-    np.testing.assert_allclose(static[0], traced[0], atol=1e-7)
-    np.testing.assert_allclose(static[1], traced[1], atol=1e-7)
-    r_dist, r_vd = static
+    now = jnp.linspace(0.2, 0.8, 7)
+    prev = jnp.linspace(0.3, 0.5, 7)
+    r_dist, r_vd = jax.vmap(lambda s, a, b: distance_term(idx, w, s, a, b, DT, mode))(
+        shp, now, prev
+    )
     if idx == 0:
         np.testing.assert_array_equal(r_dist, shp)
         np.testing.assert_array_equal(r_vd, 0.0)
-    else:
-        np.testing.assert_array_equal(r_dist, 0.0)
-        expect = w.vd * vd_reward(d, v, method=REWARDS[idx]) * DT
-        np.testing.assert_allclose(r_vd, expect, rtol=1e-6)
-        assert np.all((r_vd >= 0.0) & (r_vd <= w.vd * DT))
+        return
+    np.testing.assert_array_equal(r_dist, 0.0)
+    expect = w.vd * (w.gamma * now - prev) if mode == "potential" else w.vd * now * DT
+    np.testing.assert_allclose(r_vd, expect, rtol=1e-6)
+    with pytest.raises(ValueError, match="potential.*per_step"):
+        distance_term(idx, w, shp, now, prev, DT, "pfbrs")
 
 
 def test_distance_term_vmaps_over_formulations_and_weights():
@@ -70,32 +81,35 @@ def test_distance_term_vmaps_over_formulations_and_weights():
     out = jax.jit(
         jax.vmap(
             lambda i, w: distance_term(
-                i, w, jnp.float32(0.01), jnp.float32(1.0), jnp.float32(2.0), DT
+                i, w, jnp.float32(0.01), jnp.float32(0.6), jnp.float32(0.4), DT
             )
         )
     )(idx, weights)
     r_dist, r_vd = np.asarray(out[0]), np.asarray(out[1])
     assert r_dist[0] == pytest.approx(0.01) and np.all(r_dist[1:] == 0)
-    assert r_vd[0] == 0.0 and np.all(r_vd[1:] > 0)
+    assert r_vd[0] == 0.0
+    np.testing.assert_allclose(r_vd[1:], [2.0 * 0.2, 4.0 * 0.2], rtol=1e-5)
 
 
 def test_fuzzy_gradients_are_finite():
-    w = RewardWeights()
-    g = jax.grad(
-        lambda d, v: distance_term(1, w, jnp.float32(0.0), d, v, DT)[1], (0, 1)
-    )(jnp.float32(1.2), jnp.float32(2.5))
+    g = jax.grad(lambda d, v: vd_value(1, d, v), (0, 1))(
+        jnp.float32(1.2), jnp.float32(2.5)
+    )
     assert all(np.isfinite(np.asarray(x)) for x in g)
 
 
 def test_coefficients_keep_gates_dominant():
-    """Design guard (docs/rewards.md): over a whole episode, loitering at the best
-    r_vd (at most 1) earns less than the gate bonuses of the shortest track, and one
-    second of it is worth far less than one gate."""
+    """Design guard (docs/rewards.md). The default potential-based r_vd telescopes:
+    along any stretch toward one target it pays at most vd * (max - min of r_vd) <=
+    vd, below one gate bonus, and loitering pays nothing. The paper-literal per-step
+    mode pays vd * r_vd * dt every step: loitering a whole episode beside a gate
+    would earn more than the bonuses, which is why it is not the default."""
     w = RewardWeights()
     cfg = EnvConfig()
+    assert cfg.vd_mode == "potential"
+    assert w.vd * 1.0 < w.gate
     n_min = min(s.num_gates for s in SCENARIOS.values())
-    assert w.vd * 1.0 * cfg.episode_seconds < w.gate * n_min
-    assert w.vd * 1.0 < 0.25 * w.gate
+    assert w.vd * 1.0 * cfg.episode_seconds > w.gate * n_min  # per-step loiter risk
     assert w.die >= w.gate
     # progress shaping: approaching a gate from 2 m pays a few units, below the bonus
     assert 1.0 <= 2.0 * w.dist < w.gate

@@ -15,10 +15,12 @@ from mujoco import mjx
 from fars_jax.env import quadrotor
 from fars_jax.env.rewards import (
     REWARDS,
+    VD_MODES,
     RewardWeights,
     distance_term,
     reward_index,
     shaping,
+    vd_value,
 )
 from fars_jax.env.scenarios import ARENA_HIGH, ARENA_LOW, Scenario, get_scenario
 from fars_jax.env.track import Track, sample_track
@@ -78,6 +80,10 @@ class EnvConfig:
             inside the opening's edge to count as a pass, m.
         pos_scale, vel_scale, angvel_scale: observation scales (m, m/s, rad/s).
         obs_clip: observations are clipped to [-obs_clip, obs_clip].
+        vd_mode: how the fuzzy formulations pay r_vd: "potential" (default,
+            vd * (gamma r_vd(s_t) - r_vd(s_{t-1})), re-based when the gate changes)
+            or "per_step" (the paper's literal vd * r_vd * dt every step, which
+            rewards loitering: see docs/rewards.md).
         drone: physical parameters.
         weights: reward coefficients.
     """
@@ -94,10 +100,15 @@ class EnvConfig:
     vel_scale: float = 5.0
     angvel_scale: float = 10.0
     obs_clip: float = 10.0
+    vd_mode: str = "potential"
     drone: quadrotor.DroneParams = quadrotor.DroneParams()
     weights: RewardWeights = RewardWeights()
 
     def __post_init__(self):
+        if self.vd_mode not in VD_MODES:
+            raise ValueError(
+                f"unknown vd_mode {self.vd_mode!r}; valid choices: {VD_MODES}"
+            )
         if self.action_mapping not in quadrotor.ACTION_MAPPINGS:
             raise ValueError(
                 f"unknown action_mapping {self.action_mapping!r}; valid choices: "
@@ -287,6 +298,11 @@ class RacingEnv(brax_base.Env):
             "prev_action": jnp.full((4,), self._hover_action, jnp.float32),
             "phi_dist": phi_d,
             "phi_center": phi_c,
+            "phi_vd": vd_value(
+                self._reward_idx,
+                jnp.linalg.norm(pos - track.gate_pos[0]),
+                jnp.linalg.norm(vel),
+            ).astype(jnp.float32),
             "rng": rng,
             "truncation": jnp.zeros(()),
         }
@@ -436,13 +452,6 @@ class RacingEnv(brax_base.Env):
         phi_d, phi_c = self._potentials(track, p, k, phase)
         r_dist_shaping = shaping(phi_d, info["phi_dist"], w.gamma)
         r_center = shaping(phi_c, info["phi_center"], w.gamma)
-        tgt, _ = self._target(track, k, phase)
-        distance = jnp.linalg.norm(p - tgt)
-        speed = jnp.linalg.norm(data.qvel[:3])
-        r_dist, r_vd = distance_term(
-            self._reward_idx, w, r_dist_shaping, distance, speed, dt
-        )
-
         gates_passed = info["gates_passed"] + passed.astype(jnp.int32)
         new_k = k + passed.astype(jnp.int32)
         new_phase = jnp.where(racing & (new_k >= track.num_gates), HOVER, phase).astype(
@@ -451,6 +460,20 @@ class RacingEnv(brax_base.Env):
         phi_d_new, phi_c_new = self._potentials(track, p, new_k, new_phase)
         phi_d_new = jnp.where(passed, phi_d_new, phi_d)
         phi_c_new = jnp.where(passed, phi_c_new, phi_c)
+
+        # Fuzzy r_vd for the target of this step and (re-based) for the next one, in
+        # one call: (2,) distances.
+        tgt, _ = self._target(track, k, phase)
+        tgt_new, _ = self._target(track, new_k, new_phase)
+        speed = jnp.linalg.norm(data.qvel[:3])
+        distances = jnp.stack([jnp.linalg.norm(p - tgt), jnp.linalg.norm(p - tgt_new)])
+        vd_now, vd_new = vd_value(
+            self._reward_idx, distances, jnp.stack([speed, speed])
+        )
+        r_dist, r_vd = distance_term(
+            self._reward_idx, w, r_dist_shaping, vd_now, info["phi_vd"], dt, cfg.vd_mode
+        )
+        phi_vd_new = jnp.where(passed, vd_new, vd_now)
 
         r_gate = w.gate * passed
         goal_dist = jnp.linalg.norm(p - track.goal_pos)
@@ -472,6 +495,7 @@ class RacingEnv(brax_base.Env):
             "prev_action": action,
             "phi_dist": f32(phi_d_new),
             "phi_center": f32(phi_c_new),
+            "phi_vd": f32(phi_vd_new),
             "truncation": f32(truncation),
         }
         metrics = {

@@ -12,6 +12,7 @@ import jax.numpy as jnp
 from flax import struct
 
 REWARDS: tuple[str, ...] = ("nonfuzzy", "mamdani", "sugeno")
+VD_MODES: tuple[str, ...] = ("potential", "per_step")
 """Formulation names; `RacingEnv.with_reward` takes a name or an index into this."""
 
 
@@ -26,8 +27,9 @@ class RewardWeights:
             or a non-finite state.
         dist: weight of the distance potential Phi_d = -dist * ||p - target|| (reward
             units per metre of progress), nonfuzzy only.
-        vd: weight of the fuzzy term, r_vd = vd * vd_reward(d, |v|) dt (reward units
-            per second at r_vd = 1), fuzzy formulations only.
+        vd: weight of the fuzzy term, fuzzy formulations only. With
+            EnvConfig.vd_mode "potential": r_vd = vd (gamma R(s_t) - R(s_{t-1})),
+            R = vd_reward(d, |v|) in [0, 1]; with "per_step": vd R dt.
         center: weight of the centring potential Phi_c = -center * (distance of the
             drone from the active gate's axis), m^-1.
         gamma: discount of the shaping terms, r = gamma Phi(s_t) - Phi(s_{t-1}).
@@ -37,7 +39,7 @@ class RewardWeights:
     final: jax.Array | float = 2.0
     die: jax.Array | float = 10.0
     dist: jax.Array | float = 2.0
-    vd: jax.Array | float = 2.0
+    vd: jax.Array | float = 5.0
     center: jax.Array | float = 1.0
     gamma: jax.Array | float = 1.0
 
@@ -71,46 +73,62 @@ def shaping(phi_new: jax.Array, phi_prev: jax.Array, gamma: jax.Array) -> jax.Ar
     return gamma * phi_new - phi_prev
 
 
-def distance_term(
-    idx: int | jax.Array,
-    weights: RewardWeights,
-    dist_shaping: jax.Array,
-    distance: jax.Array,
-    speed: jax.Array,
-    dt: float,
-) -> tuple[jax.Array, jax.Array]:
-    """The formulation-specific term, through jax.lax.switch on a traced `idx`
-    (a Python int calls its branch directly: same values, one branch compiled).
+def vd_value(idx: int | jax.Array, distance: jax.Array, speed: jax.Array) -> jax.Array:
+    """The fuzzy r_vd of formulation ``idx`` (zeros for nonfuzzy), via lax.switch.
 
     Args:
         idx: index into REWARDS (Python int or traced int32).
-        weights: reward coefficients.
-        dist_shaping: the nonfuzzy potential-based distance reward of this step, ().
-        distance: distance to the active target (gate or goal), m, ().
-        speed: drone speed, m/s, ().
-        dt: control period, s.
-
-    Returns:
-        (r_dist, r_vd): exactly one of the two is non-zero in general.
+        distance: distances to the active target, m, any shape.
+        speed: drone speeds, m/s, same shape.
     """
-    zero = jnp.zeros_like(dist_shaping)
 
     def nonfuzzy(ops):
-        shp, _, _ = ops
-        return shp, zero
+        return jnp.zeros_like(ops[0])
 
     def fuzzy(method):
         def branch(ops):
             from fars_jax.fuzzy import vd_reward  # lazy: the fuzzy layer is optional
 
-            _, d, v = ops
-            r = vd_reward(d, v, method=method)
-            return zero, jnp.asarray(weights.vd * r * dt, zero.dtype)
+            d, v = ops
+            return jnp.asarray(vd_reward(d, v, method=method), d.dtype)
 
         return branch
 
-    ops = (dist_shaping, distance, speed)
-    branches = (nonfuzzy, fuzzy("mamdani"), fuzzy("sugeno"))
-    if isinstance(idx, int):  # static choice: compile only the branch in use
-        return branches[idx](ops)
-    return jax.lax.switch(idx, branches, ops)
+    ops = (jnp.asarray(distance, jnp.float32), jnp.asarray(speed, jnp.float32))
+    return jax.lax.switch(idx, (nonfuzzy, fuzzy("mamdani"), fuzzy("sugeno")), ops)
+
+
+def distance_term(
+    idx: int | jax.Array,
+    weights: RewardWeights,
+    dist_shaping: jax.Array,
+    vd_now: jax.Array,
+    vd_prev: jax.Array,
+    dt: float,
+    mode: str = "potential",
+) -> tuple[jax.Array, jax.Array]:
+    """The formulation-specific term.
+
+    Args:
+        idx: index into REWARDS (Python int or traced int32).
+        weights: reward coefficients.
+        dist_shaping: the nonfuzzy potential-based distance reward of this step, ().
+        vd_now: r_vd of this step's state w.r.t. this step's target, ().
+        vd_prev: r_vd of the previous state (re-based on this step's target), ().
+        dt: control period, s.
+        mode: "potential" pays vd * (gamma vd_now - vd_prev); "per_step" pays
+            vd * vd_now * dt (static).
+
+    Returns:
+        (r_dist, r_vd): r_dist is zero for the fuzzy formulations, r_vd for nonfuzzy.
+    """
+    if mode not in VD_MODES:
+        raise ValueError(f"unknown vd_mode {mode!r}; valid choices: {VD_MODES}")
+    if mode == "potential":
+        r = weights.vd * (weights.gamma * vd_now - vd_prev)
+    else:
+        r = weights.vd * vd_now * dt
+    fuzzy = jnp.asarray(idx) != 0
+    zero = jnp.zeros_like(dist_shaping)
+    r_vd = jnp.where(fuzzy, jnp.asarray(r, zero.dtype), zero)
+    return jnp.where(fuzzy, zero, dist_shaping), r_vd
