@@ -74,7 +74,8 @@ def shaping(phi_new: jax.Array, phi_prev: jax.Array, gamma: jax.Array) -> jax.Ar
 
 
 def vd_value(idx: int | jax.Array, distance: jax.Array, speed: jax.Array) -> jax.Array:
-    """The fuzzy r_vd of formulation ``idx`` (zeros for nonfuzzy), via lax.switch.
+    """The fuzzy r_vd of formulation ``idx`` (zeros for nonfuzzy), via lax.switch on
+    a traced ``idx`` (a Python int calls its branch directly: one branch compiled).
 
     Args:
         idx: index into REWARDS (Python int or traced int32).
@@ -95,7 +96,10 @@ def vd_value(idx: int | jax.Array, distance: jax.Array, speed: jax.Array) -> jax
         return branch
 
     ops = (jnp.asarray(distance, jnp.float32), jnp.asarray(speed, jnp.float32))
-    return jax.lax.switch(idx, (nonfuzzy, fuzzy("mamdani"), fuzzy("sugeno")), ops)
+    branches = (nonfuzzy, fuzzy("mamdani"), fuzzy("sugeno"))
+    if isinstance(idx, int):  # static choice: compile only the branch in use
+        return branches[idx](ops)
+    return jax.lax.switch(idx, branches, ops)
 
 
 def distance_term(
