@@ -57,8 +57,7 @@ def _cuts(system: MamdaniSystem, alpha: jax.Array, sets: jax.Array):
 
 def _imply_aggregate(system: MamdaniSystem, level: jax.Array, mu: jax.Array):
     """Levels (..., 1, C) and sets (..., P, C) -> aggregated curve (..., P)."""
-    lv = level
-    implied = jnp.minimum(lv, mu) if system.implication == "min" else lv * mu
+    implied = jnp.minimum(level, mu) if system.implication == "min" else level * mu
     if system.aggregation == "max":
         return jnp.max(implied, axis=-1)
     if system.aggregation == "sum":
