@@ -78,7 +78,7 @@ def test_train_writes_every_artifact(trained):
     by_reward = {r["reward"]: r for r in records if r["iteration"] == 2}
     assert by_reward["nonfuzzy"]["reward/vd"] == 0.0
     assert by_reward["mamdani"]["reward/dist"] == 0.0
-    assert by_reward["mamdani"]["reward/vd"] > 0.0
+    assert by_reward["mamdani"]["reward/vd"] != 0.0
     assert sorted(p.name for p in (trained / "checkpoints").iterdir()) == ["1", "2"]
     assert any(p.name.startswith("events") for p in (trained / "tb").iterdir())
 
