@@ -363,13 +363,13 @@ def test_jit_vmap_over_system_parameters():
         inp = s.inputs[0].replace(params=s.inputs[0].params.at[:, :3].add(d))
         return s.replace(inputs=(inp, *s.inputs[1:]))
 
-    f = jax.jit(jax.vmap(lambda d: mamdani(shifted(system, d), 0.4, 0.6)))
-    out = f(shifts)
-    assert out.shape == (4,)
+    one = lambda d: mamdani(shifted(system, d), 0.4, 0.6)  # noqa: E731
+    out, dout = jax.jit(jax.vmap(jax.value_and_grad(one)))(shifts)
+    assert out.shape == dout.shape == (4,)
+    assert bool(jnp.all(jnp.isfinite(dout)))
+    one_jit = jax.jit(one)
     for i, d in enumerate(shifts):
-        np.testing.assert_allclose(
-            out[i], mamdani(shifted(system, d), 0.4, 0.6), atol=1e-6
-        )
+        np.testing.assert_allclose(out[i], one_jit(d), atol=1e-6)
     g = jax.jit(jax.grad(lambda s: mamdani(s, 0.4, 0.6), allow_int=True))(system)
     assert isinstance(g, MamdaniSystem)
     assert all(

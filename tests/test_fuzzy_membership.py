@@ -118,9 +118,9 @@ def test_grad_finite_at_breakpoints_and_degenerate(name, params):
     # Breakpoints, the midpoints used by smf/zmf/pimf, and generic points.
     xs = jnp.concatenate([p, jnp.array([-0.5, 0.0, 0.25, 0.5, 0.75, 1.0, 1.5])])
     f = lambda x, p: mf.evaluate(name, x, p)  # noqa: E731
-    vals = jax.vmap(f, (0, None))(xs, p)
-    gx = jax.vmap(jax.grad(f, 0), (0, None))(xs, p)
-    gp = jax.vmap(jax.grad(f, 1), (0, None))(xs, p)
+    # One compiled program per case: values and both gradients.
+    vg = jax.jit(jax.vmap(jax.value_and_grad(f, (0, 1)), (0, None)))
+    vals, (gx, gp) = vg(xs, p)
     for arr in (vals, gx, gp):
         assert bool(jnp.all(jnp.isfinite(arr))), (name, params, arr)
         assert float(jnp.max(jnp.abs(arr))) < 1e6
