@@ -160,13 +160,13 @@ PRESETS: dict[str, PPOConfig] = {
     "paper": PPOConfig(),
     # Sized for a 2-core CPU machine: finishes in minutes and visibly learns on Easy.
     "cpu": PPOConfig(
-        num_envs=64,
+        num_envs=128,
         horizon=64,
-        iterations=60,
+        iterations=150,
         update_epochs=4,
         num_minibatches=4,
-        chunk_iterations=5,
-        checkpoint_every=20,
+        chunk_iterations=10,
+        checkpoint_every=50,
     ),
 }
 
