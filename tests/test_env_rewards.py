@@ -110,7 +110,9 @@ def test_coefficients_keep_gates_dominant():
     assert w.vd * 1.0 < w.gate
     n_min = min(s.num_gates for s in SCENARIOS.values())
     assert w.vd * 1.0 * cfg.episode_seconds > w.gate * n_min  # per-step loiter risk
-    assert w.die >= w.gate
+    # A crossing attempt is worth making when it succeeds more than a third of the
+    # time (c3 = c1 / 2); at c3 = c1 PPO preferred a safe hover (docs/RESULTS.md).
+    assert 0 < w.die < w.gate
     # progress shaping: approaching a gate from 2 m pays a few units, below the bonus
     assert 1.0 <= 2.0 * w.dist < w.gate
     assert w.gamma == 1.0

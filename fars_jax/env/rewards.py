@@ -24,6 +24,8 @@ class RewardWeights:
         gate: c1, paid once per gate passed.
         final: c2, r_final = c2 exp(-||p - p_goal||) dt each step after the last gate.
         die: c3, r_die = -c3 on a crash (floor, gate frame), a miss, leaving the arena
+            (half the gate bonus: at c3 = c1 PPO settled on hovering before gate 1,
+            docs/RESULTS.md finding 5)
             or a non-finite state.
         dist: weight of the distance potential Phi_d = -dist * ||p - target|| (reward
             units per metre of progress), nonfuzzy only.
@@ -37,7 +39,7 @@ class RewardWeights:
 
     gate: jax.Array | float = 10.0
     final: jax.Array | float = 2.0
-    die: jax.Array | float = 10.0
+    die: jax.Array | float = 5.0
     dist: jax.Array | float = 2.0
     vd: jax.Array | float = 5.0
     center: jax.Array | float = 1.0
