@@ -351,15 +351,19 @@ class Trainer:
         return jax.jit(jax.vmap(self.chunk, in_axes=(0, None)), static_argnums=1)
 
 
-def make_train(config: PPOConfig, env: Any) -> Callable:
+def make_train(
+    config: PPOConfig, env: Any, train_wrapper: Callable[[Any], Any] | None = None
+) -> Callable:
     """The whole training as one pure function of a key: ``train(key, reward_index)``.
 
     Returns ``(final RunState, metrics)`` with metrics stacked over iterations. It can
-    be jitted and vmapped: ``jax.jit(jax.vmap(make_train(cfg, env)))(keys, rewards)``
-    trains a sweep as one program. The CLI instead runs ``Trainer.run_chunk`` piecewise
-    to log and checkpoint between chunks; both give identical results.
+    be jitted and vmapped: ``jax.jit(jax.vmap(make_train(cfg, env, AutoReset)))(keys,
+    rewards)`` trains a sweep as one program. For the racing env pass
+    ``train_wrapper=fars_jax.env.AutoReset`` (episodes must restart on new tracks). The
+    CLI instead runs ``Trainer.run_chunk`` piecewise to log and checkpoint between
+    chunks; both give identical results.
     """
-    trainer = Trainer(config, env)
+    trainer = Trainer(config, env, train_wrapper)
 
     def train(key: jax.Array, reward_index: jax.Array | int = 0):
         state = trainer.init(key, reward_index)
