@@ -248,17 +248,22 @@ def test_formulations_differ_only_in_distance_term():
         assert m["reward/vd"][0] == 0.0 and np.all(m["reward/dist"][1:] == 0.0)
         rest = m["reward/total"] - m["reward/dist"] - m["reward/vd"]
         np.testing.assert_allclose(rest, rest[0], atol=1e-6)
-    # the fuzzy terms are potential-based on the fuzzy layer's values:
-    # w_vd * (gamma r_vd(d, |v|) - r_vd(previous state)), re-based at a gate pass
+    # the fuzzy terms are the fuzzy layer's values: w_vd * r_vd(d, |v|) * dt per step
+    # (default) or w_vd * (gamma r_vd(d, |v|) - r_vd(previous state)) (potential);
+    # the previous r_vd is re-based at a gate pass in both modes
     h, prev = hist[5], hist[4]
     k = prev.info["gate_index"][0]
     p = h.pipeline_state.qpos[0, :3]
     d = np.linalg.norm(p - np.asarray(TRACK.gate_pos[k]))
     v = np.linalg.norm(h.pipeline_state.qvel[0, :3])
-    assert ENV.config.vd_mode == "potential"
+    mode = ENV.config.vd_mode
     for i, method in ((1, "mamdani"), (2, "sugeno")):
         now = float(vd_reward(jnp.asarray(d), jnp.asarray(v), method=method))
-        expect = w.vd * (w.gamma * now - float(prev.info["phi_vd"][i]))
+        if mode == "potential":
+            expect = w.vd * (w.gamma * now - float(prev.info["phi_vd"][i]))
+        else:
+            expect = w.vd * now * ENV.dt
+        np.testing.assert_allclose(h.info["phi_vd"][i], now, rtol=1e-4)
         np.testing.assert_allclose(
             h.metrics["reward/vd"][i], expect, rtol=1e-4, atol=1e-6
         )

@@ -7,7 +7,7 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from fars_jax.env import REWARDS, SCENARIOS, RewardWeights
+from fars_jax.env import REWARDS, RewardWeights
 from fars_jax.env.racing import EnvConfig
 from fars_jax.env.rewards import distance_term, reward_index, shaping, vd_value
 from fars_jax.fuzzy import vd_reward
@@ -81,7 +81,13 @@ def test_distance_term_vmaps_over_formulations_and_weights():
     out = jax.jit(
         jax.vmap(
             lambda i, w: distance_term(
-                i, w, jnp.float32(0.01), jnp.float32(0.6), jnp.float32(0.4), DT
+                i,
+                w,
+                jnp.float32(0.01),
+                jnp.float32(0.6),
+                jnp.float32(0.4),
+                DT,
+                "potential",
             )
         )
     )(idx, weights)
@@ -99,17 +105,14 @@ def test_fuzzy_gradients_are_finite():
 
 
 def test_coefficients_keep_gates_dominant():
-    """Design guard (docs/rewards.md). The default potential-based r_vd telescopes:
-    along any stretch toward one target it pays at most vd * (max - min of r_vd) <=
-    vd, below one gate bonus, and loitering pays nothing. The paper-literal per-step
-    mode pays vd * r_vd * dt every step: loitering a whole episode beside a gate
-    would earn more than the bonuses, which is why it is not the default."""
+    """Design guard (docs/rewards.md). The default is the paper's per-step r_vd,
+    vd * R * dt: one second of the best R is worth less than one gate, so passing a
+    gate beats waiting in front of it for a second. The potential mode pays at most
+    vd * (max - min of R) <= vd towards one target, also below one gate bonus."""
     w = RewardWeights()
     cfg = EnvConfig()
-    assert cfg.vd_mode == "potential"
-    assert w.vd * 1.0 < w.gate
-    n_min = min(s.num_gates for s in SCENARIOS.values())
-    assert w.vd * 1.0 * cfg.episode_seconds > w.gate * n_min  # per-step loiter risk
+    assert cfg.vd_mode == "per_step"
+    assert w.vd * 1.0 < w.gate  # per second (per_step) or per target (potential)
     # A crossing attempt is worth making when it succeeds more than a third of the
     # time (c3 = c1 / 2); at c3 = c1 PPO preferred a safe hover (docs/RESULTS.md).
     assert 0 < w.die < w.gate

@@ -80,10 +80,9 @@ class EnvConfig:
             inside the opening's edge to count as a pass, m.
         pos_scale, vel_scale, angvel_scale: observation scales (m, m/s, rad/s).
         obs_clip: observations are clipped to [-obs_clip, obs_clip].
-        vd_mode: how the fuzzy formulations pay r_vd: "potential" (default,
-            vd * (gamma r_vd(s_t) - r_vd(s_{t-1})), re-based when the gate changes)
-            or "per_step" (the paper's literal vd * r_vd * dt every step, which
-            rewards loitering: see docs/rewards.md).
+        vd_mode: how the fuzzy formulations pay r_vd: "per_step" (default, the
+            paper's vd * r_vd * dt every step) or "potential" (vd * (gamma r_vd(s_t)
+            - r_vd(s_{t-1})), re-based when the gate changes); docs/rewards.md.
         drone: physical parameters.
         weights: reward coefficients.
     """
@@ -100,7 +99,7 @@ class EnvConfig:
     vel_scale: float = 5.0
     angvel_scale: float = 10.0
     obs_clip: float = 10.0
-    vd_mode: str = "potential"
+    vd_mode: str = "per_step"
     drone: quadrotor.DroneParams = quadrotor.DroneParams()
     weights: RewardWeights = RewardWeights()
 

@@ -30,8 +30,8 @@ class RewardWeights:
         dist: weight of the distance potential Phi_d = -dist * ||p - target|| (reward
             units per metre of progress), nonfuzzy only.
         vd: weight of the fuzzy term, fuzzy formulations only. With
-            EnvConfig.vd_mode "potential": r_vd = vd (gamma R(s_t) - R(s_{t-1})),
-            R = vd_reward(d, |v|) in [0, 1]; with "per_step": vd R dt.
+            EnvConfig.vd_mode "per_step" (default): r_vd = vd R dt, R = vd_reward(d,
+            |v|) in [0, 1]; with "potential": vd (gamma R(s_t) - R(s_{t-1})).
         center: weight of the centring potential Phi_c = -center * (distance of the
             drone from the active gate's axis), m^-1.
         gamma: discount of the shaping terms, r = gamma Phi(s_t) - Phi(s_{t-1}).
@@ -111,7 +111,7 @@ def distance_term(
     vd_now: jax.Array,
     vd_prev: jax.Array,
     dt: float,
-    mode: str = "potential",
+    mode: str = "per_step",
 ) -> tuple[jax.Array, jax.Array]:
     """The formulation-specific term.
 
