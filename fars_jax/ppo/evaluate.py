@@ -18,6 +18,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from fars_jax.ppo.checkpoint import select_run
+from fars_jax.ppo.run import load_run
 from fars_jax.ppo.train import RunState, Trainer
 
 
@@ -240,8 +241,6 @@ def trajectories(
 ) -> dict[str, Any]:
     """Trajectories of run ``run_index`` of a fars-train folder (see
     ``rollout_trajectories`` for the keys)."""
-    from fars_jax.ppo.run import load_run  # local: run.py imports this module
-
     loaded = load_run(Path(run_dir))
     state = select_run(loaded.states, run_index)
     return rollout_trajectories(loaded.trainer, state, num_tracks, seed)
