@@ -78,7 +78,12 @@ def _train_parser() -> argparse.ArgumentParser:
         help="continue the run in --out from its latest checkpoint "
         "(--iterations may extend it)",
     )
-    p.add_argument("--no-progress", action="store_true", help="no progress bar")
+    p.add_argument(
+        "--no-progress",
+        action="store_true",
+        help="plain lines instead of a progress bar (the default when stderr is "
+        "not a terminal)",
+    )
     return p
 
 
@@ -170,7 +175,10 @@ def train_main(argv: Sequence[str] | None = None) -> None:
     )
     try:
         timings = train_folder(
-            spec, out, resume=args.resume, progress=not args.no_progress
+            spec,
+            out,
+            resume=args.resume,
+            progress=not args.no_progress and sys.stderr.isatty(),
         )
     except CheckpointError as err:
         _fail(str(err))
