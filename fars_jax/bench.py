@@ -50,6 +50,7 @@ def run(
     runs: int = 15,
     iterations: int = 5,
     repeats: int = 3,
+    log: Callable[[str], None] = lambda line: None,
 ) -> dict[str, Any]:
     from mujoco import mjx
 
@@ -97,6 +98,11 @@ def run(
     results["ratio_env_to_mjx"] = (
         results["env_step"]["env_steps_per_s"] / results["mjx_step"]["env_steps_per_s"]
     )
+    log(
+        f"mjx.step {results['mjx_step']['s_per_step'] * 1e3:.3f} ms, env.step "
+        f"{results['env_step']['s_per_step'] * 1e3:.3f} ms, ratio "
+        f"{results['ratio_env_to_mjx']:.2f}"
+    )
 
     # 3. fuzzy r_vd, Mamdani and Sugeno, the env's batch size; a scan of `steps` calls
     # amortises launch latency the way the env's own scan does.
@@ -116,6 +122,7 @@ def run(
             "s_per_call": t / steps,
             "fraction_of_mjx_step": (t / steps) / results["mjx_step"]["s_per_step"],
         }
+        log(f"fuzzy {method} {t / steps * 1e3:.4f} ms/call")
 
     # 4 + 5. PPO: update alone and whole iterations, 1 run and `runs` runs
     cfg = preset(
@@ -123,8 +130,13 @@ def run(
     )
     trainer = Trainer(cfg, env, train_wrapper=AutoReset)
     for num_runs in sorted({1, runs}):
-        results[f"ppo_{num_runs}_runs"] = _ppo_timings(
+        p = results[f"ppo_{num_runs}_runs"] = _ppo_timings(
             trainer, num_runs, iterations, repeats
+        )
+        log(
+            f"PPO {num_runs} run(s): {p['iteration_s'] * 1e3:.1f} ms/iteration, "
+            f"floor ratio {p['ratio_end_to_end_to_floor']:.2f}, "
+            f"compile {p['chunk_compile_s']:.1f}s"
         )
     results["meta"] = {
         "backend": jax.default_backend(),
@@ -253,7 +265,11 @@ def main(argv: list[str] | None = None) -> None:
     for name in ("num_envs", "horizon", "runs", "iterations", "repeats"):
         if getattr(a, name) < 1:
             p.error(f"--{name.replace('_', '-')} must be >= 1")
-    r = run(a.scenario, a.num_envs, a.horizon, a.runs, a.iterations, a.repeats)
+
+    def log(line: str) -> None:  # partial results survive a cut-short benchmark
+        print(f"bench: {line}", file=sys.stderr, flush=True)
+
+    r = run(a.scenario, a.num_envs, a.horizon, a.runs, a.iterations, a.repeats, log)
     text = format_results(r)
     print(text)
     if a.out:
