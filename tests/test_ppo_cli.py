@@ -105,6 +105,17 @@ def test_eval_writes_valid_json(trained, capsys):
     assert "final gate" in capsys.readouterr().out
 
 
+def test_eval_an_earlier_checkpoint_and_a_missing_one(trained, tmp_path, capsys):
+    out = tmp_path / "eval1.json"
+    eval_main([str(trained), "--episodes", "2", "--iteration", "1", "--out", str(out)])
+    assert json.loads(out.read_text())["iteration"] == 1
+    with pytest.raises(SystemExit) as err:
+        eval_main([str(trained), "--episodes", "2", "--iteration", "7"])
+    assert err.value.code == 2
+    assert "no checkpoint at iteration 7" in (msg := capsys.readouterr().err)
+    assert "kept: 1, 2" in msg
+
+
 def test_existing_out_is_refused(trained, capsys):
     with pytest.raises(SystemExit) as err:
         train_main([*TINY, "--out", str(trained)])

@@ -41,6 +41,11 @@ class Checkpoints:
         self._manager.reload()
         return self._manager.latest_step()
 
+    def iterations(self) -> list[int]:
+        """Iterations of the complete checkpoints kept, oldest first."""
+        self._manager.reload()
+        return sorted(int(s) for s in self._manager.all_steps())
+
     def save(self, iteration: int, state: Any, meta: dict[str, Any]) -> None:
         """Save ``state`` (a pytree of arrays) at ``iteration``; wait until durable."""
         self._manager.save(
@@ -58,12 +63,21 @@ class Checkpoints:
     ) -> tuple[Any, dict[str, Any]]:
         """Restore onto ``abstract_state`` (e.g. from ``jax.eval_shape``).
 
+        Args:
+            iteration: which checkpoint; None for the latest.
+
         Raises:
-            CheckpointError: nothing saved, or the saved arrays do not fit the tree.
+            CheckpointError: nothing saved, no checkpoint at ``iteration`` (the message
+                lists those kept), or the saved arrays do not fit the tree.
         """
         step = self.latest() if iteration is None else iteration
         if step is None:
             raise CheckpointError(f"no checkpoint found in {self.directory}")
+        if iteration is not None and iteration not in (kept := self.iterations()):
+            raise CheckpointError(
+                f"no checkpoint at iteration {iteration} in {self.directory}; "
+                f"kept: {', '.join(map(str, kept)) or 'none'}"
+            )
         try:
             restored = self._manager.restore(
                 step,

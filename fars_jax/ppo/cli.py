@@ -217,6 +217,13 @@ def eval_main(argv: Sequence[str] | None = None) -> None:
         default=None,
         help="episodes per compiled call (default: all on GPU, 512 on CPU)",
     )
+    p.add_argument(
+        "--iteration",
+        type=int,
+        default=None,
+        help="evaluate the checkpoint saved at this iteration (default: the latest; "
+        "fars-train keeps the last two)",
+    )
     p.add_argument("--out", type=Path, default=None, help="default: DIR/eval.json")
     args = p.parse_args(argv)
     if args.episodes < 1:
@@ -229,7 +236,7 @@ def eval_main(argv: Sequence[str] | None = None) -> None:
     from fars_jax.ppo.run import load_run
 
     try:
-        loaded = load_run(args.dir)
+        loaded = load_run(args.dir, iteration=args.iteration)
     except CheckpointError as err:
         _fail(str(err))
     env = loaded.trainer.env
