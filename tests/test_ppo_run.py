@@ -124,7 +124,11 @@ def test_ctrl_c_saves_and_resume_continues(straight, tmp_path):
             SPEC, run_dir, progress=False, env=ENV, on_chunk=interrupt_after_first_chunk
         )
     assert Checkpoints(run_dir / "checkpoints").latest() == 2
+    cut = json.loads((run_dir / "timings.json").read_text())
+    assert cut["iterations"] == 2 and not cut["finished"]
     train_folder(SPEC, run_dir, resume=True, progress=False, env=ENV)
+    resumed = json.loads((run_dir / "timings.json").read_text())
+    assert resumed["first_iteration"] == 2 and resumed["finished"]
     assert_trees_equal(
         load_run(run_dir, env=ENV).states, load_run(straight, env=ENV).states
     )

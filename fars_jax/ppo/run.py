@@ -308,17 +308,21 @@ def train_folder(
             bar.close()
         log.close()
         ckpts.close()
-    timings = {
-        "iterations": it - start,
-        "compile_s": compile_s,
-        "train_s": train_s,
-        "wall_s": time.perf_counter() - t_start,
-        "env_steps_per_s": steps_per_iter * (it - start) / max(train_s, 1e-9),
-        "runs": num_runs,
-        "backend": jax.default_backend(),
-        "device": str(jax.devices()[0].device_kind),
-    }
-    (run_dir / "timings.json").write_text(json.dumps(timings, indent=2) + "\n")
+        # Also after Ctrl-C or a failure: the figures of the part that ran are kept
+        # (a resumed run overwrites them with its own segment's).
+        timings = {
+            "iterations": it - start,
+            "first_iteration": start,
+            "finished": it >= cfg.iterations,
+            "compile_s": compile_s,
+            "train_s": train_s,
+            "wall_s": time.perf_counter() - t_start,
+            "env_steps_per_s": steps_per_iter * (it - start) / max(train_s, 1e-9),
+            "runs": num_runs,
+            "backend": jax.default_backend(),
+            "device": str(jax.devices()[0].device_kind),
+        }
+        (run_dir / "timings.json").write_text(json.dumps(timings, indent=2) + "\n")
     return timings
 
 
