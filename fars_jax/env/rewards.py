@@ -12,8 +12,9 @@ import jax.numpy as jnp
 from flax import struct
 
 REWARDS: tuple[str, ...] = ("nonfuzzy", "mamdani", "sugeno")
-VD_MODES: tuple[str, ...] = ("potential", "per_step")
 """Formulation names; `RacingEnv.with_reward` takes a name or an index into this."""
+VD_MODES: tuple[str, ...] = ("potential", "per_step")
+"""How the fuzzy formulations pay r_vd (`EnvConfig.vd_mode`, `distance_term`)."""
 
 
 @struct.dataclass

@@ -70,13 +70,14 @@ class Checkpoints:
             CheckpointError: nothing saved, no checkpoint at ``iteration`` (the message
                 lists those kept), or the saved arrays do not fit the tree.
         """
-        step = self.latest() if iteration is None else iteration
-        if step is None:
+        kept = self.iterations()
+        if not kept:
             raise CheckpointError(f"no checkpoint found in {self.directory}")
-        if iteration is not None and iteration not in (kept := self.iterations()):
+        step = kept[-1] if iteration is None else iteration
+        if step not in kept:
             raise CheckpointError(
                 f"no checkpoint at iteration {iteration} in {self.directory}; "
-                f"kept: {', '.join(map(str, kept)) or 'none'}"
+                f"kept: {', '.join(map(str, kept))}"
             )
         try:
             restored = self._manager.restore(
