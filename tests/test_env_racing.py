@@ -28,6 +28,8 @@ def _step_one(idx, state, action):
 
 
 STEP3 = jax.jit(jax.vmap(_step_one))
+ENV_POT = make("easy", "nonfuzzy", vd_mode="potential")
+STEP3_POT = jax.jit(jax.vmap(lambda i, s, a: ENV_POT.with_reward(i).step(s, a)))
 
 
 def make_track(gates, yaws=None, num_gates=None, radius=0.30) -> Track:
@@ -70,13 +72,13 @@ def start3(track, pos, vel, yaw=0.0):
     return jax.tree.map(lambda x: jnp.stack([x] * 3), s)
 
 
-def fly(state3, n_steps, actions=None):
+def fly(state3, n_steps, actions=None, step=STEP3):
     """Steps the 3 copies with hover actions (or the given (T, 4) actions) until done.
     Returns the list of per-step states (numpy)."""
     hist = []
     for t in range(n_steps):
         a = jnp.zeros((3, 4)) if actions is None else jnp.tile(actions[t], (3, 1))
-        state3 = STEP3(IDX3, state3, a)
+        state3 = step(IDX3, state3, a)
         hist.append(jax.tree.map(np.asarray, state3))
         if hist[-1].done[0]:
             break
@@ -249,8 +251,7 @@ def test_formulations_differ_only_in_distance_term():
         rest = m["reward/total"] - m["reward/dist"] - m["reward/vd"]
         np.testing.assert_allclose(rest, rest[0], atol=1e-6)
     # the fuzzy terms are the fuzzy layer's values: w_vd * r_vd(d, |v|) * dt per step
-    # (default) or w_vd * (gamma r_vd(d, |v|) - r_vd(previous state)) (potential);
-    # the previous r_vd is re-based at a gate pass in both modes
+    # (default) or w_vd * (gamma r_vd(d, |v|) - r_vd(previous state)) (potential)
     h, prev = hist[5], hist[4]
     k = prev.info["gate_index"][0]
     p = h.pipeline_state.qpos[0, :3]
@@ -267,15 +268,50 @@ def test_formulations_differ_only_in_distance_term():
         np.testing.assert_allclose(
             h.metrics["reward/vd"][i], expect, rtol=1e-4, atol=1e-6
         )
-    passes = [j for j, x in enumerate(hist) if x.metrics["reward/gate"][1] > 0]
-    j = passes[0]
-    p = hist[j].pipeline_state.qpos[1, :3]
-    v = np.linalg.norm(hist[j].pipeline_state.qvel[1, :3])
-    k_new = int(hist[j].info["gate_index"][1])
-    d_new = np.linalg.norm(p - np.asarray(TRACK.gate_pos[k_new]))
-    rebased = float(vd_reward(jnp.asarray(d_new), jnp.asarray(v), method="mamdani"))
-    np.testing.assert_allclose(hist[j].info["phi_vd"][1], rebased, rtol=1e-4)
+    # per-step mode: Phi_vd is this step's r_vd w.r.t. this step's target (the gate
+    # just passed at a pass); nothing is re-based, since no later step reads it
+    assert mode == "per_step"
+    j, k_new = _first_pass(hist)
+    np.testing.assert_allclose(
+        hist[j].info["phi_vd"][1], _mamdani_at(hist[j], k_new - 1), rtol=1e-4
+    )
     assert np.any(first(hist, "reward/dist") != 0.0)
+
+
+def _first_pass(hist):
+    """(index of the first step with a gate pass for copy 1, its new gate index)."""
+    j = [j for j, x in enumerate(hist) if x.metrics["reward/gate"][1] > 0][0]
+    return j, int(hist[j].info["gate_index"][1])
+
+
+def _mamdani_at(h, gate):
+    """Mamdani r_vd of copy 1 of state h w.r.t. TRACK's gate ``gate``."""
+    from fars_jax.fuzzy import vd_reward
+
+    p = h.pipeline_state.qpos[1, :3]
+    v = np.linalg.norm(h.pipeline_state.qvel[1, :3])
+    d = np.linalg.norm(p - np.asarray(TRACK.gate_pos[gate]))
+    return float(vd_reward(jnp.asarray(d), jnp.asarray(v), method="mamdani"))
+
+
+def test_potential_vd_mode_rebases_phi_at_a_pass():
+    """vd_mode="potential": the step pays w_vd (gamma R(s_t) - R(s_{t-1})) and, at a
+    gate pass, Phi_vd is re-based on the next gate (so the next step's difference is
+    taken w.r.t. one target)."""
+    rng = np.random.default_rng(0)
+    acts = np.concatenate([np.zeros((12, 4)), rng.uniform(-0.3, 0.3, (10, 4))])
+    s3 = start3(TRACK, (-0.3, 0.0, 1.0), (3.0, 0.0, 0.0))
+    hist = fly(s3, 22, jnp.asarray(acts), step=STEP3_POT)
+    w = ENV_POT.config.weights
+    j, k_new = _first_pass(hist)
+    np.testing.assert_allclose(
+        hist[j].info["phi_vd"][1], _mamdani_at(hist[j], k_new), rtol=1e-4
+    )
+    h, prev = hist[j + 1], hist[j]
+    k = int(prev.info["gate_index"][1])
+    expect = w.vd * (w.gamma * _mamdani_at(h, k) - float(prev.info["phi_vd"][1]))
+    np.testing.assert_allclose(h.metrics["reward/vd"][1], expect, rtol=1e-4, atol=1e-6)
+    assert h.metrics["reward/dist"][1] == 0.0
 
 
 def test_nonfinite_action_and_state_never_poison():

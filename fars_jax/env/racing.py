@@ -460,19 +460,25 @@ class RacingEnv(brax_base.Env):
         phi_d_new = jnp.where(passed, phi_d_new, phi_d)
         phi_c_new = jnp.where(passed, phi_c_new, phi_c)
 
-        # Fuzzy r_vd for the target of this step and (re-based) for the next one, in
-        # one call: (2,) distances.
+        # Fuzzy r_vd for the target of this step. Only the potential mode needs it
+        # re-based on the next target too (its Phi_prev); both go in one (2,) call.
         tgt, _ = self._target(track, k, phase)
-        tgt_new, _ = self._target(track, new_k, new_phase)
         speed = jnp.linalg.norm(data.qvel[:3])
-        distances = jnp.stack([jnp.linalg.norm(p - tgt), jnp.linalg.norm(p - tgt_new)])
-        vd_now, vd_new = vd_value(
-            self._reward_idx, distances, jnp.stack([speed, speed])
-        )
+        if cfg.vd_mode == "potential":
+            tgt_new, _ = self._target(track, new_k, new_phase)
+            distances = jnp.stack(
+                [jnp.linalg.norm(p - tgt), jnp.linalg.norm(p - tgt_new)]
+            )
+            vd_now, vd_new = vd_value(
+                self._reward_idx, distances, jnp.stack([speed, speed])
+            )
+            phi_vd_new = jnp.where(passed, vd_new, vd_now)
+        else:
+            vd_now = vd_value(self._reward_idx, jnp.linalg.norm(p - tgt), speed)
+            phi_vd_new = vd_now
         r_dist, r_vd = distance_term(
             self._reward_idx, w, r_dist_shaping, vd_now, info["phi_vd"], dt, cfg.vd_mode
         )
-        phi_vd_new = jnp.where(passed, vd_new, vd_now)
 
         r_gate = w.gate * passed
         goal_dist = jnp.linalg.norm(p - track.goal_pos)
