@@ -20,10 +20,18 @@ nvidia-smi --query-gpu=name,driver_version,memory.total --format=csv 2>/dev/null
 python3 -c "import jax, mujoco; print('jax', jax.__version__, 'mujoco', mujoco.__version__, jax.devices())"
 
 if [ "${SKIP_SINGLE:-0}" != 1 ] && [ ! -f "$WORK/single/eval.json" ]; then
-  rm -rf "$WORK/single"
-  timeout -s INT "${SINGLE_S:-240}" python3 -c "$T" --scenario easy --reward mamdani \
-    --seed 0 --out "$WORK/single" --no-progress ${SINGLE_ARGS:-} 2>&1 \
-    | grep -E "iteration [0-9]*[05]0/|done|rror|Trace|fars-train"
+  # An interrupted single run is resumed from its checkpoint, a finished one only
+  # evaluated; a folder without checkpoints is started afresh.
+  if [ -d "$WORK/single/checkpoints" ]; then
+    single=(--out "$WORK/single" --resume)
+  else
+    rm -rf "$WORK/single"
+    single=(--scenario easy --reward mamdani --seed 0 --out "$WORK/single" ${SINGLE_ARGS:-})
+  fi
+  if ! grep -q '"finished": true' "$WORK/single/timings.json" 2>/dev/null; then
+    timeout -s INT "${SINGLE_S:-240}" python3 -c "$T" "${single[@]}" --no-progress 2>&1 \
+      | grep -E "iteration [0-9]*[05]0/|done|rror|Trace|fars-train"
+  fi
   timeout 90 python3 -c "$E" "$WORK/single" --episodes "${EVAL_EPISODES:-1000}" 2>&1 | grep -v warp | tail -4
 fi
 
