@@ -11,6 +11,10 @@ Measures, in one process on the current device, side by side:
 and prints each ratio to its floor: env.step against mjx.step, and end-to-end against
 rollout (env.step x horizon) plus update. Each timing is the best of ``--repeats``
 calls after a warm-up call, with ``block_until_ready``.
+
+``--sections step,fuzzy,ppo`` picks which of step (1 + 2), fuzzy (3) and ppo (4 + 5) to
+time (all by default); ``step`` alone answers "what does the env add to MJX" in well
+under a minute on a GPU.
 """
 
 from __future__ import annotations
@@ -25,6 +29,9 @@ from typing import Any
 
 import jax
 import jax.numpy as jnp
+
+SECTIONS: tuple[str, ...] = ("step", "fuzzy", "ppo")
+"""What ``run`` can time: mjx.step vs env.step, the fuzzy reward, the PPO loop."""
 
 
 def _best_time(fn: Callable[[], Any], repeats: int) -> float:
@@ -51,11 +58,16 @@ def run(
     iterations: int = 5,
     repeats: int = 3,
     log: Callable[[str], None] = lambda line: None,
+    sections: tuple[str, ...] = SECTIONS,
 ) -> dict[str, Any]:
-    from mujoco import mjx
-
+    """Times ``sections`` (a subset of SECTIONS) and returns the results dict (one
+    entry per timed part, ratios, and ``meta``); ``log`` gets a line per part."""
+    unknown = sorted(set(sections) - set(SECTIONS))
+    if unknown or not sections:
+        raise ValueError(
+            f"unknown or no sections {unknown}; valid choices: {list(SECTIONS)}"
+        )
     from fars_jax.env import AutoReset, make
-    from fars_jax.fuzzy import vd_reward
     from fars_jax.ppo.config import preset
     from fars_jax.ppo.train import Trainer
 
@@ -65,7 +77,53 @@ def run(
     state = jax.jit(jax.vmap(train_env.reset))(keys)
     model = env.mjx_model
     steps = horizon
-    results: dict[str, Any] = {}
+    results: dict[str, Any] = {"meta": _meta(scenario, num_envs, horizon, iterations)}
+    if "step" in sections:
+        _step_timings(results, env, train_env, model, state, num_envs, steps, repeats)
+        log(
+            f"mjx.step {results['mjx_step']['s_per_step'] * 1e3:.3f} ms, env.step "
+            f"{results['env_step']['s_per_step'] * 1e3:.3f} ms, ratio "
+            f"{results['ratio_env_to_mjx']:.2f}"
+        )
+    if "fuzzy" in sections:
+        _fuzzy_timings(results, num_envs, steps, repeats, log)
+    if "ppo" in sections:
+        # 4 + 5. PPO: update alone and whole iterations, 1 run and `runs` runs
+        cfg = preset(
+            "paper", num_envs=num_envs, horizon=horizon, chunk_iterations=iterations
+        )
+        trainer = Trainer(cfg, env, train_wrapper=AutoReset)
+        for num_runs in sorted({1, runs}):
+            p = results[f"ppo_{num_runs}_runs"] = _ppo_timings(
+                trainer, num_runs, iterations, repeats
+            )
+            log(
+                f"PPO {num_runs} run(s): {p['iteration_s'] * 1e3:.1f} ms/iteration, "
+                f"floor ratio {p['ratio_end_to_end_to_floor']:.2f}, "
+                f"compile {p['chunk_compile_s']:.1f}s"
+            )
+    return results
+
+
+def _meta(scenario: str, num_envs: int, horizon: int, iterations: int) -> dict:
+    return {
+        "backend": jax.default_backend(),
+        "device": jax.devices()[0].device_kind,
+        "jax": jax.__version__,
+        "mujoco_mjx": _version("mujoco-mjx"),
+        "mujoco": _version("mujoco"),
+        "brax": _version("brax"),
+        "python": platform.python_version(),
+        "scenario": scenario,
+        "num_envs": num_envs,
+        "horizon": horizon,
+        "iterations_timed": iterations,
+    }
+
+
+def _step_timings(results, env, train_env, model, state, num_envs, steps, repeats):
+    """1. bare mjx.step and 2. env.step rollouts of ``steps`` steps, into results."""
+    from mujoco import mjx
 
     # 1. bare mjx.step
     @jax.jit
@@ -98,14 +156,13 @@ def run(
     results["ratio_env_to_mjx"] = (
         results["env_step"]["env_steps_per_s"] / results["mjx_step"]["env_steps_per_s"]
     )
-    log(
-        f"mjx.step {results['mjx_step']['s_per_step'] * 1e3:.3f} ms, env.step "
-        f"{results['env_step']['s_per_step'] * 1e3:.3f} ms, ratio "
-        f"{results['ratio_env_to_mjx']:.2f}"
-    )
 
-    # 3. fuzzy r_vd, Mamdani and Sugeno, the env's batch size; a scan of `steps` calls
-    # amortises launch latency the way the env's own scan does.
+
+def _fuzzy_timings(results, num_envs, steps, repeats, log) -> None:
+    """3. fuzzy r_vd, Mamdani and Sugeno, at the env's batch size, into results; a
+    scan of ``steps`` calls amortises launch latency the way the env's own scan does."""
+    from fars_jax.fuzzy import vd_reward
+
     d = jax.random.uniform(jax.random.PRNGKey(2), (num_envs,), maxval=6.0)
     v = jax.random.uniform(jax.random.PRNGKey(3), (num_envs,), maxval=8.0)
     for method in ("mamdani", "sugeno"):
@@ -118,40 +175,12 @@ def run(
             return jax.lax.scan(body, jnp.zeros_like(d), jnp.arange(steps))[0]
 
         t = _best_time(lambda: fuzzy_scan(d, v), repeats)
-        results[f"fuzzy_{method}"] = {
-            "s_per_call": t / steps,
-            "fraction_of_mjx_step": (t / steps) / results["mjx_step"]["s_per_step"],
-        }
+        results[f"fuzzy_{method}"] = {"s_per_call": t / steps}
+        if "mjx_step" in results:
+            results[f"fuzzy_{method}"]["fraction_of_mjx_step"] = (t / steps) / results[
+                "mjx_step"
+            ]["s_per_step"]
         log(f"fuzzy {method} {t / steps * 1e3:.4f} ms/call")
-
-    # 4 + 5. PPO: update alone and whole iterations, 1 run and `runs` runs
-    cfg = preset(
-        "paper", num_envs=num_envs, horizon=horizon, chunk_iterations=iterations
-    )
-    trainer = Trainer(cfg, env, train_wrapper=AutoReset)
-    for num_runs in sorted({1, runs}):
-        p = results[f"ppo_{num_runs}_runs"] = _ppo_timings(
-            trainer, num_runs, iterations, repeats
-        )
-        log(
-            f"PPO {num_runs} run(s): {p['iteration_s'] * 1e3:.1f} ms/iteration, "
-            f"floor ratio {p['ratio_end_to_end_to_floor']:.2f}, "
-            f"compile {p['chunk_compile_s']:.1f}s"
-        )
-    results["meta"] = {
-        "backend": jax.default_backend(),
-        "device": jax.devices()[0].device_kind,
-        "jax": jax.__version__,
-        "mujoco_mjx": _version("mujoco-mjx"),
-        "mujoco": _version("mujoco"),
-        "brax": _version("brax"),
-        "python": platform.python_version(),
-        "scenario": scenario,
-        "num_envs": num_envs,
-        "horizon": horizon,
-        "iterations_timed": iterations,
-    }
-    return results
 
 
 def _ppo_timings(trainer, num_runs: int, iterations: int, repeats: int) -> dict:
@@ -207,19 +236,25 @@ def format_results(r: dict[str, Any]) -> str:
         f"{m['mujoco_mjx']}, mujoco {m['mujoco']}, brax {m['brax']}",
         f"{m['num_envs']} envs, horizon {m['horizon']}, scenario {m['scenario']}",
         "",
-        f"mjx.step rollout     {r['mjx_step']['env_steps_per_s'] / 1e6:8.3f} "
-        "M env-steps/s"
-        f"  ({r['mjx_step']['s_per_step'] * 1e3:.3f} ms/step)",
-        f"env.step rollout     {r['env_step']['env_steps_per_s'] / 1e6:8.3f} "
-        "M env-steps/s"
-        f"  ({r['env_step']['s_per_step'] * 1e3:.3f} ms/step)",
-        f"  ratio env.step / mjx.step = {r['ratio_env_to_mjx']:.2f}",
     ]
+    if "mjx_step" in r:
+        lines += [
+            f"mjx.step rollout     {r['mjx_step']['env_steps_per_s'] / 1e6:8.3f} "
+            "M env-steps/s"
+            f"  ({r['mjx_step']['s_per_step'] * 1e3:.3f} ms/step)",
+            f"env.step rollout     {r['env_step']['env_steps_per_s'] / 1e6:8.3f} "
+            "M env-steps/s"
+            f"  ({r['env_step']['s_per_step'] * 1e3:.3f} ms/step)",
+            f"  ratio env.step / mjx.step = {r['ratio_env_to_mjx']:.2f}",
+        ]
     for method in ("mamdani", "sugeno"):
-        f = r[f"fuzzy_{method}"]
+        f = r.get(f"fuzzy_{method}")
+        if f is None:
+            continue
+        share = f.get("fraction_of_mjx_step")
         lines.append(
             f"fuzzy r_vd {method:<8}  {f['s_per_call'] * 1e3:8.4f} ms/call"
-            f" = {f['fraction_of_mjx_step']:.2%} of one mjx.step"
+            + ("" if share is None else f" = {share:.2%} of one mjx.step")
         )
     for key in sorted(k for k in r if k.startswith("ppo_")):
         p = r[key]
@@ -258,8 +293,19 @@ def main(argv: list[str] | None = None) -> None:
         action="store_true",
         help="CPU-sized: 64 envs, horizon 16, 3 runs, 2 iterations",
     )
+    p.add_argument(
+        "--sections",
+        default=",".join(SECTIONS),
+        help=f"comma-separated subset of {','.join(SECTIONS)} (default: all)",
+    )
     p.add_argument("--out", default=None, help="also write the results as JSON here")
     a = p.parse_args(argv)
+    sections = tuple(x for x in a.sections.split(",") if x)
+    bad = sorted(set(sections) - set(SECTIONS))
+    if bad or not sections:
+        p.error(
+            f"--sections: unknown or none {bad}; valid choices: {','.join(SECTIONS)}"
+        )
     if a.quick:
         a.num_envs, a.horizon, a.runs, a.iterations, a.repeats = 64, 16, 3, 2, 2
     for name in ("num_envs", "horizon", "runs", "iterations", "repeats"):
@@ -269,7 +315,10 @@ def main(argv: list[str] | None = None) -> None:
     def log(line: str) -> None:  # partial results survive a cut-short benchmark
         print(f"bench: {line}", file=sys.stderr, flush=True)
 
-    r = run(a.scenario, a.num_envs, a.horizon, a.runs, a.iterations, a.repeats, log)
+    r = run(
+        a.scenario, a.num_envs, a.horizon, a.runs, a.iterations, a.repeats, log,
+        sections,
+    )  # fmt: skip
     text = format_results(r)
     print(text)
     if a.out:

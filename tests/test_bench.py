@@ -2,6 +2,8 @@
 
 import json
 
+import pytest
+
 from fars_jax import bench
 
 
@@ -25,3 +27,22 @@ def test_bench_tiny_reports_every_section(tmp_path, capsys):
     # progress lines as each section finishes, then the table
     assert captured.err.count("bench: PPO") == 1
     assert "ratio env.step / mjx.step" in captured.out
+
+
+def test_bench_sections_subset_and_bad_name(tmp_path, capsys):
+    out = tmp_path / "bench.json"
+    bench.main(
+        [
+            "--num-envs", "4", "--horizon", "2", "--repeats", "1",
+            "--sections", "fuzzy", "--out", str(out),
+        ]
+    )  # fmt: skip
+    r = json.loads(out.read_text())
+    assert set(r) == {"meta", "fuzzy_mamdani", "fuzzy_sugeno"}
+    assert r["fuzzy_sugeno"]["s_per_call"] > 0
+    assert "fuzzy r_vd sugeno" in capsys.readouterr().out
+    with pytest.raises(SystemExit) as err:
+        bench.main(["--sections", "step,gpu"])
+    assert err.value.code == 2
+    msg = capsys.readouterr().err
+    assert "'gpu'" in msg and "step,fuzzy,ppo" in msg
