@@ -3,7 +3,9 @@
 Measures, in one process on the current device, side by side:
 
 1. bare ``mjx.step`` rollout of the racing model (vmap over envs, ``lax.scan``),
-2. ``env.step`` of the training env (AutoReset + rewards + observations),
+2. ``env.step`` of the training env (AutoReset + rewards + observations), as the
+   trainer runs it (one reset state per env per rollout: ``AutoReset.step_from``) and
+   through the Brax API (``AutoReset.step``, a reset computed on every step),
 3. the fuzzy r_vd reward for ``num_envs`` (distance, speed) pairs,
 4. the PPO update alone (samples/s),
 5. end-to-end training iterations for 1 run and for ``--runs`` vmapped runs,
@@ -83,7 +85,8 @@ def run(
         log(
             f"mjx.step {results['mjx_step']['s_per_step'] * 1e3:.3f} ms, env.step "
             f"{results['env_step']['s_per_step'] * 1e3:.3f} ms, ratio "
-            f"{results['ratio_env_to_mjx']:.2f}"
+            f"{results['ratio_env_to_mjx']:.2f} (reset every step: "
+            f"{results['ratio_env_reset_every_step_to_mjx']:.2f})"
         )
     if "fuzzy" in sections:
         _fuzzy_timings(results, num_envs, steps, repeats, log)
@@ -139,22 +142,40 @@ def _step_timings(results, env, train_env, model, state, num_envs, steps, repeat
         "env_steps_per_s": num_envs * steps / t,
     }
 
-    # 2. env.step (hover command plus noise so drones move and some episodes end)
-    @jax.jit
-    def env_rollout(s, key):
-        def body(s, k):
-            a = env.hover_action + 0.3 * jax.random.normal(k, (num_envs, 4))
-            return jax.vmap(train_env.step)(s, jnp.clip(a, -1, 1)), None
+    # 2. env.step (hover command plus noise so drones move and some episodes end), as
+    # the trainer runs it (one reset state per env per rollout, AutoReset.step_from)
+    # and through the Brax API (AutoReset.step: a reset computed every step).
+    def env_rollout(per_rollout: bool):
+        @jax.jit
+        def rollout(s, key):
+            k_spare, k_steps = jax.random.split(key)
+            if per_rollout:
+                spare = jax.vmap(train_env.reset)(jax.random.split(k_spare, num_envs))
 
-        return jax.lax.scan(body, s, jax.random.split(key, steps))[0]
+                def env_step(s, a):
+                    return jax.vmap(train_env.step_from)(s, a, spare)
+            else:
+                env_step = jax.vmap(train_env.step)
 
-    t = _best_time(lambda: env_rollout(state, jax.random.PRNGKey(1)), repeats)
-    results["env_step"] = {
-        "s_per_step": t / steps,
-        "env_steps_per_s": num_envs * steps / t,
-    }
-    results["ratio_env_to_mjx"] = (
-        results["env_step"]["env_steps_per_s"] / results["mjx_step"]["env_steps_per_s"]
+            def body(s, k):
+                a = env.hover_action + 0.3 * jax.random.normal(k, (num_envs, 4))
+                return env_step(s, jnp.clip(a, -1, 1)), None
+
+            return jax.lax.scan(body, s, jax.random.split(k_steps, steps))[0]
+
+        return rollout
+
+    for name, per_rollout in (("env_step", True), ("env_step_reset_every_step", False)):
+        fn = env_rollout(per_rollout)
+        t = _best_time(lambda fn=fn: fn(state, jax.random.PRNGKey(1)), repeats)
+        results[name] = {
+            "s_per_step": t / steps,
+            "env_steps_per_s": num_envs * steps / t,
+        }
+    mjx_rate = results["mjx_step"]["env_steps_per_s"]
+    results["ratio_env_to_mjx"] = results["env_step"]["env_steps_per_s"] / mjx_rate
+    results["ratio_env_reset_every_step_to_mjx"] = (
+        results["env_step_reset_every_step"]["env_steps_per_s"] / mjx_rate
     )
 
 
@@ -246,6 +267,11 @@ def format_results(r: dict[str, Any]) -> str:
             "M env-steps/s"
             f"  ({r['env_step']['s_per_step'] * 1e3:.3f} ms/step)",
             f"  ratio env.step / mjx.step = {r['ratio_env_to_mjx']:.2f}",
+            "env.step, reset every "
+            f"step {r['env_step_reset_every_step']['env_steps_per_s'] / 1e6:8.3f} "
+            "M env-steps/s"
+            f"  (ratio {r['ratio_env_reset_every_step_to_mjx']:.2f}; Brax-API"
+            " AutoReset.step)",
         ]
     for method in ("mamdani", "sugeno"):
         f = r.get(f"fuzzy_{method}")

@@ -488,3 +488,30 @@ def test_expert_controller_completes_easy_tracks():
     np.testing.assert_array_equal(m["success"], 1.0)
     assert np.all(np.asarray(s3.info["phase"]) == HOVER)
     assert np.all(total > 6 * ENV.config.weights.gate + 5.0), total
+
+
+def test_autoreset_step_from_restarts_done_envs_from_the_given_state():
+    """step_from (the trainer's path): a finished env takes `fresh`'s obs, physics and
+    info but keeps the terminal step's reward, done and truncation; the others step
+    on. step (the Brax API) is step_from with a reset drawn from info["rng"]."""
+    env = AutoReset(ENV)
+    n = 4
+    s = jax.vmap(env.reset)(jax.random.split(jax.random.PRNGKey(3), n))
+    fresh = jax.vmap(env.reset)(jax.random.split(jax.random.PRNGKey(4), n))
+    ps = s.pipeline_state
+    s = s.replace(pipeline_state=ps.replace(qpos=ps.qpos.at[0, 2].set(10.0)))
+    a = jnp.zeros((n, 4))
+    out = jax.tree.map(np.asarray, jax.jit(jax.vmap(env.step_from))(s, a, fresh))
+    plain = jax.tree.map(np.asarray, jax.jit(jax.vmap(ENV.step))(s, a))
+    assert out.done[0] == 1.0 and np.all(out.done[1:] == 0.0)
+    np.testing.assert_array_equal(out.reward, plain.reward)
+    np.testing.assert_array_equal(out.obs[0], np.asarray(fresh.obs[0]))
+    np.testing.assert_array_equal(
+        out.pipeline_state.qpos[0], np.asarray(fresh.pipeline_state.qpos[0])
+    )
+    np.testing.assert_array_equal(
+        out.info["track"].gate_pos[0], np.asarray(fresh.info["track"].gate_pos[0])
+    )
+    assert out.info["steps"][0] == 0 and out.info["truncation"][0] == 0.0
+    np.testing.assert_array_equal(out.obs[1:], plain.obs[1:])
+    np.testing.assert_array_equal(out.info["steps"][1:], plain.info["steps"][1:])

@@ -14,7 +14,19 @@ class AutoReset(brax_base.Wrapper):
     After a terminal step (done == 1) the returned state holds the *reset* obs,
     pipeline_state and info, but the *terminal step's* reward, done and metrics, and
     the terminal step's info["truncation"] (so PPO can still tell a time limit from a
-    crash). The reset key is split from info["rng"].
+    crash).
+
+    Two ways to step:
+
+    - ``step(state, action)``, the Brax API: the reset state is drawn from a key split
+      from info["rng"]. Under ``vmap`` that reset is computed for every env on every
+      step and selected where an episode ended (``where`` cannot skip work), which
+      costs about as much as the physics step on CPU.
+    - ``step_from(state, action, fresh)``: the caller supplies the reset state. The
+      trainer draws one ``fresh`` per env per rollout (``vmap(reset)`` once per
+      ``horizon`` steps) and passes it to every step of that rollout: an env whose
+      episode ends twice within one rollout restarts from the same track and start
+      both times (early in training only; episodes soon outlast a rollout).
     """
 
     def reset(self, rng: jax.Array) -> brax_base.State:
@@ -25,9 +37,15 @@ class AutoReset(brax_base.Wrapper):
         return AutoReset(self.env.with_reward(reward))
 
     def step(self, state: brax_base.State, action: jax.Array) -> brax_base.State:
-        state = self.env.step(state, action)
         rng, sub = jax.random.split(state.info["rng"])
-        fresh = self.env.reset(sub)
+        state = state.replace(info={**state.info, "rng": rng})
+        return self.step_from(state, action, self.env.reset(sub))
+
+    def step_from(
+        self, state: brax_base.State, action: jax.Array, fresh: brax_base.State
+    ) -> brax_base.State:
+        """``step``, restarting a finished episode from ``fresh`` (a reset state)."""
+        state = self.env.step(state, action)
         done = state.done > 0.5
 
         def sel(a, b):
@@ -35,6 +53,6 @@ class AutoReset(brax_base.Wrapper):
 
         pipeline_state = jax.tree.map(sel, fresh.pipeline_state, state.pipeline_state)
         obs = sel(fresh.obs, state.obs)
-        info = jax.tree.map(sel, fresh.info, {**state.info, "rng": rng})
+        info = jax.tree.map(sel, fresh.info, state.info)
         info["truncation"] = state.info["truncation"]
         return state.replace(pipeline_state=pipeline_state, obs=obs, info=info)

@@ -173,11 +173,23 @@ class Trainer:
         """Collect ``horizon`` steps from every env; returns data [T, N] and stats."""
         env = self.train_wrapper(self.env.with_reward(state.reward_index))
         policy = self._make_policy((state.normalizer, state.params.policy), False)
+        if hasattr(env, "step_from"):
+            # One reset state per env per rollout instead of one per env per step
+            # (AutoReset.step_from); fold_in keeps the rollout's own key stream.
+            spare_keys = jax.random.split(
+                jax.random.fold_in(key, 1), self.config.num_envs
+            )
+            spare = jax.vmap(env.reset)(spare_keys)
+
+            def env_step(s, a):
+                return jax.vmap(env.step_from)(s, a, spare)
+        else:
+            env_step = jax.vmap(env.step)
 
         def step(carry, k):
             env_state, ep_ret, ep_len = carry
             action, extras = policy(env_state.obs, k)
-            nxt = jax.vmap(env.step)(env_state, action)
+            nxt = env_step(env_state, action)
             done = nxt.done
             ep_ret = ep_ret + nxt.reward
             ep_len = ep_len + 1.0
