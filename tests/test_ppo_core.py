@@ -145,6 +145,7 @@ def test_kl_adaptive_schedule():
         ({"discount": 1.5}, "discount must be in"),
         ({"activation": "gelu"}, "valid: elu"),
         ({"learning_rate": 1.0}, "must lie in"),
+        ({"obs_norm_clip": 0.0}, "obs_norm_clip must be > 0 or None"),
     ],
 )
 def test_config_rejects_impossible_settings(overrides, message):
@@ -163,6 +164,37 @@ def test_presets_and_round_trip():
         preset("gpu")
     with pytest.raises(ValueError, match="unknown PPOConfig fields"):
         PPOConfig.from_dict({"num_env": 3})
+    # a config.json from before obs_norm_clip existed: trained (and so loads) unclipped
+    old = {k: v for k, v in paper.to_dict().items() if k != "obs_norm_clip"}
+    assert paper.obs_norm_clip == 10.0
+    assert PPOConfig.from_dict(old).obs_norm_clip is None
+
+
+@pytest.mark.parametrize("clip", [10.0, None])
+def test_a_feature_constant_so_far_reaches_the_policy_clipped(clip):
+    """The racing env's phase flag is 0 until the first lap: its running std sits at
+    the 1e-6 floor, so the first 1 normalises to ~1e6 unless clipped."""
+    from brax.training.acme import running_statistics
+
+    from fars_jax.ppo.train import make_networks
+
+    class Spec:
+        observation_size, action_size = 3, 2
+
+    cfg = dataclasses.replace(PRESETS["cpu"], obs_norm_clip=clip)
+    nets = make_networks(cfg, Spec())
+    norm = running_statistics.init_state(jax.ShapeDtypeStruct((3,), jnp.float32))
+    seen = jnp.array([[0.5, -1.0, 0.0], [1.5, 1.0, 0.0]])  # dim 2 always 0
+    norm = running_statistics.update(norm, seen)
+    params = nets.policy_network.init(jax.random.PRNGKey(0))
+    obs = jnp.array([1.0, 0.0, 1.0])  # dim 2 changes for the first time
+    out = nets.policy_network.apply(norm, params, obs)
+    hidden_in = nets.policy_network.apply(norm, params, obs.at[2].set(0.0))
+    shift = float(jnp.max(jnp.abs(out - hidden_in)))
+    if clip is None:
+        assert shift > 1e3  # the unclipped input blows the output up
+    else:
+        assert shift < 50.0 and bool(jnp.all(jnp.isfinite(out)))
 
 
 # The probe is a contextual bandit: discount 0 makes its optimal return exactly 1

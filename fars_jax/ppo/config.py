@@ -45,6 +45,12 @@ class PPOConfig:
     max_grad_norm: float = 1.0
     reward_scaling: float = 1.0
     normalize_observations: bool = True
+    obs_norm_clip: float | None = 10.0
+    """Normalised observations are clipped to +-this (None: no clip). Without it, a
+    feature constant so far (running std at its 1e-6 floor) enters the networks as
+    ~1e6 the first time it changes: the racing env's phase flag does at the first lap,
+    and on the H200 sweep the KL jumped to 1e9-1e14 in exactly that iteration in 12 of
+    the 14 runs that lapped (docs/RESULTS.md)."""
     policy_hidden: tuple[int, ...] = (128, 128)
     value_hidden: tuple[int, ...] = (128, 128)
     activation: str = "elu"
@@ -120,6 +126,10 @@ class PPOConfig:
                 f"learning_rate={self.learning_rate} must lie in "
                 f"[lr_min={self.lr_min}, lr_max={self.lr_max}]"
             )
+        if self.obs_norm_clip is not None and not self.obs_norm_clip > 0:
+            raise ValueError(
+                f"obs_norm_clip must be > 0 or None, got {self.obs_norm_clip!r}"
+            )
         if self.kl_target is not None and not self.kl_target > 0:
             raise ValueError(f"kl_target must be > 0 or None, got {self.kl_target!r}")
         for name in ("discount", "gae_lambda"):
@@ -149,6 +159,9 @@ class PPOConfig:
         if unknown:
             raise ValueError(f"unknown PPOConfig fields: {', '.join(unknown)}")
         kwargs = {k: tuple(v) if isinstance(v, list) else v for k, v in data.items()}
+        # Folders written before obs_norm_clip existed trained without a clip: keep
+        # their policies' inputs as they were (evaluation, --resume).
+        kwargs.setdefault("obs_norm_clip", None)
         return cls(**kwargs)
 
     def to_json(self) -> str:

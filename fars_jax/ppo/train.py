@@ -58,7 +58,9 @@ class RunState:
 def make_networks(config: PPOConfig, env: Any) -> ppo_networks.PPONetworks:
     """Brax PPO networks (tanh-normal policy) sized for ``env``."""
     preprocess = (
-        running_statistics.normalize
+        functools.partial(
+            running_statistics.normalize, max_abs_value=config.obs_norm_clip
+        )
         if config.normalize_observations
         else types.identity_observation_preprocessor
     )
