@@ -49,7 +49,7 @@ class PPOConfig:
     """Normalised observations are clipped to +-this (None: no clip). Without it, a
     feature constant so far (running std at its 1e-6 floor) enters the networks as
     ~1e6 the first time it changes: the racing env's phase flag does at the first lap,
-    and on the H200 sweep the KL jumped to 1e9-1e14 in exactly that iteration in 12 of
+    and on the H200 sweep the KL jumped to 1e3-1e14 in exactly that iteration in 11 of
     the 14 runs that lapped (docs/RESULTS.md)."""
     policy_hidden: tuple[int, ...] = (128, 128)
     value_hidden: tuple[int, ...] = (128, 128)
