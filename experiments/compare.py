@@ -28,6 +28,7 @@ from pathlib import Path
 from typing import Any
 
 from experiments import figures as fg
+from experiments.paper import write_table
 from experiments.paper_numbers import SCENARIOS
 
 
@@ -103,10 +104,7 @@ def write_outputs(
         if scenario in eval_by:
             fig = fg.per_gate_success({scenario: eval_by[scenario]})
             written.append(fg.save_figure(fig, out / f"per_gate_{scenario}.png", dpi))
-    table = fg.results_table(eval_by, metrics_by)
-    (out / "table.md").write_text(table)
-    rows = fg.results_rows(eval_by, metrics_by)
-    (out / "table.json").write_text(json.dumps({"rows": rows}, indent=2) + "\n")
+    write_table(out, eval_by, metrics_by)
     return [*written, out / "table.md", out / "table.json"]
 
 

@@ -318,6 +318,37 @@ def write_json(path: Path, data: Any) -> None:
     os.replace(tmp, path)
 
 
+def write_table(
+    out: Path,
+    eval_by: Mapping[str, Mapping[str, Any]],
+    metrics_by: Mapping[str, Sequence[Mapping[str, Any]]],
+) -> str:
+    """Writes the results table: ``out/table.md`` and ``out/table.json`` (its rows and
+    the convergence rule); returns the Markdown."""
+    from experiments import figures as fg
+
+    table = fg.results_table(eval_by, metrics_by)
+    out.mkdir(parents=True, exist_ok=True)
+    (out / "table.md").write_text(table)
+    write_json(
+        out / "table.json",
+        {
+            "rows": fg.results_rows(eval_by, metrics_by),
+            "convergence_rule": {
+                "metric": "seed mean of gates_passed",
+                "smoothing": "centred moving average",
+                "half_window": fg.CONVERGENCE_HALF_WINDOW,
+                "relative_tolerance": fg.CONVERGENCE_TOL,
+                "definition": (
+                    "first iteration from which the smoothed curve stays within "
+                    "tolerance * final of its final smoothed value"
+                ),
+            },
+        },
+    )
+    return table
+
+
 def _read_json(path: Path) -> Any:
     return json.loads(path.read_text())
 
@@ -544,24 +575,7 @@ def stage_figures(
         save(fg.training_curves(metrics_by), "training_curves_all.png")
     if len(eval_by) > 1:
         save(fg.per_gate_success(eval_by), "per_gate_all.png")
-    table = fg.results_table(eval_by, metrics_by)
-    (p.results / "table.md").write_text(table)
-    write_json(
-        p.results / "table.json",
-        {
-            "rows": fg.results_rows(eval_by, metrics_by),
-            "convergence_rule": {
-                "metric": "seed mean of gates_passed",
-                "smoothing": "centred moving average",
-                "half_window": fg.CONVERGENCE_HALF_WINDOW,
-                "relative_tolerance": fg.CONVERGENCE_TOL,
-                "definition": (
-                    "first iteration from which the smoothed curve stays within "
-                    "tolerance * final of its final smoothed value"
-                ),
-            },
-        },
-    )
+    table = write_table(p.results, eval_by, metrics_by)
     log(f"figures: table {p.results / 'table.md'}\n{table}")
     return failed
 

@@ -36,6 +36,15 @@ SECTIONS: tuple[str, ...] = ("step", "fuzzy", "ppo")
 """What ``run`` can time: mjx.step vs env.step, the fuzzy reward, the PPO loop."""
 
 
+def check_sections(sections: tuple[str, ...]) -> None:
+    """Raise ValueError naming the unknown names (or none given) and SECTIONS."""
+    unknown = sorted(set(sections) - set(SECTIONS))
+    if unknown or not sections:
+        raise ValueError(
+            f"unknown or no sections {unknown}; valid choices: {','.join(SECTIONS)}"
+        )
+
+
 def _best_time(fn: Callable[[], Any], repeats: int) -> float:
     jax.block_until_ready(fn())  # compile + warm up
     best = float("inf")
@@ -64,24 +73,17 @@ def run(
 ) -> dict[str, Any]:
     """Times ``sections`` (a subset of SECTIONS) and returns the results dict (one
     entry per timed part, ratios, and ``meta``); ``log`` gets a line per part."""
-    unknown = sorted(set(sections) - set(SECTIONS))
-    if unknown or not sections:
-        raise ValueError(
-            f"unknown or no sections {unknown}; valid choices: {list(SECTIONS)}"
-        )
+    check_sections(sections)
     from fars_jax.env import AutoReset, make
     from fars_jax.ppo.config import preset
     from fars_jax.ppo.train import Trainer
 
     env = make(scenario, "mamdani")
     train_env = AutoReset(env)
-    keys = jax.random.split(jax.random.PRNGKey(0), num_envs)
-    state = jax.jit(jax.vmap(train_env.reset))(keys)
-    model = env.mjx_model
     steps = horizon
     results: dict[str, Any] = {"meta": _meta(scenario, num_envs, horizon, iterations)}
     if "step" in sections:
-        _step_timings(results, env, train_env, model, state, num_envs, steps, repeats)
+        _step_timings(results, env, train_env, num_envs, steps, repeats)
         log(
             f"mjx.step {results['mjx_step']['s_per_step'] * 1e3:.3f} ms, env.step "
             f"{results['env_step']['s_per_step'] * 1e3:.3f} ms, ratio "
@@ -124,9 +126,15 @@ def _meta(scenario: str, num_envs: int, horizon: int, iterations: int) -> dict:
     }
 
 
-def _step_timings(results, env, train_env, model, state, num_envs, steps, repeats):
+def _step_timings(results, env, train_env, num_envs, steps, repeats):
     """1. bare mjx.step and 2. env.step rollouts of ``steps`` steps, into results."""
     from mujoco import mjx
+
+    from fars_jax.env import batched_step
+
+    keys = jax.random.split(jax.random.PRNGKey(0), num_envs)
+    state = jax.jit(jax.vmap(train_env.reset))(keys)
+    model = env.mjx_model
 
     # 1. bare mjx.step
     @jax.jit
@@ -150,10 +158,7 @@ def _step_timings(results, env, train_env, model, state, num_envs, steps, repeat
         def rollout(s, key):
             k_spare, k_steps = jax.random.split(key)
             if per_rollout:
-                spare = jax.vmap(train_env.reset)(jax.random.split(k_spare, num_envs))
-
-                def env_step(s, a):
-                    return jax.vmap(train_env.step_from)(s, a, spare)
+                env_step = batched_step(train_env, k_spare, num_envs)
             else:
                 env_step = jax.vmap(train_env.step)
 
@@ -327,11 +332,10 @@ def main(argv: list[str] | None = None) -> None:
     p.add_argument("--out", default=None, help="also write the results as JSON here")
     a = p.parse_args(argv)
     sections = tuple(x for x in a.sections.split(",") if x)
-    bad = sorted(set(sections) - set(SECTIONS))
-    if bad or not sections:
-        p.error(
-            f"--sections: unknown or none {bad}; valid choices: {','.join(SECTIONS)}"
-        )
+    try:
+        check_sections(sections)
+    except ValueError as err:
+        p.error(f"--sections: {err}")
     if a.quick:
         a.num_envs, a.horizon, a.runs, a.iterations, a.repeats = 64, 16, 3, 2, 2
     for name in ("num_envs", "horizon", "runs", "iterations", "repeats"):

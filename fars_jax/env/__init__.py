@@ -8,7 +8,7 @@ from fars_jax.env.racing import OBS_LAYOUT, EnvConfig, RacingEnv, make, make_con
 from fars_jax.env.rewards import REWARDS, RewardWeights
 from fars_jax.env.scenarios import SCENARIOS, Scenario
 from fars_jax.env.track import Track, sample_track
-from fars_jax.env.wrappers import AutoReset
+from fars_jax.env.wrappers import AutoReset, batched_step
 
 __all__ = [
     "OBS_LAYOUT",
@@ -20,6 +20,7 @@ __all__ = [
     "RewardWeights",
     "Scenario",
     "Track",
+    "batched_step",
     "make",
     "make_config",
     "sample_track",

@@ -3,6 +3,9 @@ would never change), so this one draws a new track and start state on every rese
 
 from __future__ import annotations
 
+from collections.abc import Callable
+from typing import Any
+
 import jax
 import jax.numpy as jnp
 from brax.envs import base as brax_base
@@ -20,13 +23,13 @@ class AutoReset(brax_base.Wrapper):
 
     - ``step(state, action)``, the Brax API: the reset state is drawn from a key split
       from info["rng"]. Under ``vmap`` that reset is computed for every env on every
-      step and selected where an episode ended (``where`` cannot skip work), which
-      costs about as much as the physics step on CPU.
+      step and selected where an episode ended (``where`` cannot skip work).
     - ``step_from(state, action, fresh)``: the caller supplies the reset state. The
       trainer draws one ``fresh`` per env per rollout (``vmap(reset)`` once per
       ``horizon`` steps) and passes it to every step of that rollout: an env whose
       episode ends twice within one rollout restarts from the same track and start
       both times (early in training only; episodes soon outlast a rollout).
+      ``batched_step`` builds that stepper.
     """
 
     def reset(self, rng: jax.Array) -> brax_base.State:
@@ -56,3 +59,25 @@ class AutoReset(brax_base.Wrapper):
         info = jax.tree.map(sel, fresh.info, state.info)
         info["truncation"] = state.info["truncation"]
         return state.replace(pipeline_state=pipeline_state, obs=obs, info=info)
+
+
+def batched_step(
+    env: Any, key: jax.Array, num_envs: int
+) -> Callable[[brax_base.State, jax.Array], brax_base.State]:
+    """The step of ``num_envs`` batched envs for one rollout.
+
+    For an env with ``step_from`` (AutoReset) it draws the rollout's reset states once,
+    from ``key``, and every call restarts finished episodes from them; any other env
+    is stepped with ``vmap(env.step)`` (``key`` unused).
+
+    Returns:
+        ``(state [N], action [N, A]) -> state [N]``.
+    """
+    if not hasattr(env, "step_from"):
+        return jax.vmap(env.step)
+    spare = jax.vmap(env.reset)(jax.random.split(key, num_envs))
+
+    def step(state: brax_base.State, action: jax.Array) -> brax_base.State:
+        return jax.vmap(env.step_from)(state, action, spare)
+
+    return step

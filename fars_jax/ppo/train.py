@@ -175,18 +175,12 @@ class Trainer:
         """Collect ``horizon`` steps from every env; returns data [T, N] and stats."""
         env = self.train_wrapper(self.env.with_reward(state.reward_index))
         policy = self._make_policy((state.normalizer, state.params.policy), False)
-        if hasattr(env, "step_from"):
-            # One reset state per env per rollout instead of one per env per step
-            # (AutoReset.step_from); fold_in keeps the rollout's own key stream.
-            spare_keys = jax.random.split(
-                jax.random.fold_in(key, 1), self.config.num_envs
-            )
-            spare = jax.vmap(env.reset)(spare_keys)
+        # Lazy: the PPO layer imports no env package at module level (as run.py).
+        from fars_jax.env.wrappers import batched_step
 
-            def env_step(s, a):
-                return jax.vmap(env.step_from)(s, a, spare)
-        else:
-            env_step = jax.vmap(env.step)
+        # One reset state per env per rollout (AutoReset.step_from); fold_in keeps the
+        # rollout's own key stream.
+        env_step = batched_step(env, jax.random.fold_in(key, 1), self.config.num_envs)
 
         def step(carry, k):
             env_state, ep_ret, ep_len = carry
