@@ -70,9 +70,12 @@ def run(
     repeats: int = 3,
     log: Callable[[str], None] = lambda line: None,
     sections: tuple[str, ...] = SECTIONS,
+    profile_dir: str | None = None,
 ) -> dict[str, Any]:
     """Times ``sections`` (a subset of SECTIONS) and returns the results dict (one
-    entry per timed part, ratios, and ``meta``); ``log`` gets a line per part."""
+    entry per timed part, ratios, and ``meta``); ``log`` gets a line per part. With
+    ``profile_dir`` (and the ppo section), one chunk of one run is traced there with
+    ``jax.profiler`` after it is timed (``python -m fars_jax.trace_summary DIR``)."""
     check_sections(sections)
     from fars_jax.env import AutoReset, make
     from fars_jax.ppo.config import preset
@@ -100,8 +103,9 @@ def run(
         trainer = Trainer(cfg, env, train_wrapper=AutoReset)
         for num_runs in sorted({1, runs}):
             p = results[f"ppo_{num_runs}_runs"] = _ppo_timings(
-                trainer, num_runs, iterations, repeats
-            )
+                trainer, num_runs, iterations, repeats,
+                profile_dir if num_runs == 1 else None,
+            )  # fmt: skip
             log(
                 f"PPO {num_runs} run(s): {p['iteration_s'] * 1e3:.1f} ms/iteration, "
                 f"floor ratio {p['ratio_end_to_end_to_floor']:.2f}, "
@@ -209,8 +213,11 @@ def _fuzzy_timings(results, num_envs, steps, repeats, log) -> None:
         log(f"fuzzy {method} {t / steps * 1e3:.4f} ms/call")
 
 
-def _ppo_timings(trainer, num_runs: int, iterations: int, repeats: int) -> dict:
-    """Update alone, rollout alone and whole chunks of ``num_runs`` vmapped runs."""
+def _ppo_timings(
+    trainer, num_runs: int, iterations: int, repeats: int, profile_dir: str | None
+) -> dict:
+    """Update alone, rollout alone and whole chunks of ``num_runs`` vmapped runs;
+    with ``profile_dir``, one more chunk call is traced there."""
     from fars_jax.env import REWARDS
 
     cfg = trainer.config
@@ -229,6 +236,9 @@ def _ppo_timings(trainer, num_runs: int, iterations: int, repeats: int) -> dict:
     t_roll = _best_time(lambda: roll(states), repeats)
     chunk, compile_s = _timed_compile(trainer.run_chunk, states, iterations)
     t_chunk = _best_time(lambda: chunk(states), repeats)
+    if profile_dir is not None:
+        with jax.profiler.trace(profile_dir, create_perfetto_trace=True):
+            jax.block_until_ready(chunk(states))
     samples = num_runs * cfg.batch_size
     per_iter = t_chunk / iterations
     floor = t_roll + t_update
@@ -330,12 +340,21 @@ def main(argv: list[str] | None = None) -> None:
         help=f"comma-separated subset of {','.join(SECTIONS)} (default: all)",
     )
     p.add_argument("--out", default=None, help="also write the results as JSON here")
+    p.add_argument(
+        "--profile",
+        default=None,
+        metavar="DIR",
+        help="trace one timed chunk of the 1-run PPO into DIR (jax.profiler; "
+        "summarise with python -m fars_jax.trace_summary DIR)",
+    )
     a = p.parse_args(argv)
     sections = tuple(x for x in a.sections.split(",") if x)
     try:
         check_sections(sections)
     except ValueError as err:
         p.error(f"--sections: {err}")
+    if a.profile and "ppo" not in sections:
+        p.error("--profile traces a PPO chunk: add ppo to --sections")
     if a.quick:
         a.num_envs, a.horizon, a.runs, a.iterations, a.repeats = 64, 16, 3, 2, 2
     for name in ("num_envs", "horizon", "runs", "iterations", "repeats"):
@@ -347,7 +366,7 @@ def main(argv: list[str] | None = None) -> None:
 
     r = run(
         a.scenario, a.num_envs, a.horizon, a.runs, a.iterations, a.repeats, log,
-        sections,
+        sections, a.profile,
     )  # fmt: skip
     text = format_results(r)
     print(text)

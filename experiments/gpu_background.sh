@@ -1,0 +1,84 @@
+#!/usr/bin/env bash
+# The session's GPU work as ONE detached job on a lent machine, so that it outlives a
+# single device call (10 min) without being cut by SIGINT and resumed (each resume
+# pays a compilation):
+#   start    copy the tree to $WORK/src (later calls may re-send the tree; the job
+#            keeps running the copy), launch the job with setsid, wait WAIT_S
+#   collect  wait up to WAIT_S for the job, packing what exists into $OUT every
+#            PACK_S seconds (a call cut at its limit still returns the last pack)
+# The job: python -m fars_jax.bench (all sections, 2048 envs, 1 and 15 runs, a profile
+# of one 1-run chunk), then
+# python -m experiments.paper once per scenario in SCENARIOS (each ends with that
+# scenario's figures and the table, so a job cut short has drawn what it finished).
+# A machine is released after ~30 s idle: chain the calls at once.
+# Usage (repo root): OUT=dir WAIT_S=540 bash experiments/gpu_background.sh start|collect
+# Knobs: WORK (default /tmp/fars), SCENARIOS (default "easy hard medium"), BENCH_ARGS,
+# PROTO_ARGS (extra flags, e.g. for a CPU dry run), PACK_S (default 60).
+set -u
+mode=${1:?usage: gpu_background.sh start|collect}
+OUT=${OUT:-results/gpu}; WORK=${WORK:-/tmp/fars}; WAIT_S=${WAIT_S:-540}
+PACK_S=${PACK_S:-60}
+mkdir -p "$OUT" "$WORK"
+begin=$(date +%s)
+
+pack() {
+  [ -f "$WORK/bench_gpu.json" ] && cp "$WORK/bench_gpu.json" "$OUT/"
+  trace=$(find "$WORK/profile" -name perfetto_trace.json.gz 2>/dev/null | head -1)
+  [ -n "$trace" ] && cp "$trace" "$OUT/"
+  for f in job.log bench.log; do [ -f "$WORK/$f" ] && cp "$WORK/$f" "$OUT/"; done
+  # checkpoints (~17 MB for 15 runs) and TensorBoard events stay on the machine
+  [ -d "$WORK/results" ] && tar -C "$WORK" --exclude=checkpoints --exclude='events.*' \
+    --exclude=tb -czf "$OUT/results.tgz.part" results && \
+    mv "$OUT/results.tgz.part" "$OUT/results.tgz"
+  return 0
+}
+
+case "$mode" in
+  start)
+    nvidia-smi --query-gpu=name,driver_version,memory.total --format=csv 2>/dev/null
+    if [ -f "$WORK/job.pid" ] && kill -0 "$(cat "$WORK/job.pid")" 2>/dev/null; then
+      echo "job already running (pid $(cat "$WORK/job.pid"))"
+    else
+      rm -rf "$WORK/src" && mkdir -p "$WORK/src"
+      cp -r fars_jax experiments assets pyproject.toml "$WORK/src/"
+      cat > "$WORK/job.sh" <<EOF
+cd "$WORK/src"
+export PYTHONPATH="$WORK/src:\${PYTHONPATH:-}"
+echo "job start \$(date -u +%FT%TZ)"
+python3 -c "import jax, mujoco; print('jax', jax.__version__, 'mujoco', mujoco.__version__, jax.devices())"
+if [ ! -f "$WORK/bench_gpu.json" ]; then
+  t0=\$(date +%s)
+  python3 -m fars_jax.bench --iterations 3 --repeats 2 ${BENCH_ARGS:-} \
+    --profile "$WORK/profile" --out "$WORK/bench_gpu.json" > "$WORK/bench.log" 2>&1
+  echo "bench exit \$? after \$(( \$(date +%s) - t0 ))s"
+fi
+for s in ${SCENARIOS:-easy hard medium}; do
+  t0=\$(date +%s)
+  python3 -m experiments.paper --results "$WORK/results" --scenarios \$s ${PROTO_ARGS:-} \
+    2>&1 | grep --line-buffered -v -E "warp|^\s*\$"
+  echo "experiments.paper \$s exit \${PIPESTATUS[0]} after \$(( \$(date +%s) - t0 ))s"
+done
+echo "job end \$(date -u +%FT%TZ)"
+touch "$WORK/job.done"
+EOF
+      rm -f "$WORK/job.done"
+      setsid nohup bash "$WORK/job.sh" > "$WORK/job.log" 2>&1 < /dev/null &
+      echo $! > "$WORK/job.pid"
+      echo "job started (pid $!)"
+    fi
+    ;;
+  collect) ;;
+  *) echo "unknown mode '$mode'; valid: start, collect" >&2; exit 2 ;;
+esac
+
+last=0
+while [ ! -f "$WORK/job.done" ] && [ $(( $(date +%s) - begin )) -lt "$WAIT_S" ]; do
+  sleep 5
+  if [ $(( $(date +%s) - last )) -ge "$PACK_S" ]; then pack; last=$(date +%s); fi
+done
+pack
+tail -n 25 "$WORK/job.log"
+[ -f "$WORK/bench.log" ] && grep "^bench:" "$WORK/bench.log"
+[ -f "$WORK/job.done" ] && echo "JOB DONE"
+ls -la "$OUT"
+echo "call wall $(( $(date +%s) - begin ))s"
