@@ -4,7 +4,7 @@ import json
 
 import pytest
 
-from fars_jax import bench
+from fars_jax import bench, trace_summary
 
 
 def test_bench_tiny_reports_every_section(tmp_path, capsys):
@@ -13,6 +13,7 @@ def test_bench_tiny_reports_every_section(tmp_path, capsys):
         [
             "--num-envs", "4", "--horizon", "2", "--runs", "1",
             "--iterations", "1", "--repeats", "1", "--out", str(out),
+            "--profile", str(tmp_path / "prof"),
         ]
     )  # fmt: skip
     r = json.loads(out.read_text())
@@ -27,6 +28,10 @@ def test_bench_tiny_reports_every_section(tmp_path, capsys):
     # progress lines as each section finishes, then the table
     assert captured.err.count("bench: PPO") == 1
     assert "ratio env.step / mjx.step" in captured.out
+    # --profile traced one chunk; the summary finds the XLA kernels of the CPU trace
+    assert trace_summary.main([str(tmp_path / "prof"), "--top", "3"]) == 0
+    summary = capsys.readouterr().out
+    assert "perfetto_trace.json.gz" in summary and "kernels, mean" in summary
 
 
 def test_bench_sections_subset_and_bad_name(tmp_path, capsys):
@@ -46,3 +51,38 @@ def test_bench_sections_subset_and_bad_name(tmp_path, capsys):
     assert err.value.code == 2
     msg = capsys.readouterr().err
     assert "'gpu'" in msg and "step,fuzzy,ppo" in msg
+
+
+def test_bench_profile_needs_the_ppo_section(capsys):
+    with pytest.raises(SystemExit) as err:
+        bench.main(["--sections", "step", "--profile", "/tmp/never"])
+    assert err.value.code == 2
+    assert "add ppo to --sections" in capsys.readouterr().err
+
+
+def test_trace_summary_busy_time_and_ranking():
+    gpu, host = 1, 2
+    events = [
+        {
+            "ph": "M",
+            "pid": gpu,
+            "name": "process_name",
+            "args": {"name": "/device:GPU:0"},
+        },
+        {"ph": "M", "pid": host, "name": "process_name", "args": {"name": "/host:CPU"}},
+        # two overlapping kernels (0-10, 5-15) and one after a gap (20-22)
+        {"ph": "X", "pid": gpu, "ts": 0.0, "dur": 10.0, "name": "fusion.1"},
+        {"ph": "X", "pid": gpu, "ts": 5.0, "dur": 10.0, "name": "fusion.2"},
+        {"ph": "X", "pid": gpu, "ts": 20.0, "dur": 2.0, "name": "fusion.1"},
+        {"ph": "X", "pid": host, "ts": 0.0, "dur": 100.0, "name": "python"},
+    ]
+    (row,) = trace_summary.summarize(events, top=5)  # the host is not a device
+    assert row["process"] == "/device:GPU:0" and row["kernels"] == 3
+    assert row["span_us"] == 22.0 and row["busy_us"] == 17.0
+    assert row["top"] == [("fusion.1", 12.0, 2), ("fusion.2", 10.0, 1)]
+    assert "busy 0.02 ms (77%)" in trace_summary.format_summary([row])
+
+
+def test_trace_summary_missing_trace_exits_2(tmp_path, capsys):
+    assert trace_summary.main([str(tmp_path)]) == 2
+    assert "no perfetto_trace.json.gz" in capsys.readouterr().err
