@@ -6,13 +6,15 @@
 #            keeps running the copy), launch the job with setsid, wait WAIT_S
 #   collect  wait up to WAIT_S for the job, packing what exists into $OUT every
 #            PACK_S seconds (a call cut at its limit still returns the last pack)
-# The job: python -m fars_jax.bench (all sections, 2048 envs, 1 and 15 runs, a profile
-# of one 1-run chunk), then
-# python -m experiments.paper once per scenario in SCENARIOS (each ends with that
-# scenario's figures and the table, so a job cut short has drawn what it finished).
+# The job runs STEPS in order (default "bench:step,fuzzy easy hard bench:ppo medium"):
+# bench:SECTIONS is python -m fars_jax.bench --sections SECTIONS at 2048 envs (ppo: 1
+# and 15 runs, plus a profile of one 1-run chunk) into bench_<sections>.json; a
+# scenario name is python -m experiments.paper --scenarios NAME, which ends with the
+# figures and the table, so a job cut short has drawn what it finished. Done steps
+# are skipped when the job is started again on the same machine.
 # A machine is released after ~30 s idle: chain the calls at once.
 # Usage (repo root): OUT=dir WAIT_S=540 bash experiments/gpu_background.sh start|collect
-# Knobs: WORK (default /tmp/fars), SCENARIOS (default "easy hard medium"), BENCH_ARGS,
+# Knobs: WORK (default /tmp/fars), STEPS, BENCH_ARGS,
 # PROTO_ARGS (extra flags, e.g. for a CPU dry run), PACK_S (default 60).
 set -u
 mode=${1:?usage: gpu_background.sh start|collect}
@@ -22,7 +24,7 @@ mkdir -p "$OUT" "$WORK"
 begin=$(date +%s)
 
 pack() {
-  [ -f "$WORK/bench_gpu.json" ] && cp "$WORK/bench_gpu.json" "$OUT/"
+  for f in "$WORK"/bench_*.json; do [ -f "$f" ] && cp "$f" "$OUT/"; done
   trace=$(find "$WORK/profile" -name perfetto_trace.json.gz 2>/dev/null | head -1)
   [ -n "$trace" ] && cp "$trace" "$OUT/"
   for f in job.log bench.log; do [ -f "$WORK/$f" ] && cp "$WORK/$f" "$OUT/"; done
@@ -46,17 +48,21 @@ cd "$WORK/src"
 export PYTHONPATH="$WORK/src:\${PYTHONPATH:-}"
 echo "job start \$(date -u +%FT%TZ)"
 python3 -c "import jax, mujoco; print('jax', jax.__version__, 'mujoco', mujoco.__version__, jax.devices())"
-if [ ! -f "$WORK/bench_gpu.json" ]; then
+for step in ${STEPS:-bench:step,fuzzy easy hard bench:ppo medium}; do
   t0=\$(date +%s)
-  python3 -m fars_jax.bench --iterations 3 --repeats 2 ${BENCH_ARGS:-} \
-    --profile "$WORK/profile" --out "$WORK/bench_gpu.json" > "$WORK/bench.log" 2>&1
-  echo "bench exit \$? after \$(( \$(date +%s) - t0 ))s"
-fi
-for s in ${SCENARIOS:-easy hard medium}; do
-  t0=\$(date +%s)
-  python3 -m experiments.paper --results "$WORK/results" --scenarios \$s ${PROTO_ARGS:-} \
-    2>&1 | grep --line-buffered -v -E "warp|^\s*\$"
-  echo "experiments.paper \$s exit \${PIPESTATUS[0]} after \$(( \$(date +%s) - t0 ))s"
+  case \$step in
+    bench:*)
+      sec=\${step#bench:}; tag=\${sec//,/_}
+      [ -f "$WORK/bench_\$tag.json" ] && continue
+      prof=""; case \$sec in *ppo*) prof="--profile $WORK/profile";; esac
+      python3 -m fars_jax.bench --sections \$sec --iterations 3 --repeats 2 \$prof \
+        ${BENCH_ARGS:-} --out "$WORK/bench_\$tag.json" >> "$WORK/bench.log" 2>&1
+      echo "bench \$sec exit \$? after \$(( \$(date +%s) - t0 ))s" ;;
+    *)
+      python3 -m experiments.paper --results "$WORK/results" --scenarios \$step \
+        ${PROTO_ARGS:-} 2>&1 | grep --line-buffered -v -E "warp|^\s*\$"
+      echo "experiments.paper \$step exit \${PIPESTATUS[0]} after \$(( \$(date +%s) - t0 ))s" ;;
+  esac
 done
 echo "job end \$(date -u +%FT%TZ)"
 touch "$WORK/job.done"
