@@ -9,9 +9,12 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
-from brax.training.agents.ppo.losses import compute_gae
+from brax.training.agents.ppo import losses as brax_losses
+from brax.training.agents.ppo.losses import compute_gae as brax_gae
 
 from fars_jax.ppo.config import PRESETS, PPOConfig, preset
+from fars_jax.ppo.gae import compute_gae
+from fars_jax.ppo.loss import ppo_loss
 from fars_jax.ppo.probe import TargetProbe
 from fars_jax.ppo.train import Trainer, adapt_learning_rate, make_train
 
@@ -39,7 +42,8 @@ def gae_loop(rewards, values, bootstrap, termination, truncation, gamma, lam):
     return adv + values, adv
 
 
-def test_gae_matches_plain_loop():
+@pytest.mark.parametrize("gae", [compute_gae, brax_gae], ids=["prefix_scan", "brax"])
+def test_gae_matches_plain_loop(gae):
     rng = np.random.default_rng(0)
     T, B = 12, 5
     rewards = rng.normal(size=(T, B))
@@ -47,7 +51,7 @@ def test_gae_matches_plain_loop():
     bootstrap = rng.normal(size=(B,))
     termination = (rng.random((T, B)) < 0.15).astype(np.float64)
     truncation = ((rng.random((T, B)) < 0.1) & (termination == 0)).astype(np.float64)
-    vs, adv = compute_gae(
+    vs, adv = gae(
         jnp.asarray(truncation, jnp.float32),
         jnp.asarray(termination, jnp.float32),
         jnp.asarray(rewards, jnp.float32),
@@ -119,6 +123,44 @@ def test_truncation_bootstrap_folds_value_into_reward():
     assert np.all(np.asarray(out.extras["state_extras"]["truncation"]) == 0)
     # A truncated step is terminal for GAE after folding: discount = 0 there.
     assert np.all(np.asarray(out.discount)[trunc > 0] == 0)
+
+
+def test_loss_matches_brax_compute_ppo_loss():
+    # ppo_loss is Brax's loss with GAE as a prefix scan: same value, metrics and
+    # gradients on a real rollout, with truncations and terminations in it, after the
+    # policy has moved from the behaviour one (so ratios and KL are not trivial).
+    cfg = PPOConfig(num_envs=8, horizon=16, num_minibatches=2, discount=0.9)
+    trainer = Trainer(cfg, TargetProbe(episode_length=5))
+    state = trainer.init(jax.random.PRNGKey(0), 0)
+    _, _, _, data, _, _ = trainer._rollout(state, jax.random.PRNGKey(1))
+    assert float(jnp.sum(data.extras["state_extras"]["truncation"])) > 0
+    data = jax.tree_util.tree_map(lambda x: jnp.swapaxes(x, 0, 1), data)  # [N, T]
+    params = jax.tree_util.tree_map(
+        lambda p: p + 0.05 * jax.random.normal(jax.random.PRNGKey(2), p.shape),
+        state.params,
+    )
+    kwargs = dict(
+        entropy_cost=0.01, discounting=0.9, reward_scaling=1.0, gae_lambda=0.95,
+        clipping_epsilon=0.2, normalize_advantage=True, vf_coefficient=1.0,
+    )  # fmt: skip
+    args = (state.normalizer, data, jax.random.PRNGKey(3), trainer.networks)
+
+    def ours(p):
+        return ppo_loss(p, *args, **kwargs)
+
+    def brax(p):
+        return brax_losses.compute_ppo_loss(p, *args, **kwargs)
+
+    (l1, m1), g1 = jax.value_and_grad(ours, has_aux=True)(params)
+    (l2, m2), g2 = jax.value_and_grad(brax, has_aux=True)(params)
+    np.testing.assert_allclose(float(l1), float(l2), rtol=1e-5, atol=1e-6)
+    for k in m1:
+        np.testing.assert_allclose(float(m1[k]), float(m2[k]), rtol=1e-4, atol=1e-6)
+    assert float(m1["kl_mean"]) > 1e-4  # the perturbation moved the policy
+    for a, b in zip(
+        jax.tree_util.tree_leaves(g1), jax.tree_util.tree_leaves(g2), strict=True
+    ):
+        np.testing.assert_allclose(np.asarray(a), np.asarray(b), rtol=1e-4, atol=1e-6)
 
 
 def test_kl_adaptive_schedule():

@@ -5,9 +5,11 @@ function ``RunState -> RunState``, and many runs (seeds x reward formulations) a
 ``jax.vmap`` of it. Iterations run as ``lax.scan`` chunks so the host can log,
 checkpoint and show progress between chunks without retracing.
 
-From Brax we take ``make_ppo_networks`` (MLPs + tanh-normal distribution),
-``compute_ppo_loss`` (clipped surrogate, GAE recomputed per minibatch with the current
-critic), ``running_statistics`` (observation normalisation) and the policy factory.
+From Brax we take ``make_ppo_networks`` (MLPs + tanh-normal distribution), the
+``compute_ppo_loss`` terms (clipped surrogate, GAE recomputed per minibatch with the
+current critic; ``fars_jax.ppo.loss`` has them with GAE as a prefix scan instead of a
+``T``-step loop), ``running_statistics`` (observation normalisation) and the policy
+factory.
 Brax's own ``ppo.train`` is not used: it is a Python loop around ``pmap`` that cannot be
 vmapped over seeds and does not start on current JAX (``device_put_replicated``).
 """
@@ -30,6 +32,7 @@ from brax.training.agents.ppo import networks as ppo_networks
 from flax import linen
 
 from fars_jax.ppo.config import PPOConfig
+from fars_jax.ppo.loss import ppo_loss
 
 _ACTIVATION = {
     "elu": linen.elu,
@@ -248,7 +251,7 @@ class Trainer:
 
     def _loss(self, params, normalizer, data, key):
         cfg = self.config
-        return ppo_losses.compute_ppo_loss(
+        return ppo_loss(
             params,
             normalizer,
             data,

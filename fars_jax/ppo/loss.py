@@ -1,0 +1,76 @@
+"""The PPO loss: Brax's ``compute_ppo_loss`` with GAE as a prefix scan.
+
+Term for term Brax 0.14's loss (clipped surrogate on normalised advantages, value
+MSE against GAE targets recomputed with the current critic, tanh-normal entropy bonus,
+KL of the pre-tanh Gaussians for the adaptive learning rate), with two changes that do
+not alter its value: GAE goes through ``fars_jax.ppo.gae.compute_gae`` (no ``T``-step
+loop; why in that module), and only the metrics the trainer logs are returned.
+``tests/test_ppo_core.py`` checks loss, metrics and gradients against Brax's.
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+import jax
+import jax.numpy as jnp
+from brax.training import types
+from brax.training.agents.ppo import losses as brax_losses
+from brax.training.agents.ppo import networks as ppo_networks
+
+from fars_jax.ppo.gae import compute_gae
+
+
+def ppo_loss(
+    params: brax_losses.PPONetworkParams,
+    normalizer_params: Any,
+    data: types.Transition,
+    rng: jax.Array,
+    ppo_network: ppo_networks.PPONetworks,
+    entropy_cost: float,
+    discounting: float,
+    reward_scaling: float,
+    gae_lambda: float,
+    clipping_epsilon: float,
+    normalize_advantage: bool,
+    vf_coefficient: float,
+) -> tuple[jax.Array, dict[str, jax.Array]]:
+    """Scalar loss and metrics for a minibatch ``data`` with leading dims [B, T]
+    (extras: ``state_extras.truncation``, ``policy_extras.raw_action``,
+    ``log_prob`` and ``distribution_params``, as Brax's loss needs)."""
+    dist = ppo_network.parametric_action_distribution
+    data = jax.tree_util.tree_map(lambda x: jnp.swapaxes(x, 0, 1), data)  # [T, B]
+    logits = ppo_network.policy_network.apply(
+        normalizer_params, params.policy, data.observation
+    )
+    value_apply = ppo_network.value_network.apply
+    baseline = value_apply(normalizer_params, params.value, data.observation)
+    bootstrap = value_apply(normalizer_params, params.value, data.next_observation[-1])
+
+    rewards = data.reward * reward_scaling
+    truncation = data.extras["state_extras"]["truncation"]
+    termination = (1 - data.discount) * (1 - truncation)
+    vs, advantages = compute_gae(
+        truncation, termination, rewards, baseline, bootstrap, gae_lambda, discounting
+    )
+    if normalize_advantage:
+        advantages = (advantages - advantages.mean()) / (advantages.std() + 1e-8)
+
+    log_prob = dist.log_prob(logits, data.extras["policy_extras"]["raw_action"])
+    rho = jnp.exp(log_prob - data.extras["policy_extras"]["log_prob"])
+    clipped = jnp.clip(rho, 1 - clipping_epsilon, 1 + clipping_epsilon)
+    policy_loss = -jnp.mean(jnp.minimum(rho * advantages, clipped * advantages))
+    v_loss = jnp.mean(jnp.square(vs - baseline)) * 0.5 * vf_coefficient
+    entropy_loss = -entropy_cost * jnp.mean(dist.entropy(logits, rng))
+    total = policy_loss + v_loss + entropy_loss
+
+    new_dist = dist.create_dist(logits)
+    old_dist = dist.create_dist(data.extras["policy_extras"]["distribution_params"])
+    return total, {
+        "total_loss": total,
+        "policy_loss": policy_loss,
+        "v_loss": v_loss,
+        "entropy_loss": entropy_loss,
+        "kl_mean": jnp.mean(new_dist.kl_divergence(old_dist)),
+        "policy_dist_mean_std": jnp.mean(new_dist.scale),
+    }
