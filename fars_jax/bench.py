@@ -22,6 +22,7 @@ under a minute on a GPU.
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import json
 import platform
 import sys
@@ -231,8 +232,19 @@ def _ppo_timings(
     roll = jax.jit(jax.vmap(rollout_only))
     data = jax.block_until_ready(roll(states))
     data = jax.tree_util.tree_map(lambda x: jnp.swapaxes(x, 1, 2), data)  # [R, N, T]
-    update = jax.jit(jax.vmap(lambda s, dd: trainer._update(s, dd, s.key)[:3]))
-    t_update = _best_time(lambda: update(states, data), repeats)
+
+    def timed_update(tr) -> float:
+        update = jax.jit(jax.vmap(lambda s, dd: tr._update(s, dd, s.key)[:3]))
+        return _best_time(lambda: update(states, data), repeats)
+
+    t_update = timed_update(trainer)
+    # The same update with Brax's loss as is (GAE as a horizon-trip lax.scan)
+    other = "brax_scan" if cfg.gae != "brax_scan" else "prefix_scan"
+    t_other = timed_update(
+        type(trainer)(
+            dataclasses.replace(cfg, gae=other), trainer.env, trainer.train_wrapper
+        )
+    )
     t_roll = _best_time(lambda: roll(states), repeats)
     chunk, compile_s = _timed_compile(trainer.run_chunk, states, iterations)
     t_chunk = _best_time(lambda: chunk(states), repeats)
@@ -246,6 +258,8 @@ def _ppo_timings(
         "runs": num_runs,
         "update_s": t_update,
         "update_samples_per_s": samples / t_update,
+        "gae": cfg.gae,
+        f"update_s_gae_{other}": t_other,
         "rollout_s": t_roll,
         "iteration_s": per_iter,
         "end_to_end_env_steps_per_s": samples / per_iter,
@@ -303,6 +317,12 @@ def format_results(r: dict[str, Any]) -> str:
             f"PPO, {p['runs']} run(s) vmapped:",
             f"  update               {p['update_s'] * 1e3:8.1f} ms/iter "
             f"({p['update_samples_per_s'] / 1e6:.2f} M samples/s)",
+            *(
+                f"  update, gae={k[len('update_s_gae_') :]:<11} {v * 1e3:8.1f} ms/iter"
+                f" (the line above: gae={p.get('gae', '?')})"
+                for k, v in p.items()
+                if k.startswith("update_s_gae_")
+            ),
             f"  rollout              {p['rollout_s'] * 1e3:8.1f} ms/iter",
             f"  end-to-end iteration {p['iteration_s'] * 1e3:8.1f} ms/iter "
             f"({p['end_to_end_env_steps_per_s'] / 1e6:.2f} M env-steps/s)",

@@ -7,6 +7,7 @@ import json
 from typing import Any
 
 ACTIVATIONS = ("elu", "relu", "swish", "tanh")
+GAE_METHODS = ("prefix_scan", "brax_scan")
 
 
 @dataclasses.dataclass(frozen=True)
@@ -51,6 +52,10 @@ class PPOConfig:
     ~1e6 the first time it changes: the racing env's phase flag does at the first lap,
     and on the H200 sweep the KL jumped to 1e3-1e14 in exactly that iteration in 11 of
     the 14 runs that lapped (docs/RESULTS.md)."""
+    gae: str = "prefix_scan"
+    """How the loss computes GAE (same values): "prefix_scan" (``fars_jax.ppo.gae``,
+    log2(horizon) whole-array steps) or "brax_scan" (Brax's ``compute_ppo_loss`` as
+    is, a horizon-trip ``lax.scan``; kept as the reference the benchmark times)."""
     policy_hidden: tuple[int, ...] = (128, 128)
     value_hidden: tuple[int, ...] = (128, 128)
     activation: str = "elu"
@@ -137,6 +142,10 @@ class PPOConfig:
                 raise ValueError(f"{name} must be in [0, 1], got {getattr(self, name)}")
         if not 0.0 < self.clip_epsilon < 1.0:
             raise ValueError(f"clip_epsilon must be in (0, 1), got {self.clip_epsilon}")
+        if self.gae not in GAE_METHODS:
+            raise ValueError(
+                f"unknown gae {self.gae!r}; valid: {', '.join(GAE_METHODS)}"
+            )
         if self.activation not in ACTIVATIONS:
             raise ValueError(
                 f"unknown activation {self.activation!r}; "

@@ -251,7 +251,8 @@ class Trainer:
 
     def _loss(self, params, normalizer, data, key):
         cfg = self.config
-        return ppo_loss(
+        loss = ppo_loss if cfg.gae == "prefix_scan" else ppo_losses.compute_ppo_loss
+        return loss(
             params,
             normalizer,
             data,
