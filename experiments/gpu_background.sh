@@ -6,12 +6,15 @@
 #            keeps running the copy), launch the job with setsid, wait WAIT_S
 #   collect  wait up to WAIT_S for the job, packing what exists into $OUT every
 #            PACK_S seconds (a call cut at its limit still returns the last pack)
-# The job runs STEPS in order (default "bench:step,fuzzy easy hard bench:ppo medium"):
+# The job runs STEPS in order (default "easy probe:easy hard probe:hard medium
+# probe:medium bench:step,fuzzy bench:ppo": the protocol first, the benchmarks last):
 # bench:SECTIONS is python -m fars_jax.bench --sections SECTIONS at 2048 envs (ppo: 1
 # and 15 runs, plus a profile of one 1-run chunk) into bench_<sections>.json; a
 # scenario name is python -m experiments.paper --scenarios NAME, which ends with the
-# figures and the table, so a job cut short has drawn what it finished. Done steps
-# are skipped when the job is started again on the same machine.
+# figures and the table, so a job cut short has drawn what it finished; probe:NAME is
+# python -m fars_jax.ppo.kl_probe on every run of that scenario's latest checkpoint
+# (checkpoints stay on the machine; this brings back what they say about the KL). Done
+# steps are skipped when the job is started again on the same machine.
 # A machine is released after ~30 s idle: chain the calls at once.
 # Usage (repo root): OUT=dir WAIT_S=540 bash experiments/gpu_background.sh start|collect
 # Knobs: WORK (default /tmp/fars), STEPS, BENCH_ARGS,
@@ -28,6 +31,7 @@ pack() {
   trace=$(find "$WORK/profile" -name perfetto_trace.json.gz 2>/dev/null | head -1)
   [ -n "$trace" ] && cp "$trace" "$OUT/"
   for f in job.log bench.log; do [ -f "$WORK/$f" ] && cp "$WORK/$f" "$OUT/"; done
+  cat "$WORK"/probe_*.txt > "$OUT/kl_probe.txt" 2>/dev/null || rm -f "$OUT/kl_probe.txt"
   # checkpoints (~17 MB for 15 runs) and TensorBoard events stay on the machine
   [ -d "$WORK/results" ] && tar -C "$WORK" --exclude=checkpoints --exclude='events.*' \
     --exclude=tb -czf "$OUT/results.tgz.part" results && \
@@ -48,7 +52,7 @@ cd "$WORK/src"
 export PYTHONPATH="$WORK/src:\${PYTHONPATH:-}"
 echo "job start \$(date -u +%FT%TZ)"
 python3 -c "import jax, mujoco; print('jax', jax.__version__, 'mujoco', mujoco.__version__, jax.devices())"
-for step in ${STEPS:-bench:step,fuzzy easy hard bench:ppo medium}; do
+for step in ${STEPS:-easy probe:easy hard probe:hard medium probe:medium bench:step,fuzzy bench:ppo}; do
   t0=\$(date +%s)
   case \$step in
     bench:*)
@@ -58,6 +62,11 @@ for step in ${STEPS:-bench:step,fuzzy easy hard bench:ppo medium}; do
       python3 -m fars_jax.bench --sections \$sec --iterations 3 --repeats 2 \$prof \
         ${BENCH_ARGS:-} --out "$WORK/bench_\$tag.json" >> "$WORK/bench.log" 2>&1
       echo "bench \$sec exit \$? after \$(( \$(date +%s) - t0 ))s" ;;
+    probe:*)
+      sc=\${step#probe:}
+      [ -f "$WORK/probe_\$sc.txt" ] && continue
+      python3 -m fars_jax.ppo.kl_probe "$WORK/results/\$sc" > "$WORK/probe_\$sc.txt" 2>&1
+      echo "kl_probe \$sc exit \$? after \$(( \$(date +%s) - t0 ))s" ;;
     *)
       python3 -m experiments.paper --results "$WORK/results" --scenarios \$step \
         ${PROTO_ARGS:-} 2>&1 | grep --line-buffered -v -E "warp|^\s*\$"

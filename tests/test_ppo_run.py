@@ -189,17 +189,22 @@ def test_parse_list_names_valid_choices():
 def test_kl_probe_identical_params_and_growth_with_lr(straight, capsys):
     from fars_jax.ppo.kl_probe import format_probe, kl_probe
 
-    r = kl_probe(straight, run_index=1, lrs=(1e-6, 1e-2, 1e-1), env=ENV)
-    assert r["run"] == SPEC.runs[1] and r["iteration"] == CFG.iterations
-    # Brax's KL of a Gaussian with itself: log(1 + 1e-5) per action dimension
+    results = kl_probe(straight, lrs=(1e-6, 1e-2, 1e-1), env=ENV)  # every run
+    assert [r["run"] for r in results] == SPEC.runs
     act = ENV.action_size
-    assert r["kl_identical"] == pytest.approx(act * np.log1p(1e-5), rel=1e-2)
-    kls = list(r["kl_after_step"].values())
-    assert kls[0] == pytest.approx(r["kl_identical"], rel=1e-2)  # lr 1e-6: no move
-    assert kls[2] > kls[1] > 10 * kls[0]  # a real step moves the policy
-    assert "KL at the behaviour parameters" in format_probe(r)
+    for r in results:
+        assert r["iteration"] == CFG.iterations
+        # Brax's KL of a Gaussian with itself: log(1 + 1e-5) per action dimension
+        assert r["kl_identical"] == pytest.approx(act * np.log1p(1e-5), rel=1e-2)
+        kls = list(r["kl_after_step"].values())
+        assert kls[0] == pytest.approx(r["kl_identical"], rel=1e-2)  # lr 1e-6: still
+        assert kls[2] > kls[1] > 10 * kls[0]  # a real step moves the policy
+    assert results[0]["kl_after_step"] != results[1]["kl_after_step"]  # two runs
+    (one,) = kl_probe(straight, run_indices=[1], lrs=(1e-6, 1e-2, 1e-1), env=ENV)
+    assert one == results[1]
+    assert "KL at the behaviour parameters" in format_probe(one)
     with pytest.raises(ValueError, match="out of range; the folder's runs are 0: "):
-        kl_probe(straight, run_index=7, env=ENV)
+        kl_probe(straight, run_indices=[7], env=ENV)
 
 
 def test_kl_probe_cli_bad_input(tmp_path, capsys):
@@ -213,3 +218,6 @@ def test_kl_probe_cli_bad_input(tmp_path, capsys):
     with pytest.raises(SystemExit) as err:
         main([str(tmp_path), "--lrs", "0,abc"])
     assert err.value.code == 2 and "--lrs" in capsys.readouterr().err
+    with pytest.raises(SystemExit) as err:
+        main([str(tmp_path), "--runs", "1,x"])
+    assert err.value.code == 2 and "--runs" in capsys.readouterr().err
