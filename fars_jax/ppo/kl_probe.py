@@ -36,8 +36,7 @@ def _probe_fn(trainer: Any, lrs: Sequence[float], seed: int):
 
     def probe(state):
         _, _, _, data, _, _ = trainer._rollout(state, jax.random.PRNGKey(seed))
-        data = trainer._bootstrap_truncation(state, data)
-        data = jax.tree_util.tree_map(lambda x: jnp.swapaxes(x, 0, 1), data)  # [N, T]
+        data = trainer._update_batch(state, data)  # [N, T]
         batch = jax.tree_util.tree_map(lambda x: x[: cfg.minibatch_envs], data)
         key = jax.random.PRNGKey(seed + 1)
 

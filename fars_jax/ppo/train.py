@@ -249,6 +249,12 @@ class Trainer:
         extras = {**data.extras, "state_extras": no_truncation}
         return data._replace(reward=jax.lax.stop_gradient(reward), extras=extras)
 
+    def _update_batch(self, state: RunState, data):
+        """Rollout data [T, N] -> the update's batch [N, T]: the time-limit bootstrap
+        folded into the reward (``_bootstrap_truncation``), environments first."""
+        data = self._bootstrap_truncation(state, data)
+        return jax.tree_util.tree_map(lambda x: jnp.swapaxes(x, 0, 1), data)
+
     def _loss(self, params, normalizer, data, key):
         cfg = self.config
         loss = ppo_loss if cfg.gae == "prefix_scan" else ppo_losses.compute_ppo_loss
@@ -303,8 +309,7 @@ class Trainer:
         """One PPO iteration: rollout, normaliser update, SGD; scalar metrics."""
         key, k_roll, k_update = jax.random.split(state.key, 3)
         env_state, ep_ret, ep_len, data, stats, ends = self._rollout(state, k_roll)
-        data = self._bootstrap_truncation(state, data)
-        data = jax.tree_util.tree_map(lambda x: jnp.swapaxes(x, 0, 1), data)  # [N, T]
+        data = self._update_batch(state, data)
         params, opt_state, lr, losses = self._update(state, data, k_update)
         # The normaliser moves after the SGD, so the loss sees the observations as the
         # behaviour policy saw them (else the first iterations' KL is pure rescaling).
