@@ -239,6 +239,41 @@ def test_a_feature_constant_so_far_reaches_the_policy_clipped(clip):
         assert shift < 50.0 and bool(jnp.all(jnp.isfinite(out)))
 
 
+@pytest.mark.parametrize("normalize", [False, True])
+def test_policy_shift_metrics_split_normaliser_from_parameters(normalize):
+    """kl_normalizer: the same parameters under the updated normaliser; kl_iteration:
+    the next behaviour policy. Brax's KL of identical Gaussians is act * log(1+1e-5)."""
+    cfg = PPOConfig(
+        num_envs=8,
+        horizon=8,
+        num_minibatches=2,
+        normalize_observations=normalize,
+        policy_last_layer_scale=1.0,  # outputs that depend on the inputs from the start
+    )
+    probe = TargetProbe()
+    trainer = Trainer(cfg, probe)
+    state = trainer.init(jax.random.PRNGKey(0), 0)
+    new_state, m = jax.jit(trainer.iteration)(state)
+    floor = probe.action_size * np.log1p(1e-5)
+    kl_norm, kl_iter = float(m["kl_normalizer"]), float(m["kl_iteration"])
+    if normalize:  # the first update moves the normaliser off (mean 0, std 1)
+        assert kl_norm > 10 * floor
+    else:
+        assert kl_norm == pytest.approx(floor, rel=1e-2)  # float32 rounding
+    assert kl_iter > 10 * floor  # the SGD moved the parameters
+    # kl_iteration is the KL of the next rollout's own distribution parameters.
+    _, _, _, data, _, _ = trainer._rollout(state, jax.random.split(state.key, 3)[1])
+    obs = jnp.swapaxes(data.observation, 0, 1)[: cfg.minibatch_envs]
+    old = jnp.swapaxes(data.extras["policy_extras"]["distribution_params"], 0, 1)
+    dist = trainer.networks.parametric_action_distribution
+    new = trainer.networks.policy_network.apply(
+        new_state.normalizer, new_state.params.policy, obs
+    )
+    a, b = dist.create_dist(new), dist.create_dist(old[: cfg.minibatch_envs])
+    expected = float(jnp.mean(a.kl_divergence(b)))
+    assert kl_iter == pytest.approx(expected, rel=1e-4)
+
+
 # The probe is a contextual bandit: discount 0 makes its optimal return exactly 1
 # per step and lets a few iterations find it.
 PROBE_CFG = PPOConfig(

@@ -64,13 +64,23 @@ def ppo_loss(
     entropy_loss = -entropy_cost * jnp.mean(dist.entropy(logits, rng))
     total = policy_loss + v_loss + entropy_loss
 
-    new_dist = dist.create_dist(logits)
-    old_dist = dist.create_dist(data.extras["policy_extras"]["distribution_params"])
+    old_logits = data.extras["policy_extras"]["distribution_params"]
     return total, {
         "total_loss": total,
         "policy_loss": policy_loss,
         "v_loss": v_loss,
         "entropy_loss": entropy_loss,
-        "kl_mean": jnp.mean(new_dist.kl_divergence(old_dist)),
-        "policy_dist_mean_std": jnp.mean(new_dist.scale),
+        "kl_mean": policy_kl(ppo_network, logits, old_logits),
+        "policy_dist_mean_std": jnp.mean(dist.create_dist(logits).scale),
     }
+
+
+def policy_kl(
+    ppo_network: ppo_networks.PPONetworks, new_logits: jax.Array, old_logits: jax.Array
+) -> jax.Array:
+    """Mean KL(old || new) of the pre-tanh Gaussians, as Brax's loss reports it
+    (``new_logits``, ``old_logits``: [..., 2 * action_size]; Brax's KL adds
+    ``log(1 + 1e-5)`` per action dimension, so identical logits give ~4e-5)."""
+    dist = ppo_network.parametric_action_distribution
+    new, old = dist.create_dist(new_logits), dist.create_dist(old_logits)
+    return jnp.mean(new.kl_divergence(old))

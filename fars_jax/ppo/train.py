@@ -32,7 +32,7 @@ from brax.training.agents.ppo import networks as ppo_networks
 from flax import linen
 
 from fars_jax.ppo.config import PPOConfig
-from fars_jax.ppo.loss import ppo_loss
+from fars_jax.ppo.loss import policy_kl, ppo_loss
 
 _ACTIVATION = {
     "elu": linen.elu,
@@ -305,6 +305,21 @@ class Trainer:
         )
         return params, opt_state, lr, jax.tree_util.tree_map(jnp.mean, metrics)
 
+    def _policy_shift(self, state: RunState, data, params, normalizer):
+        """KL (as ``kl``) of this iteration's behaviour policy to (a) the same
+        parameters under the updated normaliser and (b) the next behaviour policy
+        (new parameters and normaliser), on the first ``minibatch_envs`` envs of the
+        batch data [N, T]. The adaptive lr sees only the parameters' share of (b);
+        (a) is the share it cannot see."""
+        sub = data.observation[: self.config.minibatch_envs]
+        old = data.extras["policy_extras"]["distribution_params"]
+        old = old[: self.config.minibatch_envs]
+        apply = self.networks.policy_network.apply
+        return (
+            policy_kl(self.networks, apply(normalizer, state.params.policy, sub), old),
+            policy_kl(self.networks, apply(normalizer, params.policy, sub), old),
+        )
+
     def iteration(self, state: RunState) -> tuple[RunState, dict[str, jax.Array]]:
         """One PPO iteration: rollout, normaliser update, SGD; scalar metrics."""
         key, k_roll, k_update = jax.random.split(state.key, 3)
@@ -316,6 +331,7 @@ class Trainer:
         normalizer = state.normalizer
         if self.config.normalize_observations:
             normalizer = running_statistics.update(normalizer, data.observation)
+        kl_norm, kl_iter = self._policy_shift(state, data, params, normalizer)
 
         episodes = ends.pop("episodes")
         denom = jnp.maximum(episodes, 1.0)
@@ -332,6 +348,8 @@ class Trainer:
             "loss/entropy": losses["entropy_loss"],
             "loss/total": losses["total_loss"],
             "kl": losses["kl_mean"],
+            "kl_normalizer": kl_norm,
+            "kl_iteration": kl_iter,
             "policy_std": losses["policy_dist_mean_std"],
             "learning_rate": lr,
         }
