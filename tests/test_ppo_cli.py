@@ -130,6 +130,11 @@ def test_existing_out_is_refused(trained, capsys):
         (["--reward", "fuzzy"], "invalid choice: 'fuzzy'"),
         (["--rewards", "mamdani,fuzzy"], "valid: nonfuzzy, mamdani, sugeno"),
         (["--num-envs", "10"], "does not split"),
+        (["--set", "normalise=false"], "unknown PPOConfig field 'normalise'; valid:"),
+        (["--set", "kl_target=small"], "expected float or none"),
+        (["--set", "normalize_observations=maybe"], "expected true or false"),
+        (["--set", "learning_rate"], "expected FIELD=VALUE"),
+        (["--set", "activation=gelu"], "valid: elu, relu, swish, tanh"),
     ],
 )
 def test_bad_arguments_exit_2(tmp_path, capsys, args, needle):
@@ -148,3 +153,18 @@ def test_resume_and_eval_without_checkpoint_fail_clearly(tmp_path, capsys):
         eval_main([str(tmp_path / "none")])
     assert err.value.code == 2
     assert "config.json not found" in capsys.readouterr().err
+
+
+def test_set_overrides_reach_the_run_and_refuse_resume(tmp_path, capsys):
+    out = tmp_path / "ablation"
+    sets = ["--set", "normalize_observations=false", "--set", "kl_target=none"]
+    train_main([*TINY, "--iterations", "1", *sets, "--out", str(out)])
+    train = json.loads((out / "config.json").read_text())["train"]
+    assert train["normalize_observations"] is False and train["kl_target"] is None
+    rows = [json.loads(x) for x in (out / "metrics.jsonl").read_text().splitlines()]
+    lr = pytest.approx(train["learning_rate"])
+    assert all(r["learning_rate"] == lr for r in rows)  # kl_target none: fixed lr
+    with pytest.raises(SystemExit) as err:
+        train_main(["--out", str(out), "--resume", "--set", "kl_target=0.01"])
+    assert err.value.code == 2
+    assert "--set cannot be combined with --resume" in capsys.readouterr().err

@@ -12,7 +12,7 @@ import pytest
 from brax.training.agents.ppo import losses as brax_losses
 from brax.training.agents.ppo.losses import compute_gae as brax_gae
 
-from fars_jax.ppo.config import PRESETS, PPOConfig, preset
+from fars_jax.ppo.config import PRESETS, PPOConfig, parse_overrides, preset
 from fars_jax.ppo.gae import compute_gae
 from fars_jax.ppo.loss import ppo_loss
 from fars_jax.ppo.probe import TargetProbe
@@ -210,6 +210,32 @@ def test_presets_and_round_trip():
     old = {k: v for k, v in paper.to_dict().items() if k != "obs_norm_clip"}
     assert paper.obs_norm_clip == 10.0
     assert PPOConfig.from_dict(old).obs_norm_clip is None
+
+
+def test_parse_overrides_types_each_field():
+    got = parse_overrides(
+        [
+            "normalize_observations=False",
+            "kl_target=None",
+            "obs_norm_clip=5",
+            "policy_hidden=64,64,32",
+            "num_envs=256",
+            "activation=tanh",
+        ]
+    )
+    assert got == {
+        "normalize_observations": False,
+        "kl_target": None,
+        "obs_norm_clip": 5.0,
+        "policy_hidden": (64, 64, 32),
+        "num_envs": 256,
+        "activation": "tanh",
+    }
+    assert type(got["obs_norm_clip"]) is float and type(got["num_envs"]) is int
+    with pytest.raises(ValueError, match="num_envs='2.5': expected int"):
+        parse_overrides(["num_envs=2.5"])
+    with pytest.raises(ValueError, match="learning_rate='none': expected float$"):
+        parse_overrides(["learning_rate=none"])  # not an optional field
 
 
 @pytest.mark.parametrize("clip", [10.0, None])

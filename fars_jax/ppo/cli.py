@@ -73,6 +73,15 @@ def _train_parser() -> argparse.ArgumentParser:
     )
     p.add_argument("--checkpoint-every", type=int, default=None)
     p.add_argument(
+        "--set",
+        dest="overrides",
+        action="append",
+        default=[],
+        metavar="FIELD=VALUE",
+        help="override any PPOConfig field of the preset, repeatable, e.g. --set "
+        "normalize_observations=false --set kl_target=none (docs/ppo.md lists them)",
+    )
+    p.add_argument(
         "--resume",
         action="store_true",
         help="continue the run in --out from its latest checkpoint "
@@ -91,7 +100,7 @@ def _spec_from_args(args: argparse.Namespace, parser: argparse.ArgumentParser):
     import jax
 
     from fars_jax.env import REWARDS
-    from fars_jax.ppo.config import preset
+    from fars_jax.ppo.config import parse_overrides, preset
     from fars_jax.ppo.run import SweepSpec, parse_list
 
     try:
@@ -113,6 +122,7 @@ def _spec_from_args(args: argparse.Namespace, parser: argparse.ArgumentParser):
             }.items()
             if v is not None
         }
+        overrides.update(parse_overrides(args.overrides))
         config = preset(name, **overrides)
     except ValueError as err:
         parser.error(str(err))
@@ -138,6 +148,11 @@ def train_main(argv: Sequence[str] | None = None) -> None:
             for a in parser._actions
             if a.dest in vars(args) and getattr(args, a.dest) != a.default
         }
+        if "overrides" in given:
+            _fail(
+                "--set cannot be combined with --resume: a resumed run keeps the "
+                f"settings in {out / CONFIG_FILE} (only --iterations may extend it)"
+            )
         if "scenario" not in given:
             args.scenario = saved.scenario
         if not {"reward", "rewards"} & given:

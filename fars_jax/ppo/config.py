@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import dataclasses
 import json
+from collections.abc import Sequence
 from typing import Any
 
 ACTIVATIONS = ("elu", "relu", "swish", "tanh")
@@ -191,6 +192,54 @@ PRESETS: dict[str, PPOConfig] = {
         checkpoint_every=50,
     ),
 }
+
+
+def _parse_value(name: str, kind: str, text: str) -> Any:
+    """``text`` as the type annotated ``kind`` of field ``name``."""
+    low = text.strip().lower()
+    if kind.endswith("| None") and low in ("none", "null"):
+        return None
+    base = kind.removesuffix(" | None")
+    try:
+        if base == "bool":
+            if low not in ("true", "false", "1", "0"):
+                raise ValueError
+            return low in ("true", "1")
+        if base == "int":
+            return int(text)
+        if base == "float":
+            return float(text)
+        if base == "tuple[int, ...]":
+            return tuple(int(x) for x in text.split(",") if x.strip())
+    except ValueError:
+        hint = {"bool": "true or false", "tuple[int, ...]": "e.g. 128,128"}
+        none = " or none" if kind.endswith("| None") else ""
+        raise ValueError(
+            f"{name}={text!r}: expected {hint.get(base, base)}{none}"
+        ) from None
+    return text
+
+
+def parse_overrides(items: Sequence[str]) -> dict[str, Any]:
+    """``["field=value", ...]`` (the CLI's ``--set``) -> typed PPOConfig overrides.
+
+    Raises:
+        ValueError: an item without ``=``, an unknown field (the message lists the
+        valid ones) or a value that does not parse as the field's type.
+    """
+    kinds = {f.name: str(f.type) for f in dataclasses.fields(PPOConfig)}
+    out: dict[str, Any] = {}
+    for item in items:
+        name, sep, text = item.partition("=")
+        name = name.strip()
+        if not sep:
+            raise ValueError(f"--set {item!r}: expected FIELD=VALUE")
+        if name not in kinds:
+            raise ValueError(
+                f"unknown PPOConfig field {name!r}; valid: {', '.join(kinds)}"
+            )
+        out[name] = _parse_value(name, kinds[name], text)
+    return out
 
 
 def preset(name: str, **overrides: Any) -> PPOConfig:
