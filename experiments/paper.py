@@ -2,6 +2,7 @@
 
     python -m experiments.paper                    # the full study (GPU)
     python -m experiments.paper --scenarios easy --seeds 5 --iterations 50  # a look
+    python -m experiments.paper --set normalize_observations=false --results R  # ablation
 
 For each scenario, ONE ``fars-train`` call trains every (formulation, seed) pair as one
 vmapped program into ``RESULTS/<scenario>``, then ``fars-eval RESULTS/<scenario>
@@ -17,7 +18,8 @@ same command again:
   with ``--resume`` when it has checkpoints, else moved aside to
   ``<scenario>.incomplete-<time>`` and trained afresh. A finished run trained with
   other seeds, formulations, iterations, preset or env count than those asked for is
-  an error (exit 2): use another ``--results`` or remove the folder.
+  an error (exit 2): use another ``--results`` or remove the folder. ``--set`` items
+  (passed to ``fars-train --set``) count as settings; a resumed run keeps its own.
 - eval: ``RESULTS/<scenario>/eval.json`` exists.
 - trajectories: ``RESULTS/<scenario>/trajectories.npz`` exists (the figure is redrawn
   from it; delete it to fly the policy again). Curves, per-gate plots and the table are
@@ -81,6 +83,8 @@ class Protocol:
     episodes: int = 5000
     results: Path = Path("results/paper")
     stages: tuple[str, ...] = STAGES
+    overrides: tuple[str, ...] = ()
+    """``fars-train --set FIELD=VALUE`` items (an ablation of the paper preset)."""
 
     def run_dir(self, scenario: str) -> Path:
         """The ``fars-train --out`` folder of one scenario."""
@@ -90,8 +94,9 @@ class Protocol:
     def figures_dir(self) -> Path:
         return self.results / "figures"
 
-    def train_argv(self, scenario: str) -> list[str]:
-        """``fars-train`` arguments for one scenario (all its runs in one program)."""
+    def train_argv(self, scenario: str, resume: bool = False) -> list[str]:
+        """``fars-train`` arguments for one scenario (all its runs in one program);
+        ``resume``: continue the folder, whose config.json holds the ``--set`` items."""
         argv = [
             "--scenario",
             scenario,
@@ -108,6 +113,10 @@ class Protocol:
             argv += ["--preset", self.preset]
         if self.num_envs is not None:
             argv += ["--num-envs", str(self.num_envs)]
+        if resume:
+            return [*argv, "--resume"]
+        for item in self.overrides:
+            argv += ["--set", item]
         return argv
 
     def eval_argv(self, scenario: str) -> list[str]:
@@ -116,13 +125,16 @@ class Protocol:
 
     def train_request(self) -> dict[str, Any]:
         """The settings a finished training must match to be reused."""
-        return {
+        request: dict[str, Any] = {
             "seeds": list(self.seeds),
             "rewards": list(self.rewards),
             "iterations": self.iterations,
             "preset": self.preset,
             "num_envs": self.num_envs,
         }
+        if self.overrides:  # absent otherwise: train.done files from before --set
+            request["set"] = list(self.overrides)
+        return request
 
 
 # --------------------------------------------------------------------------- arguments
@@ -242,12 +254,28 @@ def build_parser() -> argparse.ArgumentParser:
             "covers every scenario found under --results"
         ),
     )
+    parser.add_argument(
+        "--set",
+        dest="overrides",
+        action="append",
+        default=[],
+        metavar="FIELD=VALUE",
+        help="passed to fars-train --set (any PPOConfig field), repeatable; use "
+        "another --results for an ablation",
+    )
     return parser
 
 
 def parse_args(argv: Sequence[str] | None = None) -> Protocol:
     """Parses the command line; bad input exits 2 naming the valid choices."""
-    ns = build_parser().parse_args(argv)
+    parser = build_parser()
+    ns = parser.parse_args(argv)
+    from fars_jax.ppo.config import parse_overrides
+
+    try:
+        parse_overrides(ns.overrides)  # fail here, not in the first fars-train
+    except ValueError as err:
+        parser.error(str(err))
     return Protocol(
         scenarios=ns.scenarios,
         seeds=ns.seeds,
@@ -258,6 +286,7 @@ def parse_args(argv: Sequence[str] | None = None) -> Protocol:
         episodes=ns.episodes,
         results=ns.results,
         stages=ns.stages,
+        overrides=tuple(ns.overrides),
     )
 
 
@@ -411,7 +440,7 @@ def stage_train(p: Protocol, scenario: str, train: CliRunner, timings: Timings) 
     if run_dir.exists():
         if _has_checkpoint(run_dir):
             log(f"{scenario} train: unfinished run in {run_dir}, resuming")
-            argv.append("--resume")
+            argv = p.train_argv(scenario, resume=True)
         else:
             stale = run_dir.with_name(
                 f"{run_dir.name}.incomplete-{dt.datetime.now():%Y%m%dT%H%M%S}"
