@@ -188,6 +188,7 @@ def test_kl_adaptive_schedule():
         ({"activation": "gelu"}, "valid: elu"),
         ({"learning_rate": 1.0}, "must lie in"),
         ({"obs_norm_clip": 0.0}, "obs_norm_clip must be > 0 or None"),
+        ({"kl_stop": 0.0}, "kl_stop must be > 0 or None"),
     ],
 )
 def test_config_rejects_impossible_settings(overrides, message):
@@ -298,6 +299,43 @@ def test_policy_shift_metrics_split_normaliser_from_parameters(normalize):
     a, b = dist.create_dist(new), dist.create_dist(old[: cfg.minibatch_envs])
     expected = float(jnp.mean(a.kl_divergence(b)))
     assert kl_iter == pytest.approx(expected, rel=1e-4)
+
+
+def test_kl_stop_skips_the_steps_after_the_threshold():
+    cfg = PPOConfig(num_envs=8, horizon=8, num_minibatches=2, update_epochs=3)
+    probe = TargetProbe()
+    state = Trainer(cfg, probe).init(jax.random.PRNGKey(0), 0)
+
+    def one(**kw):
+        trainer = Trainer(dataclasses.replace(cfg, **kw), probe)
+        return jax.jit(trainer.iteration)(state)
+
+    free, m_free = one()
+    assert "sgd_steps" not in m_free
+    # Any policy's KL to itself is ~4e-5 (Brax's +1e-5): a 1e-9 bar stops at once.
+    frozen, m_frozen = one(kl_stop=1e-9)
+    assert float(m_frozen["sgd_steps"]) == 0.0
+    for a, b in zip(
+        jax.tree_util.tree_leaves(frozen.params),
+        jax.tree_util.tree_leaves(state.params),
+        strict=True,
+    ):
+        np.testing.assert_array_equal(a, b)
+    assert float(frozen.learning_rate) == float(state.learning_rate)
+    # A bar never reached changes nothing.
+    loose, m_loose = one(kl_stop=1e9)
+    assert float(m_loose["sgd_steps"]) == 1.0
+    for a, b in zip(
+        jax.tree_util.tree_leaves(loose.params),
+        jax.tree_util.tree_leaves(free.params),
+        strict=True,
+    ):
+        np.testing.assert_array_equal(a, b)
+    # At the mean of the free run's pre-step KLs (the first is the ~4e-5 floor, and
+    # they grow): the first steps are taken, then it stops part-way.
+    _, m_mid = one(kl_stop=float(m_free["kl"]))
+    assert 0.0 < float(m_mid["sgd_steps"]) < 1.0
+    assert float(m_mid["kl_iteration"]) < float(m_free["kl_iteration"])
 
 
 # The probe is a contextual bandit: discount 0 makes its optimal return exactly 1

@@ -38,6 +38,10 @@ class PPOConfig:
     lr *= 1.5 if KL < target / 2, clamped to [lr_min, lr_max]. None keeps lr fixed."""
     lr_min: float = 1e-6
     lr_max: float = 1e-2
+    kl_stop: float | None = None
+    """Early stopping (Spinning Up's PPO stops at 1.5 x its target KL): once a
+    minibatch's KL to the behaviour policy, measured before its step, exceeds this, the
+    iteration's remaining SGD steps are skipped. None: every step is taken."""
     clip_epsilon: float = 0.2
     entropy_cost: float = 0.01
     discount: float = 0.99
@@ -136,8 +140,10 @@ class PPOConfig:
             raise ValueError(
                 f"obs_norm_clip must be > 0 or None, got {self.obs_norm_clip!r}"
             )
-        if self.kl_target is not None and not self.kl_target > 0:
-            raise ValueError(f"kl_target must be > 0 or None, got {self.kl_target!r}")
+        for name in ("kl_target", "kl_stop"):
+            value = getattr(self, name)
+            if value is not None and not value > 0:
+                raise ValueError(f"{name} must be > 0 or None, got {value!r}")
         for name in ("discount", "gae_lambda"):
             if not 0.0 <= getattr(self, name) <= 1.0:
                 raise ValueError(f"{name} must be in [0, 1], got {getattr(self, name)}")

@@ -279,13 +279,31 @@ class Trainer:
         grad_fn = jax.value_and_grad(self._loss, has_aux=True)
 
         def sgd_step(carry, batch_and_key):
-            params, opt_state, lr = carry
+            params, opt_state, lr, stopped = carry
             batch, k = batch_and_key
             (_, metrics), grads = grad_fn(params, state.normalizer, batch, k)
-            updates, opt_state = self.optimizer.update(grads, opt_state, params)
-            params = jax.tree_util.tree_map(lambda p, u: p - lr * u, params, updates)
-            lr = adapt_learning_rate(lr, metrics["kl_mean"], cfg)
-            return (params, opt_state, lr), metrics
+            updates, new_opt_state = self.optimizer.update(grads, opt_state, params)
+            new_params = jax.tree_util.tree_map(
+                lambda p, u: p - lr * u, params, updates
+            )
+            new_lr = adapt_learning_rate(lr, metrics["kl_mean"], cfg)
+            if cfg.kl_stop is None:
+                return (new_params, new_opt_state, new_lr, stopped), metrics
+            stopped = stopped | (metrics["kl_mean"] > cfg.kl_stop)
+
+            def keep(new, old):
+                return jax.tree_util.tree_map(
+                    lambda n, o: jnp.where(stopped, o, n), new, old
+                )
+
+            metrics = {**metrics, "sgd_steps": 1.0 - stopped.astype(jnp.float32)}
+            carry = (
+                keep(new_params, params),
+                keep(new_opt_state, opt_state),
+                jnp.where(stopped, lr, new_lr),
+                stopped,
+            )
+            return carry, metrics
 
         def epoch(carry, k):
             k_perm, k_sgd = jax.random.split(k)
@@ -299,8 +317,9 @@ class Trainer:
             sgd_keys = jax.random.split(k_sgd, cfg.num_minibatches)
             return jax.lax.scan(sgd_step, carry, (batches, sgd_keys))
 
-        carry = (state.params, state.opt_state, state.learning_rate)
-        (params, opt_state, lr), metrics = jax.lax.scan(
+        stopped = jnp.zeros((), bool)
+        carry = (state.params, state.opt_state, state.learning_rate, stopped)
+        (params, opt_state, lr, _), metrics = jax.lax.scan(
             epoch, carry, jax.random.split(key, cfg.update_epochs)
         )
         return params, opt_state, lr, jax.tree_util.tree_map(jnp.mean, metrics)
@@ -353,6 +372,8 @@ class Trainer:
             "policy_std": losses["policy_dist_mean_std"],
             "learning_rate": lr,
         }
+        if "sgd_steps" in losses:  # kl_stop: the fraction of SGD steps taken
+            metrics["sgd_steps"] = losses["sgd_steps"]
         finite = _tree_all_finite(params) & jnp.isfinite(losses["total_loss"])
         metrics["finite"] = finite.astype(jnp.float32)
         new_state = state.replace(
