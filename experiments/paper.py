@@ -2,7 +2,8 @@
 
     python -m experiments.paper                    # the full study (GPU)
     python -m experiments.paper --scenarios easy --seeds 5 --iterations 50  # a look
-    python -m experiments.paper --set normalize_observations=false --results R  # ablation
+    # (an ablation: any PPOConfig field, in its own results folder)
+    python -m experiments.paper --set normalize_observations=false --results R
 
 For each scenario, ONE ``fars-train`` call trains every (formulation, seed) pair as one
 vmapped program into ``RESULTS/<scenario>``, then ``fars-eval RESULTS/<scenario>
