@@ -315,22 +315,12 @@ def test_kl_stop_skips_the_steps_after_the_threshold():
     # Any policy's KL to itself is ~4e-5 (Brax's +1e-5): a 1e-9 bar stops at once.
     frozen, m_frozen = one(kl_stop=1e-9)
     assert float(m_frozen["sgd_steps"]) == 0.0
-    for a, b in zip(
-        jax.tree_util.tree_leaves(frozen.params),
-        jax.tree_util.tree_leaves(state.params),
-        strict=True,
-    ):
-        np.testing.assert_array_equal(a, b)
+    jax.tree_util.tree_map(np.testing.assert_array_equal, frozen.params, state.params)
     assert float(frozen.learning_rate) == float(state.learning_rate)
     # A bar never reached changes nothing.
     loose, m_loose = one(kl_stop=1e9)
     assert float(m_loose["sgd_steps"]) == 1.0
-    for a, b in zip(
-        jax.tree_util.tree_leaves(loose.params),
-        jax.tree_util.tree_leaves(free.params),
-        strict=True,
-    ):
-        np.testing.assert_array_equal(a, b)
+    jax.tree_util.tree_map(np.testing.assert_array_equal, loose.params, free.params)
     # At the mean of the free run's pre-step KLs (the first is the ~4e-5 floor, and
     # they grow): the first steps are taken, then it stops part-way.
     _, m_mid = one(kl_stop=float(m_free["kl"]))
