@@ -316,7 +316,11 @@ def test_kl_stop_skips_the_steps_after_the_threshold():
     frozen, m_frozen = one(kl_stop=1e-9)
     assert float(m_frozen["sgd_steps"]) == 0.0
     jax.tree_util.tree_map(np.testing.assert_array_equal, frozen.params, state.params)
-    assert float(frozen.learning_rate) == float(state.learning_rate)
+    # ...while the lr still follows the KLs it sees (~4e-5 < target / 2: x1.5 a step;
+    # frozen with the parameters it could only ever grow).
+    assert float(frozen.learning_rate) == pytest.approx(
+        min(cfg.lr_max, float(state.learning_rate) * 1.5**6), rel=1e-5
+    )
     # A bar never reached changes nothing.
     loose, m_loose = one(kl_stop=1e9)
     assert float(m_loose["sgd_steps"]) == 1.0

@@ -41,7 +41,8 @@ class PPOConfig:
     kl_stop: float | None = None
     """Early stopping (Spinning Up's PPO stops at 1.5 x its target KL): once a
     minibatch's KL to the behaviour policy, measured before its step, exceeds this, the
-    iteration's remaining SGD steps are skipped. None: every step is taken."""
+    iteration's remaining SGD steps are skipped (the KL-adaptive lr still sees every
+    minibatch's KL). None: every step is taken."""
     clip_epsilon: float = 0.2
     entropy_cost: float = 0.01
     discount: float = 0.99

@@ -297,10 +297,13 @@ class Trainer:
                 )
 
             metrics = {**metrics, "sgd_steps": 1.0 - stopped.astype(jnp.float32)}
+            # The lr keeps adapting to every minibatch's KL, skipped or not: frozen with
+            # the parameters it only ever saw KLs below the bar, so it could only grow
+            # (from a stalled checkpoint it reached lr_max and the KL 1e7 in 20 its).
             carry = (
                 keep(new_params, params),
                 keep(new_opt_state, opt_state),
-                jnp.where(stopped, lr, new_lr),
+                new_lr,
                 stopped,
             )
             return carry, metrics
