@@ -19,8 +19,8 @@ same command again:
   with ``--resume`` when it has checkpoints, else moved aside to
   ``<scenario>.incomplete-<time>`` and trained afresh. A finished run trained with
   other seeds, formulations, iterations, preset or env count than those asked for is
-  an error (exit 2): use another ``--results`` or remove the folder. ``--set`` items
-  (passed to ``fars-train --set``) count as settings; a resumed run keeps its own.
+  an error (exit 2): use another ``--results`` or remove the folder. ``--set`` and
+  ``--env`` items (passed to fars-train) count as settings; a resumed run keeps its own.
 - eval: ``RESULTS/<scenario>/eval.json`` exists.
 - trajectories: ``RESULTS/<scenario>/trajectories.npz`` exists (the figure is redrawn
   from it; delete it to fly the policy again). Curves, per-gate plots and the table are
@@ -86,6 +86,8 @@ class Protocol:
     stages: tuple[str, ...] = STAGES
     overrides: tuple[str, ...] = ()
     """``fars-train --set FIELD=VALUE`` items (an ablation of the paper preset)."""
+    env_overrides: tuple[str, ...] = ()
+    """``fars-train --env FIELD=VALUE`` items (an ablation of the environment)."""
 
     def run_dir(self, scenario: str) -> Path:
         """The ``fars-train --out`` folder of one scenario."""
@@ -118,6 +120,8 @@ class Protocol:
             return [*argv, "--resume"]
         for item in self.overrides:
             argv += ["--set", item]
+        for item in self.env_overrides:
+            argv += ["--env", item]
         return argv
 
     def eval_argv(self, scenario: str) -> list[str]:
@@ -133,8 +137,11 @@ class Protocol:
             "preset": self.preset,
             "num_envs": self.num_envs,
         }
-        if self.overrides:  # absent otherwise: train.done files from before --set
+        # absent when empty: train.done files from before --set / --env
+        if self.overrides:
             request["set"] = list(self.overrides)
+        if self.env_overrides:
+            request["env"] = list(self.env_overrides)
         return request
 
 
@@ -264,6 +271,15 @@ def build_parser() -> argparse.ArgumentParser:
         help="passed to fars-train --set (any PPOConfig field), repeatable; use "
         "another --results for an ablation",
     )
+    parser.add_argument(
+        "--env",
+        dest="env_overrides",
+        action="append",
+        default=[],
+        metavar="FIELD=VALUE",
+        help="passed to fars-train --env (an EnvConfig field or reward weight, e.g. "
+        "vd_speed=closing), repeatable",
+    )
     return parser
 
 
@@ -273,8 +289,12 @@ def parse_args(argv: Sequence[str] | None = None) -> Protocol:
     ns = parser.parse_args(argv)
     from fars_jax.ppo.config import parse_overrides
 
-    try:
-        parse_overrides(ns.overrides)  # fail here, not in the first fars-train
+    try:  # fail here, not in the first fars-train
+        parse_overrides(ns.overrides)
+        if ns.env_overrides:  # imports the env (JAX, MuJoCo): only when asked
+            from fars_jax.ppo.cli import parse_env_overrides
+
+            parse_env_overrides(ns.env_overrides)
     except ValueError as err:
         parser.error(str(err))
     return Protocol(
@@ -288,6 +308,7 @@ def parse_args(argv: Sequence[str] | None = None) -> Protocol:
         results=ns.results,
         stages=ns.stages,
         overrides=tuple(ns.overrides),
+        env_overrides=tuple(ns.env_overrides),
     )
 
 

@@ -30,6 +30,8 @@ def _step_one(idx, state, action):
 STEP3 = jax.jit(jax.vmap(_step_one))
 ENV_POT = make("easy", "nonfuzzy", vd_mode="potential")
 STEP3_POT = jax.jit(jax.vmap(lambda i, s, a: ENV_POT.with_reward(i).step(s, a)))
+ENV_CLOSING = make("easy", "nonfuzzy", vd_speed="closing")
+STEP3_CLOSING = jax.jit(jax.vmap(lambda i, s, a: ENV_CLOSING.with_reward(i).step(s, a)))
 
 
 def make_track(gates, yaws=None, num_gates=None, radius=0.30) -> Track:
@@ -312,6 +314,31 @@ def test_potential_vd_mode_rebases_phi_at_a_pass():
     expect = w.vd * (w.gamma * _mamdani_at(h, k) - float(prev.info["phi_vd"][1]))
     np.testing.assert_allclose(h.metrics["reward/vd"][1], expect, rtol=1e-4, atol=1e-6)
     assert h.metrics["reward/dist"][1] == 0.0
+
+
+@pytest.mark.parametrize("vel", [(-3.0, 0.0, 0.0), (2.0, 2.0, 0.0)], ids=["away", "on"])
+def test_closing_speed_feeds_r_vd_the_velocity_towards_the_target(vel):
+    """vd_speed="closing": r_vd sees max(0, v . unit(target - p)), not |v|; moving
+    away from the gate reads as hovering, sideways motion does not count."""
+    from fars_jax.fuzzy import vd_reward
+
+    s3 = start3(TRACK, (-1.5, 0.0, 1.0), vel)
+    (h,) = fly(s3, 1, step=STEP3_CLOSING)
+    (plain,) = fly(s3, 1)
+    p, v = h.pipeline_state.qpos[1, :3], h.pipeline_state.qvel[1, :3]
+    to_gate = np.asarray(TRACK.gate_pos[0]) - p
+    d = np.linalg.norm(to_gate)
+    closing = max(float(v @ to_gate / d), 0.0)
+    assert closing < 0.9 * np.linalg.norm(v)  # the two inputs differ here
+    w = ENV_CLOSING.config.weights
+    for i, method in ((1, "mamdani"), (2, "sugeno")):
+        r = float(vd_reward(jnp.asarray(d), jnp.asarray(closing), method=method))
+        np.testing.assert_allclose(h.metrics["reward/vd"][i], w.vd * r * ENV.dt, 1e-4)
+    # the physics is the same; only the fuzzy input changed
+    np.testing.assert_array_equal(h.pipeline_state.qpos, plain.pipeline_state.qpos)
+    assert h.metrics["reward/vd"][1] != plain.metrics["reward/vd"][1]
+    with pytest.raises(ValueError, match="valid choices: \\('speed', 'closing'\\)"):
+        make("easy", "mamdani", vd_speed="radial")
 
 
 def test_nonfinite_action_and_state_never_poison():

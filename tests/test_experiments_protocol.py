@@ -243,12 +243,14 @@ def test_interrupted_run_is_resumed_or_moved_aside(tmp_path, capsys):
 
 def test_set_reaches_fars_train_is_recorded_and_not_resent_on_resume(tmp_path, capsys):
     sets = ("--set", "normalize_observations=false", "--set", "kl_target=none")
+    sets += ("--env", "vd_speed=closing")
     fake = FakeCli()
     assert run(tmp_path, fake, "--stages", "train", "--scenarios", "easy", *sets) == 0
     (argv,) = fake.train_calls
-    assert argv[-4:] == list(sets)
+    assert argv[-6:] == list(sets)
     done = json.loads((tmp_path / "easy" / "train.done").read_text())
     assert done["request"]["set"] == [sets[1], sets[3]]
+    assert done["request"]["env"] == [sets[5]]
     # the same study without --set is another study: refused, not silently reused
     again = FakeCli()
     assert run(tmp_path, again, "--stages", "train", "--scenarios", "easy") == 2
@@ -262,7 +264,7 @@ def test_set_reaches_fars_train_is_recorded_and_not_resent_on_resume(tmp_path, c
     rc = run(tmp_path, resumed, "--stages", "train", "--scenarios", "medium", *sets)
     assert rc == 0
     (argv,) = resumed.train_calls
-    assert argv[-1] == "--resume" and "--set" not in argv
+    assert argv[-1] == "--resume" and "--set" not in argv and "--env" not in argv
 
 
 def test_cut_short_eval_json_is_evaluated_again(tmp_path):
@@ -379,6 +381,7 @@ def test_default_runner_calls_the_console_entry_point(monkeypatch):
         (["--preset", "gpu"], "choose from"),
         (["--episodes", "0"], "must be > 0"),
         (["--set", "lr=1"], "unknown PPOConfig field 'lr'; valid:"),
+        (["--env", "vd_speed=radial"], "valid choices: ('speed', 'closing')"),
     ],
 )
 def test_bad_arguments_exit_2(args, message, capsys):

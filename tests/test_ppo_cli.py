@@ -135,6 +135,9 @@ def test_existing_out_is_refused(trained, capsys):
         (["--set", "normalize_observations=maybe"], "expected true or false"),
         (["--set", "learning_rate"], "expected FIELD=VALUE"),
         (["--set", "activation=gelu"], "valid: elu, relu, swish, tanh"),
+        (["--env", "vd_speed=radial"], "valid choices: ('speed', 'closing')"),
+        (["--env", "drag=1"], "unknown override 'drag'; valid choices:"),
+        (["--env", "die"], "expected FIELD=VALUE"),
     ],
 )
 def test_bad_arguments_exit_2(tmp_path, capsys, args, needle):
@@ -158,8 +161,11 @@ def test_resume_and_eval_without_checkpoint_fail_clearly(tmp_path, capsys):
 def test_set_overrides_reach_the_run_and_refuse_resume(tmp_path, capsys):
     out = tmp_path / "ablation"
     sets = ["--set", "normalize_observations=false", "--set", "kl_target=none"]
+    sets += ["--env", "vd_speed=closing", "--env", "die=4"]
     train_main([*TINY, "--iterations", "1", *sets, "--out", str(out)])
-    train = json.loads((out / "config.json").read_text())["train"]
+    saved = json.loads((out / "config.json").read_text())
+    assert saved["env"] == {"vd_speed": "closing", "die": 4}
+    train = saved["train"]
     assert train["normalize_observations"] is False and train["kl_target"] is None
     rows = [json.loads(x) for x in (out / "metrics.jsonl").read_text().splitlines()]
     lr = pytest.approx(train["learning_rate"])
@@ -167,4 +173,9 @@ def test_set_overrides_reach_the_run_and_refuse_resume(tmp_path, capsys):
     with pytest.raises(SystemExit) as err:
         train_main(["--out", str(out), "--resume", "--set", "kl_target=0.01"])
     assert err.value.code == 2
-    assert "--set cannot be combined with --resume" in capsys.readouterr().err
+    assert "--set/--env cannot be combined with --resume" in capsys.readouterr().err
+    # a plain resume keeps the folder's settings, env overrides included
+    train_main(["--out", str(out), "--resume", "--iterations", "2", "--no-progress"])
+    rows = [json.loads(x) for x in (out / "metrics.jsonl").read_text().splitlines()]
+    assert max(r["iteration"] for r in rows) == 2
+    assert json.loads((out / "config.json").read_text())["env"]["vd_speed"] == "closing"

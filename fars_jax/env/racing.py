@@ -63,6 +63,20 @@ OBS_LAYOUT: tuple[tuple[str, int], ...] = (
 """Observation vector, in order (name, size): 33 floats."""
 
 
+VD_SPEEDS = ("speed", "closing")
+"""The fuzzy r_vd's speed input (`EnvConfig.vd_speed`)."""
+
+
+def vd_speed_input(mode: str, v: jax.Array, p: jax.Array, target: jax.Array):
+    """Speed fed to r_vd: |v| ("speed") or max(0, v . (target - p) / |target - p|)
+    ("closing"); v, p, target (3,) world frame -> ()."""
+    if mode == "speed":
+        return jnp.linalg.norm(v)
+    to_target = target - p
+    dist = jnp.maximum(jnp.linalg.norm(to_target), 1e-6)
+    return jnp.maximum(jnp.dot(v, to_target) / dist, 0.0)
+
+
 @dataclasses.dataclass(frozen=True)
 class EnvConfig:
     """Everything `make(scenario, reward, **overrides)` can override.
@@ -83,6 +97,9 @@ class EnvConfig:
         vd_mode: how the fuzzy formulations pay r_vd: "per_step" (default, the
             paper's vd * r_vd * dt every step) or "potential" (vd * (gamma r_vd(s_t)
             - r_vd(s_{t-1})), re-based when the gate changes); docs/rewards.md.
+        vd_speed: the fuzzy system's speed input: "speed" (default, the paper's
+            |v|) or "closing" (the velocity component towards the active target,
+            0 when moving away); docs/rewards.md.
         drone: physical parameters.
         weights: reward coefficients.
     """
@@ -100,6 +117,7 @@ class EnvConfig:
     angvel_scale: float = 10.0
     obs_clip: float = 10.0
     vd_mode: str = "per_step"
+    vd_speed: str = "speed"
     drone: quadrotor.DroneParams = quadrotor.DroneParams()
     weights: RewardWeights = RewardWeights()
 
@@ -107,6 +125,10 @@ class EnvConfig:
         if self.vd_mode not in VD_MODES:
             raise ValueError(
                 f"unknown vd_mode {self.vd_mode!r}; valid choices: {VD_MODES}"
+            )
+        if self.vd_speed not in VD_SPEEDS:
+            raise ValueError(
+                f"unknown vd_speed {self.vd_speed!r}; valid choices: {VD_SPEEDS}"
             )
         if self.action_mapping not in quadrotor.ACTION_MAPPINGS:
             raise ValueError(
@@ -463,14 +485,16 @@ class RacingEnv(brax_base.Env):
         # Fuzzy r_vd for the target of this step. Only the potential mode needs it
         # re-based on the next target too (its Phi_prev); both go in one (2,) call.
         tgt, _ = self._target(track, k, phase)
-        speed = jnp.linalg.norm(data.qvel[:3])
+        vel = data.qvel[:3]
+        speed = vd_speed_input(cfg.vd_speed, vel, p, tgt)
         if cfg.vd_mode == "potential":
             tgt_new, _ = self._target(track, new_k, new_phase)
             distances = jnp.stack(
                 [jnp.linalg.norm(p - tgt), jnp.linalg.norm(p - tgt_new)]
             )
+            speed_new = vd_speed_input(cfg.vd_speed, vel, p, tgt_new)
             vd_now, vd_new = vd_value(
-                self._reward_idx, distances, jnp.stack([speed, speed])
+                self._reward_idx, distances, jnp.stack([speed, speed_new])
             )
             phi_vd_new = jnp.where(passed, vd_new, vd_now)
         else:

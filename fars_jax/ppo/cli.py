@@ -14,6 +14,7 @@ import sys
 import time
 from collections.abc import Sequence
 from pathlib import Path
+from typing import Any
 
 EXIT_FAILED, EXIT_USAGE, EXIT_INTERRUPTED = 1, 2, 130
 
@@ -82,6 +83,15 @@ def _train_parser() -> argparse.ArgumentParser:
         "normalize_observations=false --set kl_target=none (docs/ppo.md lists them)",
     )
     p.add_argument(
+        "--env",
+        dest="env_overrides",
+        action="append",
+        default=[],
+        metavar="FIELD=VALUE",
+        help="override an EnvConfig field or reward weight, repeatable, e.g. --env "
+        "vd_speed=closing --env die=5 (docs/env.md, docs/rewards.md)",
+    )
+    p.add_argument(
         "--resume",
         action="store_true",
         help="continue the run in --out from its latest checkpoint "
@@ -124,9 +134,41 @@ def _spec_from_args(args: argparse.Namespace, parser: argparse.ArgumentParser):
         }
         overrides.update(parse_overrides(args.overrides))
         config = preset(name, **overrides)
+        env_overrides = parse_env_overrides(args.env_overrides)
     except ValueError as err:
         parser.error(str(err))
-    return SweepSpec(args.scenario, rewards, seeds, config)
+    return SweepSpec(args.scenario, rewards, seeds, config, env_overrides)
+
+
+def parse_env_overrides(items: Sequence[str]) -> dict[str, Any]:
+    """``["field=value", ...]`` (``--env``) -> make() overrides: numbers as numbers,
+    true/false as booleans, anything else as text; validated by ``make_config``.
+
+    Raises:
+        ValueError: an item without ``=``, an unknown field (the message lists the
+        valid ones) or an invalid choice.
+    """
+    from fars_jax.env.racing import make_config
+
+    out: dict[str, Any] = {}
+    for item in items:
+        name, sep, text = item.partition("=")
+        if not sep:
+            raise ValueError(f"--env {item!r}: expected FIELD=VALUE")
+        low = text.strip().lower()
+        value: Any = text.strip()
+        if low in ("true", "false"):
+            value = low == "true"
+        else:
+            for kind in (int, float):
+                try:
+                    value = kind(text)
+                    break
+                except ValueError:
+                    pass
+        out[name.strip()] = value
+    make_config(**out)
+    return out
 
 
 def train_main(argv: Sequence[str] | None = None) -> None:
@@ -148,9 +190,9 @@ def train_main(argv: Sequence[str] | None = None) -> None:
             for a in parser._actions
             if a.dest in vars(args) and getattr(args, a.dest) != a.default
         }
-        if "overrides" in given:
+        if {"overrides", "env_overrides"} & given:
             _fail(
-                "--set cannot be combined with --resume: a resumed run keeps the "
+                "--set/--env cannot be combined with --resume: a resumed run keeps the "
                 f"settings in {out / CONFIG_FILE} (only --iterations may extend it)"
             )
         if "scenario" not in given:
@@ -171,7 +213,9 @@ def train_main(argv: Sequence[str] | None = None) -> None:
             saved.train,
             **{f: getattr(spec.train, f) for d, f in fields.items() if d in given},
         )
-        spec = dataclasses.replace(spec, train=train)
+        spec = dataclasses.replace(
+            spec, train=train, env_overrides=dict(saved.env_overrides)
+        )
     else:
         if out.exists() and any(out.iterdir()):
             _fail(
