@@ -292,7 +292,7 @@ def parse_args(argv: Sequence[str] | None = None) -> Protocol:
     try:  # fail here, not in the first fars-train
         parse_overrides(ns.overrides)
         if ns.env_overrides:  # imports the env (JAX, MuJoCo): only when asked
-            from fars_jax.ppo.cli import parse_env_overrides
+            from fars_jax.env.racing import parse_env_overrides
 
             parse_env_overrides(ns.env_overrides)
     except ValueError as err:

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import copy
 import dataclasses
+from collections.abc import Sequence
 from typing import Any
 
 import jax
@@ -164,6 +165,35 @@ def make_config(**overrides: Any) -> EnvConfig:
     if d_kw:
         cfg = dataclasses.replace(cfg, drone=dataclasses.replace(cfg.drone, **d_kw))
     return cfg
+
+
+def parse_env_overrides(items: Sequence[str]) -> dict[str, Any]:
+    """``["field=value", ...]`` (``--env``) -> make() overrides: numbers as numbers,
+    true/false as booleans, anything else as text; validated by ``make_config``.
+
+    Raises:
+        ValueError: an item without ``=``, an unknown field (the message lists the
+        valid ones) or an invalid choice.
+    """
+    out: dict[str, Any] = {}
+    for item in items:
+        name, sep, text = item.partition("=")
+        if not sep:
+            raise ValueError(f"--env {item!r}: expected FIELD=VALUE")
+        low = text.strip().lower()
+        value: Any = text.strip()
+        if low in ("true", "false"):
+            value = low == "true"
+        else:
+            for kind in (int, float):
+                try:
+                    value = kind(text)
+                    break
+                except ValueError:
+                    pass
+        out[name.strip()] = value
+    make_config(**out)
+    return out
 
 
 def _quat_to_mat(q: jax.Array) -> jax.Array:

@@ -14,7 +14,6 @@ import sys
 import time
 from collections.abc import Sequence
 from pathlib import Path
-from typing import Any
 
 EXIT_FAILED, EXIT_USAGE, EXIT_INTERRUPTED = 1, 2, 130
 
@@ -110,6 +109,7 @@ def _spec_from_args(args: argparse.Namespace, parser: argparse.ArgumentParser):
     import jax
 
     from fars_jax.env import REWARDS
+    from fars_jax.env.racing import parse_env_overrides
     from fars_jax.ppo.config import parse_overrides, preset
     from fars_jax.ppo.run import SweepSpec, parse_list
 
@@ -138,37 +138,6 @@ def _spec_from_args(args: argparse.Namespace, parser: argparse.ArgumentParser):
     except ValueError as err:
         parser.error(str(err))
     return SweepSpec(args.scenario, rewards, seeds, config, env_overrides)
-
-
-def parse_env_overrides(items: Sequence[str]) -> dict[str, Any]:
-    """``["field=value", ...]`` (``--env``) -> make() overrides: numbers as numbers,
-    true/false as booleans, anything else as text; validated by ``make_config``.
-
-    Raises:
-        ValueError: an item without ``=``, an unknown field (the message lists the
-        valid ones) or an invalid choice.
-    """
-    from fars_jax.env.racing import make_config
-
-    out: dict[str, Any] = {}
-    for item in items:
-        name, sep, text = item.partition("=")
-        if not sep:
-            raise ValueError(f"--env {item!r}: expected FIELD=VALUE")
-        low = text.strip().lower()
-        value: Any = text.strip()
-        if low in ("true", "false"):
-            value = low == "true"
-        else:
-            for kind in (int, float):
-                try:
-                    value = kind(text)
-                    break
-                except ValueError:
-                    pass
-        out[name.strip()] = value
-    make_config(**out)
-    return out
 
 
 def train_main(argv: Sequence[str] | None = None) -> None:

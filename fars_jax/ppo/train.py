@@ -337,8 +337,14 @@ class Trainer:
         old = data.extras["policy_extras"]["distribution_params"]
         old = old[: self.config.minibatch_envs]
         apply = self.networks.policy_network.apply
+        # Without normalisation the behaviour logits are that policy already.
+        same_params = (
+            apply(normalizer, state.params.policy, sub)
+            if self.config.normalize_observations
+            else old
+        )
         return (
-            policy_kl(self.networks, apply(normalizer, state.params.policy, sub), old),
+            policy_kl(self.networks, same_params, old),
             policy_kl(self.networks, apply(normalizer, params.policy, sub), old),
         )
 
