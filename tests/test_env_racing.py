@@ -15,7 +15,14 @@ import pytest
 
 from fars_jax.env import REWARDS, SCENARIOS, AutoReset, Track, make
 from fars_jax.env import quadrotor as quad
-from fars_jax.env.racing import HOVER, METRIC_KEYS, OBS_LAYOUT, RACING, _quat_to_mat
+from fars_jax.env.racing import (
+    HOVER,
+    METRIC_KEYS,
+    OBS_LAYOUT,
+    RACING,
+    _quat_to_mat,
+    observation_feature_names,
+)
 from fars_jax.env.scenarios import MAX_GATES, PARK_POS
 
 ENV = make("easy", "nonfuzzy")
@@ -96,6 +103,11 @@ def test_api_sizes():
     assert ENV.dt == pytest.approx(0.01)
     assert ENV.episode_length == 1500
     assert ENV.observation_size == sum(n for _, n in OBS_LAYOUT) == 33
+    names = observation_feature_names()
+    assert len(names) == len(set(names)) == ENV.observation_size
+    assert names[:2] == ("target_pos_body[0]", "target_pos_body[1]")
+    assert names[12:15] == ("vel_body[0]", "vel_body[1]", "vel_body[2]")
+    assert names[-2:] == ("phase", "height")
     shape = jax.eval_shape(ENV.reset, jax.random.PRNGKey(0)).obs.shape
     assert shape == (ENV.observation_size,)
     assert REWARDS == ("nonfuzzy", "mamdani", "sugeno")

@@ -189,6 +189,7 @@ def test_kl_adaptive_schedule():
         ({"learning_rate": 1.0}, "must lie in"),
         ({"obs_norm_clip": 0.0}, "obs_norm_clip must be > 0 or None"),
         ({"kl_stop": 0.0}, "kl_stop must be > 0 or None"),
+        ({"obs_norm_iterations": -1}, "obs_norm_iterations must be an integer >= 0"),
     ],
 )
 def test_config_rejects_impossible_settings(overrides, message):
@@ -222,6 +223,7 @@ def test_parse_overrides_types_each_field():
             "policy_hidden=64,64,32",
             "num_envs=256",
             "activation=tanh",
+            "obs_norm_iterations=100",
         ]
     )
     assert got == {
@@ -231,6 +233,7 @@ def test_parse_overrides_types_each_field():
         "policy_hidden": (64, 64, 32),
         "num_envs": 256,
         "activation": "tanh",
+        "obs_norm_iterations": 100,
     }
     assert type(got["obs_norm_clip"]) is float and type(got["num_envs"]) is int
     with pytest.raises(ValueError, match="num_envs='2.5': expected int"):
@@ -299,6 +302,69 @@ def test_policy_shift_metrics_split_normaliser_from_parameters(normalize):
     a, b = dist.create_dist(new), dist.create_dist(old[: cfg.minibatch_envs])
     expected = float(jnp.mean(a.kl_divergence(b)))
     assert kl_iter == pytest.approx(expected, rel=1e-4)
+    # policy_mean_abs: the behaviour policy's mean pre-tanh action, whole batch.
+    loc = old[..., : probe.action_size]
+    assert float(m["policy_mean_abs"]) == pytest.approx(
+        float(jnp.mean(jnp.abs(loc))), rel=1e-5
+    )
+    if not normalize:
+        assert float(m["kl_normalizer_feature"]) == -1.0
+
+
+def test_feature_attribution_names_the_one_feature_whose_statistics_moved():
+    """kl_normalizer_feature: the index of the observation feature whose statistics
+    update alone moves the policy most; with one feature moved it is that one, and
+    its KL is kl_normalizer's (the minibatch here is within FEATURE_KL_ENVS)."""
+    cfg = PPOConfig(
+        num_envs=8, horizon=8, num_minibatches=2, policy_last_layer_scale=1.0
+    )
+    probe = TargetProbe()
+    trainer = Trainer(cfg, probe)
+    state = trainer.init(jax.random.PRNGKey(0), 0)
+    _, _, _, data, _, _ = trainer._rollout(state, jax.random.PRNGKey(1))
+    data = trainer._update_batch(state, data)  # [N, T]
+    floor = probe.action_size * np.log1p(1e-5)
+    for j in range(probe.observation_size):
+        moved = state.normalizer.replace(
+            mean=state.normalizer.mean.at[j].add(0.5),
+            std=state.normalizer.std.at[j].multiply(0.5),
+        )
+        out = trainer._policy_shift(state, data, state.params, moved)
+        assert int(out["kl_normalizer_feature"]) == j
+        assert float(out["kl_normalizer_feature_kl"]) > 10 * floor
+        assert float(out["kl_normalizer_feature_kl"]) == pytest.approx(
+            float(out["kl_normalizer"]), rel=1e-5
+        )
+    # Nothing moved: every feature's KL is the floor.
+    out = trainer._policy_shift(state, data, state.params, state.normalizer)
+    assert float(out["kl_normalizer_feature_kl"]) == pytest.approx(floor, rel=1e-2)
+
+
+@pytest.mark.parametrize("until", [0, 2])
+def test_obs_norm_iterations_fixes_the_statistics_after_that_many(until):
+    cfg = PPOConfig(num_envs=8, horizon=8, num_minibatches=2)
+    probe = TargetProbe()
+
+    def normalizers(**kw):
+        trainer = Trainer(dataclasses.replace(cfg, **kw), probe)
+        state = trainer.init(jax.random.PRNGKey(0), 0)
+        step = jax.jit(trainer.iteration)
+        out = []
+        for _ in range(4):
+            state, _ = step(state)
+            out.append(state.normalizer)
+        return out
+
+    free, fixed = normalizers(), normalizers(obs_norm_iterations=until)
+    first = Trainer(cfg, probe).init(jax.random.PRNGKey(0), 0).normalizer
+    # Up to `until` updates both runs are the same program; after it, the statistics
+    # stay where the `until`-th update left them while the free run's go on moving.
+    settled = fixed[until - 1] if until else first
+    for i in range(4):
+        ref = free[i] if i < until else settled
+        np.testing.assert_array_equal(fixed[i].mean, ref.mean)
+        np.testing.assert_array_equal(fixed[i].std, ref.std)
+    assert not np.array_equal(free[3].mean, free[2].mean)
 
 
 def test_kl_stop_skips_the_steps_after_the_threshold():

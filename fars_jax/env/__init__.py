@@ -4,7 +4,14 @@ from fars_jax.env import make, REWARDS, SCENARIOS, AutoReset, sample_track
 env = make("easy", "mamdani")
 """
 
-from fars_jax.env.racing import OBS_LAYOUT, EnvConfig, RacingEnv, make, make_config
+from fars_jax.env.racing import (
+    OBS_LAYOUT,
+    EnvConfig,
+    RacingEnv,
+    make,
+    make_config,
+    observation_feature_names,
+)
 from fars_jax.env.rewards import REWARDS, RewardWeights
 from fars_jax.env.scenarios import SCENARIOS, Scenario
 from fars_jax.env.track import Track, sample_track
@@ -23,5 +30,6 @@ __all__ = [
     "batched_step",
     "make",
     "make_config",
+    "observation_feature_names",
     "sample_track",
 ]

@@ -64,6 +64,17 @@ OBS_LAYOUT: tuple[tuple[str, int], ...] = (
 """Observation vector, in order (name, size): 33 floats."""
 
 
+def observation_feature_names() -> tuple[str, ...]:
+    """One name per observation float, ``name[i]`` for a block of several (e.g.
+    ``vel_body[2]``), plain ``name`` for a single one: decodes a feature index such as
+    the trainer's ``kl_normalizer_feature`` metric."""
+    return tuple(
+        name if size == 1 else f"{name}[{i}]"
+        for name, size in OBS_LAYOUT
+        for i in range(size)
+    )
+
+
 VD_SPEEDS = ("speed", "closing")
 """The fuzzy r_vd's speed input (`EnvConfig.vd_speed`)."""
 
@@ -603,4 +614,12 @@ def make(
     return RacingEnv(scenario, reward, make_config(**overrides))
 
 
-__all__ = ["EnvConfig", "OBS_LAYOUT", "REWARDS", "RacingEnv", "make", "make_config"]
+__all__ = [
+    "EnvConfig",
+    "OBS_LAYOUT",
+    "REWARDS",
+    "RacingEnv",
+    "make",
+    "make_config",
+    "observation_feature_names",
+]

@@ -58,6 +58,12 @@ class PPOConfig:
     ~1e6 the first time it changes: the racing env's phase flag does at the first lap,
     and on the H200 sweep the KL jumped to 1e3-1e14 in exactly that iteration in 11 of
     the 14 runs that lapped (docs/RESULTS.md)."""
+    obs_norm_iterations: int | None = None
+    """The normaliser's statistics are updated in the first this-many iterations only,
+    then fixed (rsl_rl's ``until``; None: always updated). On the H200 sweep the
+    policies that collapsed with the lr at its floor were moved mostly by the
+    normaliser's updates (``kl_normalizer``, docs/RESULTS.md): this is the switch that
+    tests whether fixing the statistics prevents it."""
     gae: str = "prefix_scan"
     """How the loss computes GAE (same values): "prefix_scan" (``fars_jax.ppo.gae``,
     log2(horizon) whole-array steps) or "brax_scan" (Brax's ``compute_ppo_loss`` as
@@ -140,6 +146,11 @@ class PPOConfig:
         if self.obs_norm_clip is not None and not self.obs_norm_clip > 0:
             raise ValueError(
                 f"obs_norm_clip must be > 0 or None, got {self.obs_norm_clip!r}"
+            )
+        until = self.obs_norm_iterations
+        if until is not None and (not isinstance(until, int) or until < 0):
+            raise ValueError(
+                f"obs_norm_iterations must be an integer >= 0 or None, got {until!r}"
             )
         for name in ("kl_target", "kl_stop"):
             value = getattr(self, name)

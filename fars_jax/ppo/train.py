@@ -58,6 +58,12 @@ class RunState:
     reward_index: jax.Array  # () int32 index of the reward formulation
 
 
+FEATURE_KL_ENVS = 32
+"""Envs (whole trajectories) on which ``kl_normalizer_feature`` is computed: the
+attribution costs one forward pass per observation feature, so it uses a slice of the
+minibatch that ``kl_normalizer`` uses."""
+
+
 def make_networks(config: PPOConfig, env: Any) -> ppo_networks.PPONetworks:
     """Brax PPO networks (tanh-normal policy) sized for ``env``."""
     preprocess = (
@@ -98,6 +104,11 @@ def _scale_last_layer(params: Any, scale: float) -> Any:
     last = max(layers, key=lambda name: int(name.split("_")[-1]))
     scaled = {**layers[last], "kernel": layers[last]["kernel"] * scale}
     return {**params, "params": {**layers, last: scaled}}
+
+
+def _select(flag: jax.Array) -> Callable[[jax.Array, jax.Array], jax.Array]:
+    """(a, b) -> a where the traced bool ``flag`` holds, else b (for tree_map)."""
+    return lambda a, b: jnp.where(flag, a, b)
 
 
 def _tree_all_finite(tree: Any) -> jax.Array:
@@ -292,9 +303,7 @@ class Trainer:
             stopped = stopped | (metrics["kl_mean"] > cfg.kl_stop)
 
             def keep(new, old):
-                return jax.tree_util.tree_map(
-                    lambda n, o: jnp.where(stopped, o, n), new, old
-                )
+                return jax.tree_util.tree_map(_select(stopped), old, new)
 
             metrics = {**metrics, "sgd_steps": 1.0 - stopped.astype(jnp.float32)}
             # The lr keeps adapting to every minibatch's KL, skipped or not: frozen with
@@ -328,25 +337,51 @@ class Trainer:
         return params, opt_state, lr, jax.tree_util.tree_map(jnp.mean, metrics)
 
     def _policy_shift(self, state: RunState, data, params, normalizer):
-        """KL (as ``kl``) of this iteration's behaviour policy to (a) the same
-        parameters under the updated normaliser and (b) the next behaviour policy
-        (new parameters and normaliser), on the first ``minibatch_envs`` envs of the
-        batch data [N, T]. The adaptive lr sees only the parameters' share of (b);
-        (a) is the share it cannot see."""
+        """How far this iteration moved the behaviour policy, on the first
+        ``minibatch_envs`` envs of the batch data [N, T]: KL (as ``kl``) to (a) the same
+        parameters under the updated normaliser, ``kl_normalizer``; (b) the next
+        behaviour policy (new parameters and normaliser), ``kl_iteration``; and, on the
+        first ``FEATURE_KL_ENVS`` of those envs, (c) the largest KL that updating one
+        observation feature's statistics alone causes, ``kl_normalizer_feature_kl``,
+        with that feature's index, ``kl_normalizer_feature`` (-1 without
+        normalisation). The adaptive lr sees only the parameters' share of (b); (a) is
+        the share it cannot see, (c) says which input carries it."""
         sub = data.observation[: self.config.minibatch_envs]
         old = data.extras["policy_extras"]["distribution_params"]
         old = old[: self.config.minibatch_envs]
         apply = self.networks.policy_network.apply
-        # Without normalisation the behaviour logits are that policy already.
-        same_params = (
-            apply(normalizer, state.params.policy, sub)
-            if self.config.normalize_observations
-            else old
+        out = {
+            "kl_iteration": policy_kl(
+                self.networks, apply(normalizer, params.policy, sub), old
+            )
+        }
+        if not self.config.normalize_observations:
+            # Without normalisation the behaviour logits are that policy already.
+            out["kl_normalizer"] = policy_kl(self.networks, old, old)
+            out["kl_normalizer_feature"] = jnp.asarray(-1.0, jnp.float32)
+            out["kl_normalizer_feature_kl"] = out["kl_normalizer"]
+            return out
+        out["kl_normalizer"] = policy_kl(
+            self.networks, apply(normalizer, state.params.policy, sub), old
         )
-        return (
-            policy_kl(self.networks, same_params, old),
-            policy_kl(self.networks, apply(normalizer, params.policy, sub), old),
-        )
+        # Feature j's attribution: the old statistics with row j's mean and std
+        # replaced by the updated ones; one vmapped forward pass over all F features.
+        few_obs, few_old = sub[:FEATURE_KL_ENVS], old[:FEATURE_KL_ENVS]
+        size = state.normalizer.mean.shape[-1]
+        one_hot = jnp.eye(size, dtype=bool)  # [F, F]
+
+        def kl_of_feature(mask):
+            mixed = state.normalizer.replace(
+                mean=jnp.where(mask, normalizer.mean, state.normalizer.mean),
+                std=jnp.where(mask, normalizer.std, state.normalizer.std),
+            )
+            logits = apply(mixed, state.params.policy, few_obs)
+            return policy_kl(self.networks, logits, few_old)
+
+        per_feature = jax.vmap(kl_of_feature)(one_hot)  # [F]
+        out["kl_normalizer_feature"] = jnp.argmax(per_feature).astype(jnp.float32)
+        out["kl_normalizer_feature_kl"] = jnp.max(per_feature)
+        return out
 
     def iteration(self, state: RunState) -> tuple[RunState, dict[str, jax.Array]]:
         """One PPO iteration: rollout, normaliser update, SGD; scalar metrics."""
@@ -359,7 +394,20 @@ class Trainer:
         normalizer = state.normalizer
         if self.config.normalize_observations:
             normalizer = running_statistics.update(normalizer, data.observation)
-        kl_norm, kl_iter = self._policy_shift(state, data, params, normalizer)
+            if self.config.obs_norm_iterations is not None:
+                frozen = state.iteration >= self.config.obs_norm_iterations
+                keep = functools.partial(jax.tree_util.tree_map, _select(frozen))
+                normalizer = normalizer.replace(
+                    count=keep(state.normalizer.count, normalizer.count),
+                    mean=keep(state.normalizer.mean, normalizer.mean),
+                    summed_variance=keep(
+                        state.normalizer.summed_variance, normalizer.summed_variance
+                    ),
+                    std=keep(state.normalizer.std, normalizer.std),
+                )
+        shift = self._policy_shift(state, data, params, normalizer)
+        loc = data.extras["policy_extras"]["distribution_params"]
+        loc = loc[..., : self.env.action_size]
 
         episodes = ends.pop("episodes")
         denom = jnp.maximum(episodes, 1.0)
@@ -376,9 +424,9 @@ class Trainer:
             "loss/entropy": losses["entropy_loss"],
             "loss/total": losses["total_loss"],
             "kl": losses["kl_mean"],
-            "kl_normalizer": kl_norm,
-            "kl_iteration": kl_iter,
+            **shift,
             "policy_std": losses["policy_dist_mean_std"],
+            "policy_mean_abs": jnp.mean(jnp.abs(loc)),
             "learning_rate": lr,
         }
         if "sgd_steps" in losses:  # kl_stop: the fraction of SGD steps taken
