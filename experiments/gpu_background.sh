@@ -13,11 +13,15 @@
 # scenario name is python -m experiments.paper --scenarios NAME, which ends with the
 # figures and the table, so a job cut short has drawn what it finished; probe:NAME is
 # python -m fars_jax.ppo.kl_probe on every run of that scenario's latest checkpoint
-# (checkpoints stay on the machine; this brings back what they say about the KL). Done
-# steps are skipped when the job is started again on the same machine.
+# (checkpoints stay on the machine; this brings back what they say about the KL);
+# ablate:NAME is the protocol on ABLATE_SCENARIO (default hard) with one change, into
+# $WORK/ablations/NAME (vd_potential: --env vd_mode=potential; vd_closing: --env
+# vd_speed=closing; norm_fixed: --set obs_norm_iterations=100; no_norm: --set
+# normalize_observations=false; kl_stop: --set kl_stop=0.012). Done steps are skipped
+# when the job is started again on the same machine.
 # A machine is released after ~30 s idle: chain the calls at once.
 # Usage (repo root): OUT=dir WAIT_S=540 bash experiments/gpu_background.sh start|collect
-# Knobs: WORK (default /tmp/fars), STEPS, BENCH_ARGS,
+# Knobs: WORK (default /tmp/fars), STEPS, BENCH_ARGS, ABLATE_SCENARIO (default hard),
 # PROTO_ARGS (extra flags, e.g. for a CPU dry run), PACK_S (default 60).
 set -u
 mode=${1:?usage: gpu_background.sh start|collect}
@@ -33,8 +37,10 @@ pack() {
   for f in job.log bench.log; do [ -f "$WORK/$f" ] && cp "$WORK/$f" "$OUT/"; done
   cat "$WORK"/probe_*.txt > "$OUT/kl_probe.txt" 2>/dev/null || rm -f "$OUT/kl_probe.txt"
   # checkpoints (~17 MB for 15 runs) and TensorBoard events stay on the machine
-  [ -d "$WORK/results" ] && tar -C "$WORK" --exclude=checkpoints --exclude='events.*' \
-    --exclude=tb -czf "$OUT/results.tgz.part" results && \
+  dirs=""; for d in results ablations; do [ -d "$WORK/$d" ] && dirs="$dirs $d"; done
+  # shellcheck disable=SC2086  # $dirs is a list of folder names without spaces
+  [ -n "$dirs" ] && tar -C "$WORK" --exclude=checkpoints --exclude='events.*' \
+    --exclude=tb -czf "$OUT/results.tgz.part" $dirs && \
     mv "$OUT/results.tgz.part" "$OUT/results.tgz"
   return 0
 }
@@ -62,6 +68,20 @@ for step in ${STEPS:-easy probe:easy hard probe:hard medium probe:medium bench:s
       python3 -m fars_jax.bench --sections \$sec --iterations 3 --repeats 2 \$prof \
         ${BENCH_ARGS:-} --out "$WORK/bench_\$tag.json" >> "$WORK/bench.log" 2>&1
       echo "bench \$sec exit \$? after \$(( \$(date +%s) - t0 ))s" ;;
+    ablate:*)
+      name=\${step#ablate:}
+      case \$name in
+        vd_potential) change="--env vd_mode=potential" ;;
+        vd_closing) change="--env vd_speed=closing" ;;
+        norm_fixed) change="--set obs_norm_iterations=100" ;;
+        no_norm) change="--set normalize_observations=false" ;;
+        kl_stop) change="--set kl_stop=0.012" ;;
+        *) echo "unknown ablation '\$name'; valid: vd_potential vd_closing norm_fixed no_norm kl_stop"; continue ;;
+      esac
+      python3 -m experiments.paper --results "$WORK/ablations/\$name" \
+        --scenarios ${ABLATE_SCENARIO:-hard} \$change ${PROTO_ARGS:-} 2>&1 \
+        | grep --line-buffered -v -E "warp|^\s*\$"
+      echo "ablation \$name exit \${PIPESTATUS[0]} after \$(( \$(date +%s) - t0 ))s" ;;
     probe:*)
       sc=\${step#probe:}
       [ -f "$WORK/probe_\$sc.txt" ] && continue
