@@ -8,7 +8,8 @@ formulation or seed, on different days or machines) land in folders of their own
 command pools them: per scenario (read from each folder's ``config.json``) it draws the
 training curves and, where the folders hold an ``eval.json``, the per-gate success, and
 writes the results table beside the paper's numbers (``DIR/table.md``,
-``DIR/table.json``), with the same functions and colours as the protocol's figures.
+``DIR/table.json``) and each evaluated run's outcome (``DIR/runs.md``,
+``DIR/runs.json``), with the same functions and colours as the protocol's figures.
 
 Folders may hold several runs each (a vmapped sweep). The same (scenario, formulation,
 seed) in two folders is an error: the pooled statistics would count it twice. Eval
@@ -28,7 +29,7 @@ from pathlib import Path
 from typing import Any
 
 from experiments import figures as fg
-from experiments.paper import write_table
+from experiments.paper import write_run_outcomes, write_table
 from experiments.paper_numbers import SCENARIOS
 
 
@@ -91,8 +92,9 @@ def write_outputs(
     dpi: int = 150,
 ) -> list[Path]:
     """Draws ``training_curves_<scenario>.png``, ``per_gate_<scenario>.png`` (where
-    evaluated) and writes ``table.md`` / ``table.json`` into ``out``; returns the
-    paths written."""
+    evaluated) and writes ``table.md`` / ``table.json`` and, where evaluated, what
+    each run did (``runs.md`` / ``runs.json``, :mod:`experiments.run_outcomes`) into
+    ``out``; returns the paths written."""
     out.mkdir(parents=True, exist_ok=True)
     written = []
     for scenario in fg.ordered([*metrics_by, *eval_by], SCENARIOS):
@@ -105,7 +107,11 @@ def write_outputs(
             fig = fg.per_gate_success({scenario: eval_by[scenario]})
             written.append(fg.save_figure(fig, out / f"per_gate_{scenario}.png", dpi))
     write_table(out, eval_by, metrics_by)
-    return [*written, out / "table.md", out / "table.json"]
+    written += [out / "table.md", out / "table.json"]
+    if eval_by:
+        write_run_outcomes(out, eval_by, metrics_by)
+        written += [out / "runs.md", out / "runs.json"]
+    return written
 
 
 def main(argv: Sequence[str] | None = None) -> int:

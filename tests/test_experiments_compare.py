@@ -56,6 +56,11 @@ def test_pools_runs_by_scenario_into_figures_and_table(tmp_path, capsys):
     assert by["hard", "sugeno"]["final_gate_success"] is None
     assert by["hard", "sugeno"]["convergence_iteration"] is not None
     assert "| easy | mamdani |" in capsys.readouterr().out
+    runs = json.loads((out / "runs.json").read_text())["runs"]
+    assert [(r["scenario"], r["reward"]) for r in runs] == [
+        ("easy", "nonfuzzy"),
+        ("easy", "mamdani"),
+    ]  # the unevaluated hard run has no outcome
 
 
 def test_bad_folders_exit_2_naming_the_problem(tmp_path, capsys):

@@ -190,6 +190,16 @@ def test_protocol_runs_every_stage_then_skips_everything(tmp_path, capsys):
     assert "| easy | mamdani | 2 |" in table and "| medium | sugeno | 2 |" in table
     rows = json.loads((tmp_path / "table.json").read_text())["rows"]
     assert len(rows) == 4
+    # What each run did: 2 formulations x 2 seeds per scenario, one line each.
+    runs = json.loads((tmp_path / "runs.json").read_text())["runs"]
+    assert sorted((r["scenario"], r["reward"], r["seed"]) for r in runs) == sorted(
+        (s, f, seed)
+        for s in ("easy", "medium")
+        for f in ("mamdani", "sugeno")
+        for seed in (5, 8)
+    )
+    assert all(r["outcome"] in ("races", "parked", "crashes", "partial") for r in runs)
+    assert "| easy | mamdani | 5 |" in (tmp_path / "runs.md").read_text()
     timings = json.loads((tmp_path / "timings.json").read_text())
     assert set(timings) == {"easy", "medium"}
     assert set(timings["easy"]) == {

@@ -1,0 +1,133 @@
+"""experiments/run_outcomes.py on hand-made eval.json and metrics.jsonl artifacts."""
+
+import json
+import sys
+from pathlib import Path
+
+import pytest
+
+ROOT = Path(__file__).resolve().parents[1]
+if str(ROOT) not in sys.path:  # `make test` runs pytest from tests/
+    sys.path.insert(0, str(ROOT))
+
+from experiments import figures as fg  # noqa: E402
+from experiments import run_outcomes as ro  # noqa: E402
+
+
+def run(reward, seed, final, gates, collisions, lap=None):
+    return {
+        "seed": seed,
+        "reward": reward,
+        "per_gate_success": [final] * 6,
+        "final_gate_success": final,
+        "mean_gates_passed": gates,
+        "collision_rate": collisions,
+        "mean_lap_time": lap,
+    }
+
+
+@pytest.mark.parametrize(
+    ("final", "gates", "collisions", "outcome"),
+    [
+        (0.99, 5.99, 0.01, "races"),
+        (0.50, 4.00, 0.40, "races"),  # the bar is inclusive
+        (0.0, 0.0, 0.0, "parked"),
+        (0.0, 0.09, 0.04, "parked"),
+        (0.0, 0.0, 0.05, "partial"),  # 5% collisions: neither parked nor crashing
+        (0.0, 0.70, 0.62, "crashes"),
+        (0.0, 0.0, 1.0, "crashes"),
+        (0.2, 2.5, 0.3, "partial"),
+    ],
+)
+def test_classify_thresholds(final, gates, collisions, outcome):
+    assert ro.classify(run("mamdani", 5, final, gates, collisions)) == outcome
+
+
+def metrics_rows(reward, seed, gates, success, **tails):
+    """One row per iteration 1..I; gates/success: (I,) lists; tails: constant keys."""
+    rows = []
+    for i, (g, s) in enumerate(zip(gates, success, strict=True), start=1):
+        row = {"iteration": i, "seed": seed, "reward": reward}
+        row.update(gates_passed=g, success_rate=s, **tails)
+        rows.append(row)
+    return rows
+
+
+def test_run_rows_milestones_tail_and_order(tmp_path):
+    n = 30
+    racing_gates = [min(6.0, 0.25 * i) for i in range(n)]  # >= 0.5 from iteration 3
+    racing_success = [0.0] * 10 + [0.6] * (n - 10)  # >= 0.5 from iteration 11
+    metrics = metrics_rows(
+        "sugeno",
+        8,
+        racing_gates,
+        racing_success,
+        episode_length=1300.0,
+        learning_rate=2e-3,
+        kl_iteration=0.01,
+        policy_std=0.7,
+    )
+    # A parked run: no gate, and an older metrics file without kl_iteration / std;
+    # its episode means are null (no episode ended) in the last iterations.
+    parked = metrics_rows("nonfuzzy", 5, [0.0] * n, [0.0] * n, learning_rate=1e-6)
+    for row in parked[-3:]:
+        row["success_rate"] = None
+    metrics += parked
+    path = tmp_path / "metrics.jsonl"
+    path.write_text("".join(json.dumps(r) + "\n" for r in metrics))
+    ev = {
+        "runs": [
+            run("sugeno", 8, 0.99, 5.99, 0.01, lap=3.2),
+            run("nonfuzzy", 5, 0.0, 0.0, 0.0),
+        ]
+    }
+    rows = ro.run_rows({"easy": ev}, {"easy": fg.read_metrics(path)})
+    # the paper's formulation order, not eval.json's
+    assert [(r["reward"], r["outcome"]) for r in rows] == [
+        ("nonfuzzy", "parked"),
+        ("sugeno", "races"),
+    ]
+    parked_row, racing = rows
+    assert racing["first_gate_iteration"] == 3
+    assert racing["half_finish_iteration"] == 11
+    its = [r["iteration"] for r in metrics[:n]]
+    assert racing["convergence_iteration"] == fg.convergence_iteration(
+        its, racing_gates
+    )
+    assert racing["tail_success_rate"] == pytest.approx(0.6)
+    assert racing["tail_episode_length"] == 1300.0
+    assert racing["tail_learning_rate"] == pytest.approx(2e-3)
+    assert racing["tail_kl_iteration"] == pytest.approx(0.01)
+    assert racing["tail_policy_std"] == pytest.approx(0.7)
+    assert parked_row["first_gate_iteration"] is None
+    assert parked_row["convergence_iteration"] is None  # nothing learned
+    assert parked_row["tail_success_rate"] == 0.0  # the nulls are skipped
+    assert parked_row["tail_kl_iteration"] is None  # not logged by that run
+    assert parked_row["tail_learning_rate"] == pytest.approx(1e-6)
+
+
+def test_run_rows_without_metrics_and_the_table():
+    ev = {
+        "runs": [
+            run("mamdani", 5, 0.0, 0.7, 0.62),
+            run("mamdani", 8, 0.996, 5.99, 0.004, lap=3.05),
+            run("nonfuzzy", 5, 0.999, 6.0, 0.0, lap=2.88),
+        ]
+    }
+    rows = ro.run_rows({"hard": ev}, {})
+    assert all(r["first_gate_iteration"] is None for r in rows)
+    counts = ro.outcome_counts(rows)
+    assert counts == {
+        "hard": {
+            "nonfuzzy": {"races": 1, "parked": 0, "crashes": 0, "partial": 0},
+            "mamdani": {"races": 1, "parked": 0, "crashes": 1, "partial": 0},
+        }
+    }
+    table = ro.outcomes_table(rows)
+    assert "| hard | mamdani | 1 | 0 | 1 | 0 |" in table
+    line = next(
+        row for row in table.splitlines() if row.startswith("| hard | mamdani | 5")
+    )
+    cells = [c.strip() for c in line.strip("|").split("|")]
+    assert cells[3:8] == ["crashes", "0.0", "0.70", "62.0", "-"]
+    assert cells[8:] == ["-"] * 8  # no metrics: no milestones, no tail
