@@ -314,7 +314,7 @@ def test_policy_shift_metrics_split_normaliser_from_parameters(normalize):
 def test_feature_attribution_names_the_one_feature_whose_statistics_moved():
     """kl_normalizer_feature: the index of the observation feature whose statistics
     update alone moves the policy most; with one feature moved it is that one, and
-    its KL is kl_normalizer's (the minibatch here is within FEATURE_KL_ENVS)."""
+    its KL is kl_normalizer's (the minibatch here is within FEATURE_KL_SAMPLES)."""
     cfg = PPOConfig(
         num_envs=8, horizon=8, num_minibatches=2, policy_last_layer_scale=1.0
     )

@@ -58,10 +58,12 @@ class RunState:
     reward_index: jax.Array  # () int32 index of the reward formulation
 
 
-FEATURE_KL_ENVS = 32
-"""Envs (whole trajectories) on which ``kl_normalizer_feature`` is computed: the
-attribution costs one forward pass per observation feature, so it uses a slice of the
-minibatch that ``kl_normalizer`` uses."""
+FEATURE_KL_SAMPLES = 512
+"""Observations on which ``kl_normalizer_feature`` is computed, evenly spaced over the
+minibatch that ``kl_normalizer`` uses: the attribution costs one forward pass per
+observation feature (33), so it takes a sample: on the whole minibatch of the ``cpu``
+preset (32 envs x 64 steps) it added 16% to a 2-core CPU iteration, on 512 of its
+observations 4% (docs/PERFORMANCE.md)."""
 
 
 def make_networks(config: PPOConfig, env: Any) -> ppo_networks.PPONetworks:
@@ -340,9 +342,9 @@ class Trainer:
         """How far this iteration moved the behaviour policy, on the first
         ``minibatch_envs`` envs of the batch data [N, T]: KL (as ``kl``) to (a) the same
         parameters under the updated normaliser, ``kl_normalizer``; (b) the next
-        behaviour policy (new parameters and normaliser), ``kl_iteration``; and, on the
-        first ``FEATURE_KL_ENVS`` of those envs, (c) the largest KL that updating one
-        observation feature's statistics alone causes, ``kl_normalizer_feature_kl``,
+        behaviour policy (new parameters and normaliser), ``kl_iteration``; and, on
+        ``FEATURE_KL_SAMPLES`` of those observations, (c) the largest KL that updating
+        one observation feature's statistics alone causes, ``kl_normalizer_feature_kl``,
         with that feature's index, ``kl_normalizer_feature`` (-1 without
         normalisation). The adaptive lr sees only the parameters' share of (b); (a) is
         the share it cannot see, (c) says which input carries it."""
@@ -366,7 +368,10 @@ class Trainer:
         )
         # Feature j's attribution: the old statistics with row j's mean and std
         # replaced by the updated ones; one vmapped forward pass over all F features.
-        few_obs, few_old = sub[:FEATURE_KL_ENVS], old[:FEATURE_KL_ENVS]
+        flat_obs = sub.reshape(-1, sub.shape[-1])
+        stride = max(1, flat_obs.shape[0] // FEATURE_KL_SAMPLES)
+        few_obs = flat_obs[::stride][:FEATURE_KL_SAMPLES]
+        few_old = old.reshape(-1, old.shape[-1])[::stride][:FEATURE_KL_SAMPLES]
         size = state.normalizer.mean.shape[-1]
         one_hot = jnp.eye(size, dtype=bool)  # [F, F]
 
