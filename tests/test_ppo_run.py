@@ -80,7 +80,12 @@ def test_folder_artifacts(straight):
     assert lines[-1]["env_steps"] == 6 * 8 * 8
     assert Checkpoints(straight / "checkpoints").latest() == 6
     assert list((straight / "tb").iterdir())
-    assert json.loads((straight / "timings.json").read_text())["iterations"] == 6
+    timings = json.loads((straight / "timings.json").read_text())
+    assert timings["iterations"] == 6
+    # The parts of the wall time: each measured, none double counted.
+    parts = ("compile_s", "train_s", "setup_s", "checkpoint_s", "log_s")
+    assert all(timings[k] > 0 for k in parts)
+    assert sum(timings[k] for k in parts) <= timings["wall_s"]
 
 
 def test_checkpoint_round_trip_and_single_run(straight):

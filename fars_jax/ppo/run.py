@@ -239,6 +239,7 @@ def train_folder(
     trainer, keys, indices = build(spec, env)
     ckpts = Checkpoints(run_dir / "checkpoints")
     t_start = time.perf_counter()
+    checkpoint_s = 0.0
     if resume:
         saved = SweepSpec.from_dict(read_json(run_dir / CONFIG_FILE))
         _check_same(saved, spec)
@@ -246,9 +247,12 @@ def train_folder(
         states, meta = ckpts.restore(abstract)
         start = int(meta["iteration"])
     else:
-        states = trainer.init_runs(keys, indices)
+        states = jax.block_until_ready(trainer.init_runs(keys, indices))
         start = 0
+        t0 = time.perf_counter()
         ckpts.save(0, states, _meta(spec, 0))
+        checkpoint_s += time.perf_counter() - t0
+    setup_s = time.perf_counter() - t_start - checkpoint_s
     (run_dir / CONFIG_FILE).write_text(json.dumps(spec.to_dict(), indent=2) + "\n")
     log = MetricsLog(run_dir, spec, start)
 
@@ -257,6 +261,7 @@ def train_folder(
     compiled: dict[int, Any] = {}
     compile_s = 0.0
     train_s = 0.0
+    log_s = 0.0
     last_saved = start
     bar = _progress(cfg.iterations, start) if progress else None
     it = start
@@ -285,7 +290,9 @@ def train_folder(
                     )
                 states = new_states
                 steps_per_s = steps_per_iter * k / dt
+                t0 = time.perf_counter()
                 log.write(it, metrics, steps_per_s)
+                log_s += time.perf_counter() - t0
                 it += k
                 if on_chunk is not None:
                     on_chunk(it)
@@ -299,7 +306,9 @@ def train_folder(
                     print(f"iteration {it}/{cfg.iterations} {fields}", file=sys.stderr)
                 due = it - last_saved >= cfg.checkpoint_every or it == cfg.iterations
                 if due or interrupt.requested:
+                    t0 = time.perf_counter()
                     ckpts.save(it, states, _meta(spec, it))
+                    checkpoint_s += time.perf_counter() - t0
                     last_saved = it
                 if interrupt.requested:
                     raise KeyboardInterrupt
@@ -316,6 +325,11 @@ def train_folder(
             "finished": it >= cfg.iterations,
             "compile_s": compile_s,
             "train_s": train_s,
+            # where the rest of wall_s goes: building (or restoring) the run states,
+            # checkpoint writes, metrics.jsonl and TensorBoard writes
+            "setup_s": setup_s,
+            "checkpoint_s": checkpoint_s,
+            "log_s": log_s,
             "wall_s": time.perf_counter() - t_start,
             "env_steps_per_s": steps_per_iter * (it - start) / max(train_s, 1e-9),
             "runs": num_runs,
