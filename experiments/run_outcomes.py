@@ -25,7 +25,7 @@ from typing import Any
 
 import numpy as np
 
-from experiments.figures import convergence_iteration, ordered
+from experiments.figures import convergence_iteration, ordered, seed_curves
 from experiments.paper_numbers import FORMULATIONS, SCENARIOS
 
 OUTCOMES: tuple[str, ...] = ("races", "parked", "crashes", "partial")
@@ -50,12 +50,6 @@ def classify(run: Mapping[str, Any]) -> str:
     if collisions >= CRASHES_AT:
         return "crashes"
     return "partial"
-
-
-def _values(rows: Sequence[Mapping[str, Any]], key: str) -> np.ndarray:
-    """(I,) the key's values, NaN where missing or null (no episode ended)."""
-    out = [row.get(key) for row in rows]
-    return np.array([np.nan if v is None else float(v) for v in out])
 
 
 def _first_at(iterations: np.ndarray, values: np.ndarray, bar: float) -> int | None:
@@ -102,13 +96,16 @@ def run_rows(
             by_run.setdefault((row["reward"], int(row["seed"])), []).append(row)
         order = ordered((r["reward"] for r in runs), FORMULATIONS)
         for run in sorted(runs, key=lambda r: order.index(r["reward"])):
-            mine = sorted(
-                by_run.get((run["reward"], int(run["seed"])), []),
-                key=lambda r: r["iteration"],
-            )
-            its = np.array([int(r["iteration"]) for r in mine])
-            gates = _values(mine, "gates_passed")
-            success = _values(mine, "success_rate")
+            mine = by_run.get((run["reward"], int(run["seed"])), [])
+
+            def curve(key: str, mine=mine, reward=run["reward"]) -> np.ndarray:
+                # one run's (I,) curve: NaN where null or not logged, the last of
+                # rows repeated by a resumed run
+                return seed_curves(mine, key, reward)[1].reshape(-1)
+
+            its = seed_curves(mine, "iteration", run["reward"])[0]
+            gates = curve("gates_passed")
+            success = curve("success_rate")
             converged = None
             if its.size and np.all(np.isfinite(gates)):
                 converged = convergence_iteration(its, gates)
@@ -126,14 +123,10 @@ def run_rows(
                     "half_finish_iteration": _first_at(its, success, MILESTONE),
                     "convergence_iteration": converged,
                     "tail_success_rate": _tail(success, "mean"),
-                    "tail_episode_length": _tail(
-                        _values(mine, "episode_length"), "mean"
-                    ),
-                    "tail_learning_rate": _tail(
-                        _values(mine, "learning_rate"), "median"
-                    ),
-                    "tail_kl_iteration": _tail(_values(mine, "kl_iteration"), "max"),
-                    "tail_policy_std": _tail(_values(mine, "policy_std"), "mean"),
+                    "tail_episode_length": _tail(curve("episode_length"), "mean"),
+                    "tail_learning_rate": _tail(curve("learning_rate"), "median"),
+                    "tail_kl_iteration": _tail(curve("kl_iteration"), "max"),
+                    "tail_policy_std": _tail(curve("policy_std"), "mean"),
                 }
             )
     return rows

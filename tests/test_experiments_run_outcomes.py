@@ -131,3 +131,16 @@ def test_run_rows_without_metrics_and_the_table():
     cells = [c.strip() for c in line.strip("|").split("|")]
     assert cells[3:8] == ["crashes", "0.0", "0.70", "62.0", "-"]
     assert cells[8:] == ["-"] * 8  # no metrics: no milestones, no tail
+
+
+def test_rows_repeated_by_a_resumed_run_count_once():
+    """A run resumed from checkpoint 2 writes iterations 3-4 again: the later rows
+    are the run's history (as in the table's curves), not extra iterations."""
+    first = metrics_rows("mamdani", 5, [0.0] * 4, [0.0] * 4, learning_rate=1e-3)
+    again = metrics_rows("mamdani", 5, [0.0] * 4, [0.9] * 4, learning_rate=2e-3)[2:]
+    ev = {"runs": [run("mamdani", 5, 0.95, 5.9, 0.01)]}
+    (row,) = ro.run_rows({"easy": ev}, {"easy": first + again})
+    assert row["half_finish_iteration"] == 3
+    # 4 iterations, the last two from the resumed segment
+    assert row["tail_success_rate"] == pytest.approx((0.0 + 0.0 + 0.9 + 0.9) / 4)
+    assert row["tail_learning_rate"] == pytest.approx(1.5e-3)
