@@ -156,8 +156,8 @@ def test_reset_start_pose_and_metric_keys():
         "phase",
         "steps",
         "prev_action",
-        "phi_dist",
-        "phi_center",
+        "dist",
+        "off_axis",
         "phi_vd",
         "rng",
         "truncation",
@@ -179,10 +179,10 @@ def test_flight_through_gate_centre_counts_a_pass_and_rebases():
     w = ENV.config.weights.dist
     rd = first(hist, "reward/dist")
     assert np.all(np.abs(rd) <= w * 3.2 * ENV.dt + 1e-4), rd
-    # ... and the potential is re-based on gate 1 at the pass
+    # ... and the distance is re-based on gate 1 at the pass
     p = h.pipeline_state.qpos[0, :3]
-    expect = -w * np.linalg.norm(p - np.asarray(TRACK.gate_pos[1]))
-    np.testing.assert_allclose(h.info["phi_dist"][0], expect, rtol=1e-5)
+    expect = np.linalg.norm(p - np.asarray(TRACK.gate_pos[1]))
+    np.testing.assert_allclose(h.info["dist"][0], expect, rtol=1e-5)
 
 
 def test_flight_through_yawed_gate_and_backwards_crossing():
@@ -282,12 +282,11 @@ def test_formulations_differ_only_in_distance_term():
         np.testing.assert_allclose(
             h.metrics["reward/vd"][i], expect, rtol=1e-4, atol=1e-6
         )
-    # per-step mode: Phi_vd is this step's r_vd w.r.t. this step's target (the gate
-    # just passed at a pass); nothing is re-based, since no later step reads it
+    # Phi_vd is re-based on the next gate at a pass, in every mode
     assert mode == "per_step"
     j, k_new = _first_pass(hist)
     np.testing.assert_allclose(
-        hist[j].info["phi_vd"][1], _mamdani_at(hist[j], k_new - 1), rtol=1e-4
+        hist[j].info["phi_vd"][1], _mamdani_at(hist[j], k_new), rtol=1e-4
     )
     assert np.any(first(hist, "reward/dist") != 0.0)
 

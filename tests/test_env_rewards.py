@@ -9,7 +9,14 @@ import pytest
 
 from fars_jax.env import REWARDS, RewardWeights
 from fars_jax.env.racing import EnvConfig
-from fars_jax.env.rewards import distance_term, reward_index, shaping, vd_value
+from fars_jax.env.rewards import (
+    REWARD_TERMS,
+    StepGeometry,
+    reward_index,
+    reward_terms,
+    shaping,
+    vd_value,
+)
 from fars_jax.fuzzy import vd_reward
 
 DT = 0.01
@@ -53,48 +60,69 @@ def test_vd_value_static_matches_switch(idx):
         )
 
 
-@pytest.mark.parametrize("idx", [0, 1, 2])
-@pytest.mark.parametrize("mode", ["potential", "per_step"])
-def test_distance_term_modes(idx, mode):
-    w = RewardWeights()
-    shp = jnp.linspace(-0.05, 0.05, 7)
-    now = jnp.linspace(0.2, 0.8, 7)
-    prev = jnp.linspace(0.3, 0.5, 7)
-    r_dist, r_vd = jax.vmap(lambda s, a, b: distance_term(idx, w, s, a, b, DT, mode))(
-        shp, now, prev
+def _geometry(**kw):
+    base = dict(
+        passed=jnp.bool_(False),
+        terminated=jnp.bool_(False),
+        hovering=jnp.bool_(False),
+        dist=jnp.float32(1.0),
+        dist_prev=jnp.float32(1.2),
+        off_axis=jnp.float32(0.3),
+        off_axis_prev=jnp.float32(0.4),
+        vd=jnp.float32(0.6),
+        vd_prev=jnp.float32(0.5),
+        goal_dist=jnp.float32(3.0),
     )
-    if idx == 0:
-        np.testing.assert_array_equal(r_dist, shp)
-        np.testing.assert_array_equal(r_vd, 0.0)
-        return
-    np.testing.assert_array_equal(r_dist, 0.0)
-    expect = w.vd * (w.gamma * now - prev) if mode == "potential" else w.vd * now * DT
-    np.testing.assert_allclose(r_vd, expect, rtol=1e-6)
+    base.update({k: jnp.asarray(v) for k, v in kw.items()})
+    return StepGeometry(**base)
+
+
+@pytest.mark.parametrize("idx", [0, 1, 2])
+def test_reward_terms_each_way_of_paying_vd(idx):
+    geo = _geometry()
+    for mode, w in [
+        ("per_step", RewardWeights()),
+        ("potential", RewardWeights().for_vd_mode("potential")),
+        ("progress", RewardWeights(vd=0.0, vd_progress=4.0)),
+    ]:
+        t = reward_terms(idx, w, geo, DT)
+        assert tuple(t) == REWARD_TERMS
+        if idx == 0:
+            assert float(t["vd"]) == 0.0
+            assert float(t["dist"]) == pytest.approx(w.dist * (1.2 - 1.0), rel=1e-5)
+            continue
+        assert float(t["dist"]) == 0.0
+        expect = {
+            "per_step": 5.0 * 0.6 * DT,
+            "potential": 5.0 * (0.6 - 0.5),
+            "progress": 4.0 * 0.6 * (1.2 - 1.0),
+        }[mode]
+        assert float(t["vd"]) == pytest.approx(expect, rel=1e-5)
+        assert float(t["center"]) == pytest.approx(0.1, rel=1e-5)
+        parts = sum(float(t[k]) for k in REWARD_TERMS if k != "total")
+        assert float(t["total"]) == pytest.approx(parts, rel=1e-6)
     with pytest.raises(ValueError, match="potential.*per_step"):
-        distance_term(idx, w, shp, now, prev, DT, "pfbrs")
+        RewardWeights().for_vd_mode("pfbrs")
 
 
-def test_distance_term_vmaps_over_formulations_and_weights():
+def test_reward_terms_events_scale_with_weights():
+    geo = _geometry(passed=True, terminated=True, hovering=True)
+    t = reward_terms(1, RewardWeights(gate=20.0, die=3.0, final=1.0), geo, DT)
+    assert float(t["gate"]) == 20.0 and float(t["die"]) == -3.0
+    assert float(t["final"]) == pytest.approx(np.exp(-3.0) * DT, rel=1e-5)
+
+
+def test_reward_terms_vmap_over_formulations_and_weights():
     idx = jnp.arange(3, dtype=jnp.int32)
     weights = jax.tree.map(lambda x: jnp.full((3,), x), RewardWeights())
-    weights = weights.replace(vd=jnp.array([1.0, 2.0, 4.0]))
-    out = jax.jit(
-        jax.vmap(
-            lambda i, w: distance_term(
-                i,
-                w,
-                jnp.float32(0.01),
-                jnp.float32(0.6),
-                jnp.float32(0.4),
-                DT,
-                "potential",
-            )
-        )
-    )(idx, weights)
-    r_dist, r_vd = np.asarray(out[0]), np.asarray(out[1])
-    assert r_dist[0] == pytest.approx(0.01) and np.all(r_dist[1:] == 0)
+    weights = weights.replace(vd_potential=jnp.array([1.0, 2.0, 4.0]), vd=jnp.zeros(3))
+    out = jax.jit(jax.vmap(lambda i, w: reward_terms(i, w, _geometry(), DT)))(
+        idx, weights
+    )
+    r_dist, r_vd = np.asarray(out["dist"]), np.asarray(out["vd"])
+    assert r_dist[0] == pytest.approx(0.4, rel=1e-5) and np.all(r_dist[1:] == 0)
     assert r_vd[0] == 0.0
-    np.testing.assert_allclose(r_vd[1:], [2.0 * 0.2, 4.0 * 0.2], rtol=1e-5)
+    np.testing.assert_allclose(r_vd[1:], [2.0 * 0.1, 4.0 * 0.1], rtol=1e-4)
 
 
 def test_fuzzy_gradients_are_finite():

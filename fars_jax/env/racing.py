@@ -14,13 +14,16 @@ from brax.envs import base as brax_base
 from mujoco import mjx
 
 from fars_jax.env import quadrotor
+from fars_jax.env.params import ENV_SCALARS, EnvParams, as_arrays
 from fars_jax.env.rewards import (
+    REWARD_PREFIX,
+    REWARD_TERMS,
     REWARDS,
     VD_MODES,
     RewardWeights,
-    distance_term,
+    StepGeometry,
     reward_index,
-    shaping,
+    reward_terms,
     vd_value,
 )
 from fars_jax.env.scenarios import ARENA_HIGH, ARENA_LOW, Scenario, get_scenario
@@ -29,14 +32,7 @@ from fars_jax.env.track import Track, sample_track
 RACING, HOVER = 0, 1
 """Values of info["phase"]."""
 
-METRIC_KEYS: tuple[str, ...] = (
-    "reward/gate",
-    "reward/final",
-    "reward/dist",
-    "reward/vd",
-    "reward/center",
-    "reward/die",
-    "reward/total",
+EVENT_KEYS: tuple[str, ...] = (
     "gates_passed",
     "collision",
     "miss",
@@ -45,6 +41,11 @@ METRIC_KEYS: tuple[str, ...] = (
     "nonfinite_action",
     "success",
 )
+"""Per-episode metrics of `step` (the trainer averages them over episodes that end)."""
+METRIC_KEYS: tuple[str, ...] = (
+    tuple(REWARD_PREFIX + k for k in REWARD_TERMS) + EVENT_KEYS
+)
+"""Every key of ``state.metrics``: the reward terms (`REWARD_TERMS`), then events."""
 
 OBS_LAYOUT: tuple[tuple[str, int], ...] = (
     (
@@ -81,12 +82,12 @@ VD_SPEEDS = ("speed", "closing")
 
 def vd_speed_input(mode: str, v: jax.Array, p: jax.Array, target: jax.Array):
     """Speed fed to r_vd: |v| ("speed") or max(0, v . (target - p) / |target - p|)
-    ("closing"); v, p, target (3,) world frame -> ()."""
+    ("closing"); v, p, target (..., 3) world frame -> (...)."""
     if mode == "speed":
-        return jnp.linalg.norm(v)
+        return jnp.linalg.norm(v, axis=-1)
     to_target = target - p
-    dist = jnp.maximum(jnp.linalg.norm(to_target), 1e-6)
-    return jnp.maximum(jnp.dot(v, to_target) / dist, 0.0)
+    dist = jnp.maximum(jnp.linalg.norm(to_target, axis=-1), 1e-6)
+    return jnp.maximum(jnp.sum(v * to_target, axis=-1) / dist, 0.0)
 
 
 @dataclasses.dataclass(frozen=True)
@@ -104,11 +105,17 @@ class EnvConfig:
         start_angvel_noise: uniform start body rates per axis, rad/s.
         pass_margin: the drone's centre must cross the gate plane at least this far
             inside the opening's edge to count as a pass, m.
+        miss_ends_episode: 1.0: crossing the active gate's plane outside the opening
+            ends the episode and pays `die`; 0.0: the episode goes on (the paper
+            ends episodes on collision only).
+        entry_offset: on the exit side of the active gate the approach distance (the
+            shaping potential and the fuzzy distance input) runs through the entry
+            point g - entry_offset * n, m (0: straight to the centre).
         pos_scale, vel_scale, angvel_scale: observation scales (m, m/s, rad/s).
         obs_clip: observations are clipped to [-obs_clip, obs_clip].
-        vd_mode: how the fuzzy formulations pay r_vd: "per_step" (default, the
-            paper's vd * r_vd * dt every step) or "potential" (vd * (gamma r_vd(s_t)
-            - r_vd(s_{t-1})), re-based when the gate changes); docs/rewards.md.
+        vd_mode: a shortcut for how the fuzzy formulations pay r_vd: "per_step"
+            (weights as given) or "potential" (`vd` moves to `vd_potential`);
+            `RewardWeights` has the three ways (per step, potential, progress).
         vd_speed: the fuzzy system's speed input: "speed" (default, the paper's
             |v|) or "closing" (the velocity component towards the active target,
             0 when moving away); docs/rewards.md.
@@ -124,6 +131,8 @@ class EnvConfig:
     start_vel_noise: float = 0.1
     start_angvel_noise: float = 0.1
     pass_margin: float = 0.02
+    miss_ends_episode: float = 1.0
+    entry_offset: float = 0.0
     pos_scale: float = 2.0
     vel_scale: float = 5.0
     angvel_scale: float = 10.0
@@ -147,6 +156,30 @@ class EnvConfig:
                 f"unknown action_mapping {self.action_mapping!r}; valid choices: "
                 f"{quadrotor.ACTION_MAPPINGS}"
             )
+        if not isinstance(self.weights, RewardWeights):
+            raise ValueError("weights must be a RewardWeights (set weights flat: vd=2)")
+        if not isinstance(self.drone, quadrotor.DroneParams):
+            raise ValueError(
+                "drone must be a DroneParams (set its fields flat: mass=1)"
+            )
+
+    def params(self, fuzzy_systems: dict[str, Any] | None = None) -> EnvParams:
+        """The traced parameters these settings stand for.
+
+        Args:
+            fuzzy_systems: {"mamdani": MamdaniSystem, "sugeno": SugenoSystem}
+                replacing the default r_vd systems (either or both).
+        """
+        from fars_jax.fuzzy import vd_system
+
+        systems = {"mamdani": vd_system("mamdani"), "sugeno": vd_system("sugeno")}
+        systems.update(fuzzy_systems or {})
+        scalars = {name: getattr(self, name) for name in ENV_SCALARS}
+        return as_arrays(
+            EnvParams(
+                weights=self.weights.for_vd_mode(self.vd_mode), **systems, **scalars
+            )
+        )
 
 
 def make_config(**overrides: Any) -> EnvConfig:
@@ -238,10 +271,35 @@ def _euler_to_quat(roll: jax.Array, pitch: jax.Array, yaw: jax.Array) -> jax.Arr
 _STATE_FIELDS = ("time", "qpos", "qvel", "act", "ctrl", "qacc", "qacc_warmstart")
 
 
+def approach_distance(
+    p: jax.Array,
+    target: jax.Array,
+    normal: jax.Array,
+    entry_offset: jax.Array,
+    racing: jax.Array,
+) -> jax.Array:
+    """Distance to the target along a path that enters the gate from its front.
+
+    On the entry side (or while hovering) it is ``|p - target|``; on the exit side of
+    a gate, ``|p - e| + a`` through the entry point ``e = target - a n``, so shaping
+    on it leads a drone behind the gate round to the front instead of to the centre
+    from behind (``a = entry_offset``; ``a = 0`` is the straight distance).
+    Args: p, target, normal (3,); entry_offset, racing (). Returns ().
+    """
+    straight = jnp.linalg.norm(p - target)
+    behind = racing & (jnp.dot(p - target, normal) > 0.0)
+    entry = target - entry_offset * normal
+    around = jnp.linalg.norm(p - entry) + entry_offset
+    return jnp.where(behind, around, straight)
+
+
 class RacingEnv(brax_base.Env):
     """Zigzag gate racing with an MJX quadrotor (unbatched; vmap reset/step).
 
     Control and physics both run at 1 / dt = 100 Hz (one mjx.step per env step).
+    ``reset(rng, params)`` and ``step(state, action, params)`` take an `EnvParams`
+    pytree (traced); left out, the env's own (``default_params``, or those bound by
+    ``with_params``) are used, so the Brax `Env` API works unchanged.
     """
 
     def __init__(
@@ -253,6 +311,7 @@ class RacingEnv(brax_base.Env):
         self._scenario = get_scenario(scenario)
         self._reward_idx = reward_index(reward)
         self._config = EnvConfig() if config is None else config
+        self._params = self._config.params()
         self._mj_model = quadrotor.build_model(
             self._scenario.gate_diameter, self._config.drone
         )
@@ -275,6 +334,16 @@ class RacingEnv(brax_base.Env):
     @property
     def config(self) -> EnvConfig:
         return self._config
+
+    @property
+    def params(self) -> EnvParams:
+        """The parameters ``reset``/``step`` use when none are passed."""
+        return self._params
+
+    @property
+    def default_params(self) -> EnvParams:
+        """The parameters of ``config`` (before any ``with_params``)."""
+        return self._config.params()
 
     @property
     def reward_index(self) -> int | jax.Array:
@@ -321,6 +390,12 @@ class RacingEnv(brax_base.Env):
         env._reward_idx = reward_index(reward)
         return env
 
+    def with_params(self, params: EnvParams) -> RacingEnv:
+        """A copy whose ``reset``/``step`` default to ``params`` (may be traced)."""
+        env = copy.copy(self)
+        env._params = params
+        return env
+
     # ------------------------------------------------------------------- helpers
     def make_state(
         self,
@@ -330,6 +405,7 @@ class RacingEnv(brax_base.Env):
         vel: jax.Array,
         angvel: jax.Array,
         rng: jax.Array,
+        params: EnvParams | None = None,
     ) -> brax_base.State:
         """A start state at a given pose on a given track (reset and tests use it).
 
@@ -339,7 +415,9 @@ class RacingEnv(brax_base.Env):
             vel: (3,) world-frame linear velocity, m/s.
             angvel: (3,) body-frame angular velocity, rad/s.
             rng: key kept in info["rng"] (AutoReset draws the next episode from it).
+            params: EnvParams (default: the env's).
         """
+        params = self._params if params is None else params
         u = jnp.full((4,), self._hover_ctrl, jnp.float32)
         data = self._data0.replace(
             qpos=jnp.concatenate([pos, quat]).astype(jnp.float32),
@@ -350,7 +428,8 @@ class RacingEnv(brax_base.Env):
             mocap_quat=track.gate_quat,
         )
         zero_i = jnp.zeros((), jnp.int32)
-        phi_d, phi_c = self._potentials(track, pos, zero_i, zero_i)
+        dist, off_axis = self._distances(track, pos, zero_i, zero_i, params)
+        tgt, _ = self._target(track, zero_i, zero_i)
         info = {
             "track": track,
             "gate_index": zero_i,
@@ -358,13 +437,9 @@ class RacingEnv(brax_base.Env):
             "phase": zero_i,
             "steps": zero_i,
             "prev_action": jnp.full((4,), self._hover_action, jnp.float32),
-            "phi_dist": phi_d,
-            "phi_center": phi_c,
-            "phi_vd": vd_value(
-                self._reward_idx,
-                jnp.linalg.norm(pos - track.gate_pos[0]),
-                jnp.linalg.norm(vel),
-            ).astype(jnp.float32),
+            "dist": dist,
+            "off_axis": off_axis,
+            "phi_vd": self._vd(params, dist, vel, pos, tgt),
             "rng": rng,
             "truncation": jnp.zeros(()),
         }
@@ -390,15 +465,22 @@ class RacingEnv(brax_base.Env):
         nrm = jnp.where(hovering, normals[last], normals[k])
         return pos, nrm
 
-    def _potentials(self, track, p, gate_index, phase):
-        """(Phi_dist, Phi_center) of position p for the active target."""
-        w = self._config.weights
+    def _distances(self, track, p, gate_index, phase, params: EnvParams):
+        """(approach distance, distance from the gate axis; 0 hovering) of position
+        p for the active target, float32 ()."""
         tgt, nrm = self._target(track, gate_index, phase)
+        racing = phase == RACING
+        dist = approach_distance(p, tgt, nrm, params.entry_offset, racing)
         rel = p - tgt
-        phi_d = -w.dist * jnp.linalg.norm(rel)
-        off_axis = rel - nrm * jnp.dot(rel, nrm)
-        phi_c = jnp.where(phase == HOVER, 0.0, -w.center * jnp.linalg.norm(off_axis))
-        return phi_d.astype(jnp.float32), phi_c.astype(jnp.float32)
+        off_axis = jnp.linalg.norm(rel - nrm * jnp.dot(rel, nrm))
+        off_axis = jnp.where(racing, off_axis, 0.0)
+        return dist.astype(jnp.float32), off_axis.astype(jnp.float32)
+
+    def _vd(self, params: EnvParams, dist, vel, p, target) -> jax.Array:
+        """Fuzzy R(approach distance, speed input) of this formulation, float32."""
+        speed = vd_speed_input(self._config.vd_speed, vel, p, target)
+        systems = (params.mamdani, params.sugeno)
+        return vd_value(self._reward_idx, dist, speed, systems).astype(jnp.float32)
 
     def _obs(self, data: mjx.Data, info: dict[str, Any]) -> jax.Array:
         cfg = self._config
@@ -430,131 +512,149 @@ class RacingEnv(brax_base.Env):
         obs = jnp.nan_to_num(obs, nan=0.0, posinf=cfg.obs_clip, neginf=-cfg.obs_clip)
         return jnp.clip(obs, -cfg.obs_clip, cfg.obs_clip).astype(jnp.float32)
 
-    # --------------------------------------------------------------------- API
-    def reset(self, rng: jax.Array) -> brax_base.State:
-        """New track and start state: hovering U(1.5, 2.0) m before gate 0 at its
-        height, facing it, with small uniform perturbations (EnvConfig)."""
-        cfg = self._config
-        k_track, k_pos, k_att, k_vel, k_w, k_next = jax.random.split(rng, 6)
-        track = sample_track(k_track, self._scenario)
-        pos = track.start_pos + jax.random.uniform(
-            k_pos, (3,), minval=-cfg.start_pos_noise, maxval=cfg.start_pos_noise
-        )
-        tilt = jnp.deg2rad(cfg.start_tilt_noise_deg)
-        dyaw = jnp.deg2rad(cfg.start_yaw_noise_deg)
-        att = jax.random.uniform(k_att, (3,), minval=-1.0, maxval=1.0)
-        quat = _euler_to_quat(
-            att[0] * tilt, att[1] * tilt, track.start_yaw + att[2] * dyaw
-        )
-        vel = jax.random.uniform(
-            k_vel, (3,), minval=-cfg.start_vel_noise, maxval=cfg.start_vel_noise
-        )
-        angvel = jax.random.uniform(
-            k_w, (3,), minval=-cfg.start_angvel_noise, maxval=cfg.start_angvel_noise
-        )
-        return self.make_state(track, pos, quat, vel, angvel, k_next)
-
-    def step(self, state: brax_base.State, action: jax.Array) -> brax_base.State:
-        """One control step = one mjx.step (dt s). See docs/env.md for termination."""
-        cfg, w, dt = self._config, self._config.weights, self.dt
-        info = state.info
-        track: Track = info["track"]
-        d_prev: mjx.Data = state.pipeline_state
-
+    def _physics(self, d_prev: mjx.Data, action: jax.Array):
+        """One mjx.step from a sanitised action. Returns (data, finite, action,
+        action_ok); a non-finite result keeps the previous state's integrated
+        fields (derived ones are recomputed by the next mjx.step, and AutoReset
+        replaces a terminal state anyway)."""
         action_ok = jnp.all(jnp.isfinite(action))
         action = jnp.where(action_ok, action, 0.0)
         action = jnp.clip(action, -1.0, 1.0).astype(jnp.float32)
+        cfg = self._config
         ctrl = quadrotor.action_to_ctrl(action, self._hover_ctrl, cfg.action_mapping)
         data = mjx.step(self._mjx_model, d_prev.replace(ctrl=ctrl))
-
         finite = (
             jnp.all(jnp.isfinite(data.qpos))
             & jnp.all(jnp.isfinite(data.qvel))
             & jnp.all(jnp.isfinite(data.act))
             & jnp.all(jnp.isfinite(data.qacc_warmstart))
         )
-        # Keep the previous (finite) state. Only the fields mjx.step integrates from
-        # are restored; derived ones (xpos, contacts, ...) are recomputed by the next
-        # mjx.step, and AutoReset replaces the whole terminal state anyway.
         data = data.replace(
             **{
                 f: jnp.where(finite, getattr(data, f), getattr(d_prev, f))
                 for f in _STATE_FIELDS
             }
         )
+        return data, finite, action, action_ok
 
-        p_prev, p = d_prev.qpos[:3], data.qpos[:3]
-        k, phase = info["gate_index"], info["phase"]
-        racing = phase == RACING
-
-        # Gate crossing: segment p_prev -> p crosses the active gate plane forward.
-        g = track.gate_pos[jnp.clip(k, 0, track.num_gates - 1)]
-        yaw = track.gate_yaw[jnp.clip(k, 0, track.num_gates - 1)]
+    def _gate_events(self, info, p_prev, p, data, finite, params: EnvParams):
+        """Pass / miss of the active gate on segment p_prev -> p (crossing its plane
+        forward, inside / outside the opening), contacts, leaving the arena.
+        Returns a dict of () bools: passed, miss, collision, oob, terminated."""
+        track: Track = info["track"]
+        k = jnp.clip(info["gate_index"], 0, track.num_gates - 1)
+        g, yaw = track.gate_pos[k], track.gate_yaw[k]
         n = jnp.stack([jnp.cos(yaw), jnp.sin(yaw), 0.0])
         lateral = jnp.stack([-jnp.sin(yaw), jnp.cos(yaw), 0.0])
         s_prev, s_now = jnp.dot(p_prev - g, n), jnp.dot(p - g, n)
+        racing = info["phase"] == RACING
         crossed = racing & (s_prev < 0.0) & (s_now >= 0.0) & finite
         denom = s_prev - s_now
         t = jnp.where(crossed, s_prev / jnp.where(crossed, denom, 1.0), 0.0)
         p_cross = p_prev + t * (p - p_prev)
-        half = track.gate_radius - cfg.pass_margin
+        half = track.gate_radius - params.pass_margin
         inside = (jnp.abs(jnp.dot(p_cross - g, lateral)) <= half) & (
             jnp.abs(p_cross[2] - g[2]) <= half
         )
-        passed = crossed & inside
         miss = crossed & ~inside
-
         # Contacts: only drone-vs-(floor, gate) pairs exist (collision filtering).
         collision = jnp.any(data._impl.contact.dist < 0.0) & finite
         low, high = jnp.asarray(ARENA_LOW), jnp.asarray(ARENA_HIGH)
         oob = (jnp.any(p < low) | jnp.any(p > high)) & finite
-        terminated = collision | miss | oob | ~finite
+        miss_ends = miss & (params.miss_ends_episode > 0.5)
+        return {
+            "passed": crossed & inside,
+            "miss": miss,
+            "collision": collision,
+            "oob": oob,
+            "terminated": collision | miss_ends | oob | ~finite,
+        }
 
-        # Shaping w.r.t. the target active during this step, then re-base.
-        phi_d, phi_c = self._potentials(track, p, k, phase)
-        r_dist_shaping = shaping(phi_d, info["phi_dist"], w.gamma)
-        r_center = shaping(phi_c, info["phi_center"], w.gamma)
-        gates_passed = info["gates_passed"] + passed.astype(jnp.int32)
-        new_k = k + passed.astype(jnp.int32)
-        new_phase = jnp.where(racing & (new_k >= track.num_gates), HOVER, phase).astype(
-            jnp.int32
-        )
-        phi_d_new, phi_c_new = self._potentials(track, p, new_k, new_phase)
-        phi_d_new = jnp.where(passed, phi_d_new, phi_d)
-        phi_c_new = jnp.where(passed, phi_c_new, phi_c)
-
-        # Fuzzy r_vd for the target of this step. Only the potential mode needs it
-        # re-based on the next target too (its Phi_prev); both go in one (2,) call.
+    def _geometry(self, info, data, ev, new_k, new_phase, prm: EnvParams):
+        """The step as the reward sees it (`StepGeometry`), with distances to the
+        target active during the step, and the info entries re-based on the next
+        target where a gate was passed (so the shaping never jumps)."""
+        track, k, phase = info["track"], info["gate_index"], info["phase"]
+        p, vel = data.qpos[:3], data.qvel[:3]
+        dist, off_axis = self._distances(track, p, k, phase, prm)
+        dist_new, off_new = self._distances(track, p, new_k, new_phase, prm)
         tgt, _ = self._target(track, k, phase)
-        vel = data.qvel[:3]
-        speed = vd_speed_input(cfg.vd_speed, vel, p, tgt)
-        if cfg.vd_mode == "potential":
-            tgt_new, _ = self._target(track, new_k, new_phase)
-            distances = jnp.stack(
-                [jnp.linalg.norm(p - tgt), jnp.linalg.norm(p - tgt_new)]
-            )
-            speed_new = vd_speed_input(cfg.vd_speed, vel, p, tgt_new)
-            vd_now, vd_new = vd_value(
-                self._reward_idx, distances, jnp.stack([speed, speed_new])
-            )
-            phi_vd_new = jnp.where(passed, vd_new, vd_now)
-        else:
-            vd_now = vd_value(self._reward_idx, jnp.linalg.norm(p - tgt), speed)
-            phi_vd_new = vd_now
-        r_dist, r_vd = distance_term(
-            self._reward_idx, w, r_dist_shaping, vd_now, info["phi_vd"], dt, cfg.vd_mode
+        tgt_new, _ = self._target(track, new_k, new_phase)
+        # One (2,) fuzzy call: R for this step's target and for the next one.
+        vd_now, vd_new = self._vd(
+            prm,
+            jnp.stack([dist, dist_new]),
+            jnp.stack([vel, vel]),
+            jnp.stack([p, p]),
+            jnp.stack([tgt, tgt_new]),
         )
+        geo = StepGeometry(
+            passed=ev["passed"],
+            terminated=ev["terminated"],
+            hovering=new_phase == HOVER,
+            dist=dist,
+            dist_prev=info["dist"],
+            off_axis=off_axis,
+            off_axis_prev=info["off_axis"],
+            vd=vd_now,
+            vd_prev=info["phi_vd"],
+            goal_dist=jnp.linalg.norm(p - track.goal_pos),
+        )
+        passed = ev["passed"]
+        rebased = {
+            "dist": jnp.where(passed, dist_new, dist),
+            "off_axis": jnp.where(passed, off_new, off_axis),
+            "phi_vd": jnp.where(passed, vd_new, vd_now),
+        }
+        return geo, rebased
 
-        r_gate = w.gate * passed
-        goal_dist = jnp.linalg.norm(p - track.goal_pos)
-        r_final = jnp.where(new_phase == HOVER, w.final * jnp.exp(-goal_dist) * dt, 0.0)
-        r_die = -w.die * terminated
-        reward = r_gate + r_final + r_dist + r_vd + r_center + r_die
+    # --------------------------------------------------------------------- API
+    def reset(self, rng: jax.Array, params: EnvParams | None = None) -> brax_base.State:
+        """New track and start state: hovering U(1.5, 2.0) m before gate 0 at its
+        height, facing it, with small uniform perturbations (EnvParams)."""
+        prm = self._params if params is None else params
+        k_track, k_pos, k_att, k_vel, k_w, k_next = jax.random.split(rng, 6)
+        track = sample_track(k_track, self._scenario)
+
+        def uniform(key, scale):
+            return jax.random.uniform(key, (3,), minval=-1.0, maxval=1.0) * scale
+
+        pos = track.start_pos + uniform(k_pos, prm.start_pos_noise)
+        tilt = jnp.deg2rad(prm.start_tilt_noise_deg)
+        dyaw = jnp.deg2rad(prm.start_yaw_noise_deg)
+        att = uniform(k_att, 1.0)
+        quat = _euler_to_quat(
+            att[0] * tilt, att[1] * tilt, track.start_yaw + att[2] * dyaw
+        )
+        vel = uniform(k_vel, prm.start_vel_noise)
+        angvel = uniform(k_w, prm.start_angvel_noise)
+        return self.make_state(track, pos, quat, vel, angvel, k_next, prm)
+
+    def step(
+        self,
+        state: brax_base.State,
+        action: jax.Array,
+        params: EnvParams | None = None,
+    ) -> brax_base.State:
+        """One control step = one mjx.step (dt s): physics -> gate events -> reward
+        terms -> metrics. See docs/env.md for termination."""
+        prm = self._params if params is None else params
+        info, track = state.info, state.info["track"]
+        d_prev: mjx.Data = state.pipeline_state
+        data, finite, action, action_ok = self._physics(d_prev, action)
+        p_prev, p = d_prev.qpos[:3], data.qpos[:3]
+        ev = self._gate_events(info, p_prev, p, data, finite, prm)
+
+        k, phase = info["gate_index"], info["phase"]
+        new_k = k + ev["passed"].astype(jnp.int32)
+        done_lap = (phase == RACING) & (new_k >= track.num_gates)
+        new_phase = jnp.where(done_lap, HOVER, phase).astype(jnp.int32)
+        geo, rebased = self._geometry(info, data, ev, new_k, new_phase, prm)
+        terms = reward_terms(self._reward_idx, prm.weights, geo, self.dt)
 
         steps = info["steps"] + 1
-        truncation = (steps >= self.episode_length) & ~terminated
-        done = terminated | truncation
-
+        truncation = (steps >= self.episode_length) & ~ev["terminated"]
+        gates_passed = info["gates_passed"] + ev["passed"].astype(jnp.int32)
         f32 = lambda x: jnp.asarray(x, jnp.float32)  # noqa: E731
         new_info = {
             **info,
@@ -563,34 +663,25 @@ class RacingEnv(brax_base.Env):
             "phase": new_phase,
             "steps": steps,
             "prev_action": action,
-            "phi_dist": f32(phi_d_new),
-            "phi_center": f32(phi_c_new),
-            "phi_vd": f32(phi_vd_new),
+            **rebased,
             "truncation": f32(truncation),
         }
-        metrics = {
-            "reward/gate": f32(r_gate),
-            "reward/final": f32(r_final),
-            "reward/dist": f32(r_dist),
-            "reward/vd": f32(r_vd),
-            "reward/center": f32(r_center),
-            "reward/die": f32(r_die),
-            "reward/total": f32(reward),
-            "gates_passed": f32(gates_passed),
-            "collision": f32(collision),
-            "miss": f32(miss),
-            "out_of_bounds": f32(oob),
-            "nonfinite": f32(~finite),
-            "nonfinite_action": f32(~action_ok),
-            "success": f32(gates_passed >= track.num_gates),
+        events = {
+            "gates_passed": gates_passed,
+            "collision": ev["collision"],
+            "miss": ev["miss"],
+            "out_of_bounds": ev["oob"],
+            "nonfinite": ~finite,
+            "nonfinite_action": ~action_ok,
+            "success": gates_passed >= track.num_gates,
         }
-        obs = self._obs(data, new_info)
-        reward = jnp.nan_to_num(f32(reward))
+        metrics = {REWARD_PREFIX + k_: v for k_, v in terms.items()}
+        metrics.update({k_: f32(events[k_]) for k_ in EVENT_KEYS})
         return state.replace(
             pipeline_state=data,
-            obs=obs,
-            reward=reward,
-            done=f32(done),
+            obs=self._obs(data, new_info),
+            reward=jnp.nan_to_num(terms["total"]),
+            done=f32(ev["terminated"] | truncation),
             metrics=metrics,
             info=new_info,
         )

@@ -36,6 +36,7 @@ from fars_jax.fuzzy.operators import fuzzy_and, fuzzy_not, fuzzy_or, probsum, we
 from fars_jax.fuzzy.reward import (
     DISTANCE_SCALE_M,
     RULE_TABLE,
+    RULE_TABLES,
     SPEED_SCALE_MPS,
     VD_METHODS,
     vd_reward,
@@ -57,6 +58,7 @@ __all__ = [
     "DISTANCE_SCALE_M",
     "MF_NAMES",
     "RULE_TABLE",
+    "RULE_TABLES",
     "SPEED_SCALE_MPS",
     "VD_METHODS",
     "FuzzySystem",

@@ -92,18 +92,44 @@ RULE_TABLE: dict[tuple[str, str], str] = {
     ("far", "high"): "high",
 }
 
+# The paper's heuristic read strictly: at every speed nearer is at least as good
+# (each column non-increasing with distance; RULE_TABLE breaks this at medium and
+# high speed), slow is best near the gate and fast is best far from it.
+MONOTONE_RULE_TABLE: dict[tuple[str, str], str] = {
+    ("near", "low"): "high",
+    ("near", "medium"): "high",
+    ("near", "high"): "medium",
+    ("medium", "low"): "medium",
+    ("medium", "medium"): "medium",
+    ("medium", "high"): "medium",
+    ("far", "low"): "low",
+    ("far", "medium"): "low",
+    ("far", "high"): "medium",
+}
+
+RULE_TABLES: dict[str, dict[tuple[str, str], str]] = {
+    "paper": RULE_TABLE,
+    "monotone": MONOTONE_RULE_TABLE,
+}
+"""Named rule tables of the same shape (`vd_spec(rules=...)`, `--sweep rules=...`)."""
+
 
 def _check_method(method: str) -> None:
     if method not in VD_METHODS:
         raise ValueError(f"unknown r_vd method {method!r}; choose from {VD_METHODS}")
 
 
-def vd_spec(method: str = "mamdani") -> dict[str, Any]:
-    """JSON-able description of the default r_vd system (a fresh dict each call)."""
+def vd_spec(method: str = "mamdani", rules: str = "paper") -> dict[str, Any]:
+    """JSON-able description of the r_vd system with a named rule table of
+    `RULE_TABLES` (a fresh dict each call)."""
     _check_method(method)
-    rules = [
+    if rules not in RULE_TABLES:
+        raise ValueError(
+            f"unknown rule table {rules!r}; choose from {tuple(RULE_TABLES)}"
+        )
+    rules_list = [
         {"if": {"distance": d, "speed": v}, "then": out, "weight": 1.0}
-        for (d, v), out in RULE_TABLE.items()
+        for (d, v), out in RULE_TABLES[rules].items()
     ]
     if method == "mamdani":
         output: dict[str, Any] = {
@@ -116,13 +142,19 @@ def vd_spec(method: str = "mamdani") -> dict[str, Any]:
         output = {"terms": {k: {"constant": c} for k, c in _OUTPUT_CONSTANTS.items()}}
         # MATLAB's sugfis names: product implication, sum, weighted average.
         ops = {"implication": "prod", "aggregation": "sum", "defuzzify": "wtaver"}
-    spec = {"inputs": _INPUTS, "output": output, "rules": rules, "and": "min", **ops}
+    spec = {
+        "inputs": _INPUTS,
+        "output": output,
+        "rules": rules_list,
+        "and": "min",
+        **ops,
+    }
     return copy.deepcopy(spec)
 
 
-def vd_system(method: str = "mamdani") -> FuzzySystem:
-    """The default r_vd system as a pytree (MamdaniSystem or SugenoSystem)."""
-    return system_from_spec(vd_spec(method))
+def vd_system(method: str = "mamdani", rules: str = "paper") -> FuzzySystem:
+    """The r_vd system as a pytree (MamdaniSystem or SugenoSystem)."""
+    return system_from_spec(vd_spec(method, rules))
 
 
 def vd_reward(

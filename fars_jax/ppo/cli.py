@@ -26,6 +26,7 @@ def _fail(message: str, code: int = EXIT_USAGE) -> None:
 def _train_parser() -> argparse.ArgumentParser:
     from fars_jax.env import REWARDS, SCENARIOS
     from fars_jax.ppo.config import PRESETS
+    from fars_jax.ppo.run import sweepable_fields
 
     p = argparse.ArgumentParser(
         prog="fars-train",
@@ -91,6 +92,23 @@ def _train_parser() -> argparse.ArgumentParser:
         "vd_speed=closing --env die=5 (docs/env.md, docs/rewards.md)",
     )
     p.add_argument(
+        "--sweep",
+        action="append",
+        default=[],
+        metavar="FIELD=V1,V2[,...]",
+        help="train every value of a traced field as its own variant, repeatable (the "
+        "cross product with --rewards x --seeds, ONE compiled program); fields: "
+        + ", ".join(sweepable_fields()),
+    )
+    p.add_argument(
+        "--fuzzy-spec",
+        type=Path,
+        default=None,
+        metavar="FILE.json",
+        help="train r_vd with this fuzzy system (the JSON that fars-fuzzy writes: a "
+        "Mamdani or Sugeno system; replaces the default one of its kind)",
+    )
+    p.add_argument(
         "--resume",
         action="store_true",
         help="continue the run in --out from its latest checkpoint "
@@ -111,7 +129,7 @@ def _spec_from_args(args: argparse.Namespace, parser: argparse.ArgumentParser):
     from fars_jax.env import REWARDS
     from fars_jax.env.racing import parse_env_overrides
     from fars_jax.ppo.config import parse_overrides, preset
-    from fars_jax.ppo.run import SweepSpec, parse_list
+    from fars_jax.ppo.run import SweepSpec, check_sweep, parse_list, parse_sweep
 
     try:
         rewards = (
@@ -135,9 +153,36 @@ def _spec_from_args(args: argparse.Namespace, parser: argparse.ArgumentParser):
         overrides.update(parse_overrides(args.overrides))
         config = preset(name, **overrides)
         env_overrides = parse_env_overrides(args.env_overrides)
+        spec = SweepSpec(
+            args.scenario,
+            rewards,
+            seeds,
+            config,
+            env_overrides,
+            sweep=parse_sweep(args.sweep),
+            fuzzy_spec=_read_fuzzy_spec(args.fuzzy_spec),
+        )
+        check_sweep(spec)
     except ValueError as err:
         parser.error(str(err))
-    return SweepSpec(args.scenario, rewards, seeds, config, env_overrides)
+    return spec
+
+
+def _read_fuzzy_spec(path: Path | None) -> dict | None:
+    """The JSON of --fuzzy-spec (a bare system or fars-fuzzy's {"system": ...})."""
+    if path is None:
+        return None
+    try:
+        data = json.loads(path.read_text())
+    except OSError as err:
+        raise ValueError(f"--fuzzy-spec {path}: {err.strerror}") from err
+    except json.JSONDecodeError as err:
+        raise ValueError(f"--fuzzy-spec {path} is not valid JSON: {err}") from err
+    if isinstance(data, dict) and "system" in data and "inputs" not in data:
+        data = data["system"]
+    if not isinstance(data, dict):
+        raise ValueError(f"--fuzzy-spec {path}: expected a JSON object")
+    return data
 
 
 def train_main(argv: Sequence[str] | None = None) -> None:
@@ -159,10 +204,11 @@ def train_main(argv: Sequence[str] | None = None) -> None:
             for a in parser._actions
             if a.dest in vars(args) and getattr(args, a.dest) != a.default
         }
-        if {"overrides", "env_overrides"} & given:
+        if {"overrides", "env_overrides", "sweep", "fuzzy_spec"} & given:
             _fail(
-                "--set/--env cannot be combined with --resume: a resumed run keeps the "
-                f"settings in {out / CONFIG_FILE} (only --iterations may extend it)"
+                "--set/--env/--sweep/--fuzzy-spec cannot be combined with --resume: a "
+                f"resumed run keeps the settings in {out / CONFIG_FILE} (only "
+                "--iterations may extend it)"
             )
         if "scenario" not in given:
             args.scenario = saved.scenario
@@ -183,7 +229,11 @@ def train_main(argv: Sequence[str] | None = None) -> None:
             **{f: getattr(spec.train, f) for d, f in fields.items() if d in given},
         )
         spec = dataclasses.replace(
-            spec, train=train, env_overrides=dict(saved.env_overrides)
+            spec,
+            train=train,
+            env_overrides=dict(saved.env_overrides),
+            sweep=dict(saved.sweep),
+            fuzzy_spec=saved.fuzzy_spec,
         )
     else:
         if out.exists() and any(out.iterdir()):
@@ -193,7 +243,11 @@ def train_main(argv: Sequence[str] | None = None) -> None:
             )
         spec = _spec_from_args(args, parser)
 
-    runs = ", ".join(f"{r['reward']}/seed{r['seed']}" for r in spec.runs)
+    runs = ", ".join(
+        f"{r['reward']}/{r.get('variant_label', '') + '/' if 'variant' in r else ''}"
+        f"seed{r['seed']}"
+        for r in spec.runs
+    )
     cfg = spec.train
     print(
         f"fars-train: {spec.scenario}, {len(spec.runs)} run(s) [{runs}], "

@@ -7,8 +7,25 @@ import json
 from collections.abc import Sequence
 from typing import Any
 
+from flax import struct
+
 ACTIVATIONS = ("elu", "relu", "swish", "tanh")
 GAE_METHODS = ("prefix_scan", "brax_scan")
+HYPER_FIELDS: tuple[str, ...] = (
+    "learning_rate",
+    "lr_min",
+    "lr_max",
+    "kl_target",
+    "kl_stop",
+    "clip_epsilon",
+    "entropy_cost",
+    "discount",
+    "gae_lambda",
+    "value_loss_coef",
+    "reward_scaling",
+)
+"""The `PPOConfig` scalars the update reads as traced values (`PPOHyper`): runs
+that differ only in these vmap into one program (``fars-train --sweep``)."""
 
 
 @dataclasses.dataclass(frozen=True)
@@ -194,6 +211,60 @@ class PPOConfig:
 
     def to_json(self) -> str:
         return json.dumps(self.to_dict(), indent=2, sort_keys=True)
+
+
+@struct.dataclass
+class PPOHyper:
+    """One run's traced PPO scalars (`HYPER_FIELDS`; their meaning: `PPOConfig`).
+
+    ``kl_target`` / ``kl_stop`` are None (a static "off") where the config's are.
+    """
+
+    learning_rate: Any
+    lr_min: Any
+    lr_max: Any
+    kl_target: Any
+    kl_stop: Any
+    clip_epsilon: Any
+    entropy_cost: Any
+    discount: Any
+    gae_lambda: Any
+    value_loss_coef: Any
+    reward_scaling: Any
+
+    @classmethod
+    def from_config(cls, config: PPOConfig, **overrides: float) -> PPOHyper:
+        """The config's scalars as float32 arrays, with ``overrides`` applied.
+
+        Raises:
+            ValueError: an override of a field that is not in HYPER_FIELDS, or of
+            ``kl_target``/``kl_stop`` where the config switches it off (None).
+        """
+        import jax.numpy as jnp
+
+        values = {f: getattr(config, f) for f in HYPER_FIELDS}
+        for name, value in overrides.items():
+            if name not in HYPER_FIELDS:
+                raise ValueError(
+                    f"{name!r} is not a traced PPO scalar; valid: "
+                    f"{', '.join(HYPER_FIELDS)}"
+                )
+            if values[name] is None:
+                raise ValueError(
+                    f"{name} is off (none) in this config; set it with --set "
+                    f"{name}=VALUE first to sweep it"
+                )
+            values[name] = value
+        checked = dataclasses.replace(
+            config, **{k: v for k, v in values.items() if k in overrides}
+        )  # validates the swept values as a config would
+        del checked
+        return cls(
+            **{
+                k: None if v is None else jnp.asarray(v, jnp.float32)
+                for k, v in values.items()
+            }
+        )
 
 
 PRESETS: dict[str, PPOConfig] = {

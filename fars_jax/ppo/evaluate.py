@@ -36,10 +36,9 @@ def make_episode_fn(trainer: Trainer):
 
     Pure and unbatched over runs (the caller vmaps); episodes are vmapped inside.
     """
-    base_env = trainer.env
 
     def episodes(state: RunState, keys: jax.Array):
-        env = base_env.with_reward(state.reward_index)
+        env = trainer.env_for(state)
         policy = trainer.policy(state, deterministic=True)
         env_state = jax.vmap(env.reset)(keys)
         num_gates = env_state.info["track"].num_gates
@@ -114,13 +113,22 @@ def evaluate_runs(
     return EpisodeOutcomes(gates_passed=gates, collision=collided, lap_steps=lap)
 
 
+def run_group(run: dict[str, Any]) -> str:
+    """What a run's seeds are pooled under: its formulation, and in a sweep its
+    variant, ``"mamdani [vd=2.0]"``."""
+    if "variant" not in run:
+        return str(run["reward"])
+    return f"{run['reward']} [{run['variant_label']}]"
+
+
 def summarize(
     outcomes: EpisodeOutcomes,
     runs: Sequence[dict[str, Any]],
     num_gates: int,
     dt: float,
 ) -> dict[str, Any]:
-    """The eval.json body: per run and per formulation (mean/min/max over seeds)."""
+    """The eval.json body: per run and per formulation (per formulation and variant
+    in a sweep, `run_group`; mean/min/max over seeds)."""
     per_run = []
     for i, run in enumerate(runs):
         gates = outcomes.gates_passed[i]
@@ -131,6 +139,8 @@ def summarize(
             {
                 "seed": run["seed"],
                 "reward": run["reward"],
+                **{k: run[k] for k in ("variant", "variant_label") if k in run},
+                "group": run_group(run),
                 "per_gate_success": per_gate,
                 "final_gate_success": per_gate[-1],
                 "mean_gates_passed": float(np.mean(gates)),
@@ -147,8 +157,8 @@ def summarize(
         "collision_rate",
         "mean_lap_time",
     )
-    for name in dict.fromkeys(r["reward"] for r in runs):
-        rows = [r for r in per_run if r["reward"] == name]
+    for name in dict.fromkeys(r["group"] for r in per_run):
+        rows = [r for r in per_run if r["group"] == name]
         summary: dict[str, Any] = {"seeds": [r["seed"] for r in rows]}
         for key in keys:
             vals = [r[key] for r in rows if r[key] is not None]
@@ -179,8 +189,9 @@ def format_table(result: dict[str, Any]) -> str:
     ]
     for r in result["runs"]:
         lap = "-" if r["mean_lap_time"] is None else f"{r['mean_lap_time']:.2f}s"
+        name = r.get("group", r["reward"])
         lines.append(
-            f"{r['reward']:<10} {r['seed']:>6} {r['final_gate_success']:>10.1%} "
+            f"{name:<10} {r['seed']:>6} {r['final_gate_success']:>10.1%} "
             f"{r['mean_gates_passed']:>7.2f} {r['collision_rate']:>9.1%} {lap:>9}"
         )
     for name, s in result["formulations"].items():
@@ -201,7 +212,7 @@ def rollout_trajectories(
     runs, including the step that ends it), ``gates_passed`` (N, T), ``gate_pos``
     (N, G, 3), ``gate_yaw`` (N, G), and scalars ``gate_radius``, ``num_gates``.
     """
-    env = trainer.env.with_reward(state.reward_index)
+    env = trainer.env_for(state)
     policy = trainer.policy(state, deterministic=True)
     keys = jax.random.split(jax.random.PRNGKey(seed), num_tracks)
 

@@ -6,6 +6,7 @@ This is the host-side driver behind ``fars-train``; the numerics live in ``train
 from __future__ import annotations
 
 import dataclasses
+import itertools
 import json
 import math
 import signal
@@ -20,7 +21,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from fars_jax.ppo.checkpoint import CheckpointError, Checkpoints, read_json
-from fars_jax.ppo.config import PPOConfig
+from fars_jax.ppo.config import HYPER_FIELDS, PPOConfig, PPOHyper
 from fars_jax.ppo.train import RunState, Trainer
 
 CONFIG_FILE = "config.json"
@@ -31,20 +32,52 @@ class RunFailedError(RuntimeError):
     """Training stopped (non-finite values); the last good checkpoint is kept."""
 
 
+def variant_label(values: dict[str, Any]) -> str:
+    """A variant's name, ``field=value`` joined by commas ("" for no variant)."""
+    return ",".join(f"{k}={v}" for k, v in values.items())
+
+
 @dataclasses.dataclass(frozen=True)
 class SweepSpec:
-    """What a folder trains: one scenario, the product of rewards x seeds."""
+    """What a folder trains: one scenario, the product rewards x variants x seeds.
+
+    ``sweep`` maps traced fields (env, reward weight, fuzzy or PPO scalar:
+    `sweepable_fields`) to the values to try; its cross product (first field
+    outermost) forms the variants. ``fuzzy_spec`` is a user's r_vd system (the
+    JSON of ``fars-fuzzy``), replacing the default one of its kind.
+    """
 
     scenario: str
     rewards: tuple[str, ...]
     seeds: tuple[int, ...]
     train: PPOConfig
     env_overrides: dict[str, Any] = dataclasses.field(default_factory=dict)
+    sweep: dict[str, tuple[Any, ...]] = dataclasses.field(default_factory=dict)
+    fuzzy_spec: dict[str, Any] | None = None
+
+    @property
+    def variants(self) -> list[dict[str, Any]]:
+        """The sweep's cross product, one dict of field values per variant."""
+        names = list(self.sweep)
+        combos = itertools.product(*(self.sweep[n] for n in names))
+        return [dict(zip(names, combo, strict=True)) for combo in combos]
 
     @property
     def runs(self) -> list[dict[str, Any]]:
-        """Run order (the stacked axis of every array): rewards outer, seeds inner."""
-        return [{"reward": r, "seed": s} for r in self.rewards for s in self.seeds]
+        """Run order (the stacked axis of every array): rewards outer, then
+        variants, seeds inner. Each run: reward, seed and, in a sweep, variant (its
+        index), variant_label and the swept values (sweep)."""
+        out = []
+        for r in self.rewards:
+            for i, values in enumerate(self.variants):
+                for s in self.seeds:
+                    run: dict[str, Any] = {"reward": r, "seed": s}
+                    if self.sweep:
+                        run.update(
+                            variant=i, variant_label=variant_label(values), sweep=values
+                        )
+                    out.append(run)
+        return out
 
     def to_dict(self) -> dict[str, Any]:
         return {
@@ -54,6 +87,8 @@ class SweepSpec:
             "runs": self.runs,
             "train": self.train.to_dict(),
             "env": dict(self.env_overrides),
+            "sweep": {k: list(v) for k, v in self.sweep.items()},
+            "fuzzy_spec": self.fuzzy_spec,
         }
 
     @classmethod
@@ -65,6 +100,8 @@ class SweepSpec:
                 seeds=tuple(int(s) for s in data["seeds"]),
                 train=PPOConfig.from_dict(data["train"]),
                 env_overrides=dict(data.get("env", {})),
+                sweep={k: tuple(v) for k, v in data.get("sweep", {}).items()},
+                fuzzy_spec=data.get("fuzzy_spec"),
             )
         except (KeyError, TypeError, ValueError) as err:
             raise CheckpointError(
@@ -72,25 +109,91 @@ class SweepSpec:
             ) from err
 
 
-def build(
-    spec: SweepSpec, env: Any | None = None
-) -> tuple[Trainer, jax.Array, jax.Array]:
-    """Trainer, per-run keys (R, 2) and reward indices (R,) for ``spec``.
+def sweepable_fields() -> tuple[str, ...]:
+    """Every field ``--sweep`` accepts: env / reward-weight / fuzzy (EnvParams) and
+    the traced PPO scalars."""
+    from fars_jax.env.params import SWEEPABLE_FIELDS
+
+    return SWEEPABLE_FIELDS + HYPER_FIELDS
+
+
+def run_parameters(spec: SweepSpec, base_params: Any) -> tuple[list[Any], list[Any]]:
+    """Per-run EnvParams and PPOHyper (lists in run order) for ``spec``.
+
+    Raises:
+        ValueError: a swept field that is not traced (lists the sweepable ones), or
+        a value of the wrong kind.
+    """
+    from fars_jax.env.params import as_arrays, set_field
+
+    env_params, hypers = [], []
+    for run in spec.runs:
+        values = run.get("sweep", {})
+        ppo = {k: v for k, v in values.items() if k in HYPER_FIELDS}
+        params = base_params
+        for name, value in values.items():
+            if name not in HYPER_FIELDS:
+                params = set_field(params, name, value)
+        env_params.append(None if params is None else as_arrays(params))
+        hypers.append(PPOHyper.from_config(spec.train, **ppo))
+    return env_params, hypers
+
+
+def check_sweep(spec: SweepSpec) -> None:
+    """Validate ``spec.sweep`` and ``spec.fuzzy_spec`` before anything is written.
+
+    Raises:
+        ValueError: naming the field or problem and the valid choices.
+    """
+    from fars_jax.env import make
+
+    env = make(spec.scenario, spec.rewards[0], **spec.env_overrides)
+    run_parameters(spec, _base_params(spec, env))
+
+
+def _base_params(spec: SweepSpec, env: Any) -> Any:
+    """The env's parameters with the folder's fuzzy spec in place of the default
+    system of its kind."""
+    if spec.fuzzy_spec is None:
+        return env.params
+    from fars_jax.fuzzy.spec import system_from_spec
+    from fars_jax.fuzzy.system import MamdaniSystem
+
+    try:
+        system = system_from_spec(spec.fuzzy_spec)
+    except (KeyError, TypeError, ValueError) as err:
+        raise ValueError(f"invalid fuzzy spec: {err}") from err
+    kind = "mamdani" if isinstance(system, MamdaniSystem) else "sugeno"
+    return env.params.replace(**{kind: system})
+
+
+def build(spec: SweepSpec, env: Any | None = None) -> tuple[Trainer, tuple]:
+    """Trainer and the stacked per-run inputs of ``Trainer.init_runs``: keys (R, 2),
+    reward indices (R,), EnvParams and PPOHyper (leading R axis).
 
     ``env`` replaces the racing env of ``spec.scenario`` (tests pass a probe env,
-    which resets itself).
+    which resets itself and has no EnvParams).
     """
     from fars_jax.env import REWARDS, AutoReset, make
 
     if env is None:
         env = make(spec.scenario, spec.rewards[0], **spec.env_overrides)
         trainer = Trainer(spec.train, env, train_wrapper=AutoReset)
+        base = _base_params(spec, env)
     else:
         trainer = Trainer(spec.train, env)
+        base = getattr(env, "params", None)
     runs = spec.runs
     keys = jnp.stack([jax.random.PRNGKey(r["seed"]) for r in runs])
     indices = jnp.asarray([REWARDS.index(r["reward"]) for r in runs], jnp.int32)
-    return trainer, keys, indices
+    env_params, hypers = run_parameters(spec, base)
+
+    def stack(items):
+        if items[0] is None:
+            return None
+        return jax.tree.map(lambda *x: jnp.stack(x), *items)
+
+    return trainer, (keys, indices, stack(env_params), stack(hypers))
 
 
 @dataclasses.dataclass
@@ -106,8 +209,8 @@ def load_run(
 ) -> LoadedRun:
     """Load a fars-train folder's config and (latest) checkpoint."""
     spec = SweepSpec.from_dict(read_json(run_dir / CONFIG_FILE))
-    trainer, keys, indices = build(spec, env)
-    abstract = jax.eval_shape(trainer.init_runs, keys, indices)
+    trainer, inputs = build(spec, env)
+    abstract = jax.eval_shape(trainer.init_runs, *inputs)
     states, meta = Checkpoints(run_dir / "checkpoints").restore(abstract, iteration)
     return LoadedRun(spec, trainer, states, int(meta["iteration"]))
 
@@ -176,6 +279,8 @@ class MetricsLog:
                     "seed": run["seed"],
                     "reward": run["reward"],
                 }
+                if "variant" in run:
+                    record["variant"] = run["variant"]
                 for key, value in metrics.items():
                     if key in ("finite",):
                         continue
@@ -184,7 +289,7 @@ class MetricsLog:
                 record["env_steps_per_s"] = steps_per_s
                 self._file.write(json.dumps(record) + "\n")
                 if self._tb is not None:
-                    tag = f"{run['reward']}/seed{run['seed']}"
+                    tag = f"{run['reward']}/{_variant_tag(run)}seed{run['seed']}"
                     for name, value in record.items():
                         if isinstance(value, float):
                             self._tb.add_scalar(f"{tag}/{name}", value, iteration)
@@ -194,6 +299,10 @@ class MetricsLog:
         self._file.close()
         if self._tb is not None:
             self._tb.close()
+
+
+def _variant_tag(run: dict[str, Any]) -> str:
+    return f"v{run['variant']}/" if "variant" in run else ""
 
 
 def _first_nonfinite(metrics: dict[str, np.ndarray]) -> tuple[int, int] | None:
@@ -236,18 +345,18 @@ def train_folder(
     """
     cfg = spec.train
     run_dir.mkdir(parents=True, exist_ok=True)
-    trainer, keys, indices = build(spec, env)
+    trainer, inputs = build(spec, env)
     ckpts = Checkpoints(run_dir / "checkpoints")
     t_start = time.perf_counter()
     checkpoint_s = 0.0
     if resume:
         saved = SweepSpec.from_dict(read_json(run_dir / CONFIG_FILE))
         _check_same(saved, spec)
-        abstract = jax.eval_shape(trainer.init_runs, keys, indices)
+        abstract = jax.eval_shape(trainer.init_runs, *inputs)
         states, meta = ckpts.restore(abstract)
         start = int(meta["iteration"])
     else:
-        states = jax.block_until_ready(trainer.init_runs(keys, indices))
+        states = jax.block_until_ready(trainer.init_runs(*inputs))
         start = 0
         t0 = time.perf_counter()
         ckpts.save(0, states, _meta(spec, 0))
@@ -374,11 +483,39 @@ def _check_same(saved: SweepSpec, requested: SweepSpec) -> None:
                 diffs.append(f"{f.name} {x!r} vs {y!r}")
     if saved.env_overrides != requested.env_overrides:
         diffs.append(f"env {saved.env_overrides} vs {requested.env_overrides}")
+    if saved.fuzzy_spec != requested.fuzzy_spec:
+        diffs.append("fuzzy spec differs")
     if diffs:
         raise CheckpointError(
             "the folder was trained with a different configuration (saved vs "
             "requested): " + "; ".join(diffs)
         )
+
+
+def parse_sweep(items: Sequence[str]) -> dict[str, tuple[Any, ...]]:
+    """``["field=v1,v2", ...]`` (``--sweep``) -> {field: values}: numbers as floats,
+    ``rules`` values as names; fields checked against `sweepable_fields`.
+
+    Raises:
+        ValueError: an item without ``=``, an unknown or repeated field, an empty
+        or duplicated value list, a value that is not a number.
+    """
+    valid = sweepable_fields()
+    out: dict[str, tuple[Any, ...]] = {}
+    for item in items:
+        name, sep, text = item.partition("=")
+        name = name.strip()
+        if not sep:
+            raise ValueError(f"--sweep {item!r}: expected FIELD=V1,V2[,...]")
+        if name not in valid and not name.startswith("mf."):
+            raise ValueError(
+                f"--sweep {name!r} is not a traced field; sweepable: {', '.join(valid)}"
+            )
+        if name in out:
+            raise ValueError(f"--sweep {name} given twice")
+        kind = str if name == "rules" else float
+        out[name] = parse_list(text, kind, f"sweep {name}")
+    return out
 
 
 def parse_list(text: str, kind: type, name: str, valid: Sequence | None = None):

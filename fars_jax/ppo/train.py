@@ -31,7 +31,7 @@ from brax.training.agents.ppo import losses as ppo_losses
 from brax.training.agents.ppo import networks as ppo_networks
 from flax import linen
 
-from fars_jax.ppo.config import PPOConfig
+from fars_jax.ppo.config import PPOConfig, PPOHyper
 from fars_jax.ppo.loss import policy_kl, ppo_loss
 
 _ACTIVATION = {
@@ -56,6 +56,8 @@ class RunState:
     key: jax.Array  # (2,) uint32 PRNG key
     iteration: jax.Array  # () int32 iterations completed
     reward_index: jax.Array  # () int32 index of the reward formulation
+    env_params: Any  # the env's traced parameters (EnvParams; None for envs without)
+    hyper: PPOHyper  # the traced PPO scalars
 
 
 FEATURE_KL_SAMPLES = 512
@@ -91,8 +93,9 @@ def make_networks(config: PPOConfig, env: Any) -> ppo_networks.PPONetworks:
     return networks
 
 
-def adapt_learning_rate(lr: jax.Array, kl: jax.Array, config: PPOConfig) -> jax.Array:
-    """rl_games' KL-adaptive schedule: shrink on large KL, grow on small KL."""
+def adapt_learning_rate(lr: jax.Array, kl: jax.Array, config: Any) -> jax.Array:
+    """rl_games' KL-adaptive schedule: shrink on large KL, grow on small KL.
+    ``config``: anything with kl_target, lr_min, lr_max (PPOHyper, PPOConfig)."""
     if config.kl_target is None:
         return lr
     lr = jnp.where(kl > 2.0 * config.kl_target, lr / 1.5, lr)
@@ -152,10 +155,21 @@ class Trainer:
         self._make_policy = ppo_networks.make_inference_fn(self.networks)
 
     # -- construction ------------------------------------------------------------------
-    def init(self, key: jax.Array, reward_index: jax.Array | int) -> RunState:
-        """Fresh run state for one (key, reward formulation) pair."""
+    def init(
+        self,
+        key: jax.Array,
+        reward_index: jax.Array | int,
+        env_params: Any = None,
+        hyper: PPOHyper | None = None,
+    ) -> RunState:
+        """Fresh run state for one (key, reward formulation, env parameters, PPO
+        scalars); None takes the env's parameters / the config's scalars."""
         cfg = self.config
         reward_index = jnp.asarray(reward_index, jnp.int32)
+        if env_params is None:
+            env_params = getattr(self.env, "params", None)
+        if hyper is None:
+            hyper = PPOHyper.from_config(cfg)
         key, k_policy, k_value, k_env = jax.random.split(key, 4)
         params = ppo_losses.PPONetworkParams(
             policy=_scale_last_layer(
@@ -166,7 +180,7 @@ class Trainer:
         )
         obs_spec = jax.ShapeDtypeStruct((self.env.observation_size,), jnp.float32)
         normalizer = running_statistics.init_state(obs_spec)
-        env = self.train_wrapper(self.env.with_reward(reward_index))
+        env = self.train_wrapper(self._bind(self.env, reward_index, env_params))
         env_state = jax.vmap(env.reset)(jax.random.split(k_env, cfg.num_envs))
         zeros = jnp.zeros((cfg.num_envs,), jnp.float32)
         return RunState(
@@ -176,11 +190,23 @@ class Trainer:
             env_state=env_state,
             episode_return=zeros,
             episode_length=zeros,
-            learning_rate=jnp.asarray(cfg.learning_rate, jnp.float32),
+            learning_rate=jnp.asarray(hyper.learning_rate, jnp.float32),
             key=key,
             iteration=jnp.zeros((), jnp.int32),
             reward_index=reward_index,
+            env_params=env_params,
+            hyper=hyper,
         )
+
+    @staticmethod
+    def _bind(env: Any, reward_index: jax.Array, env_params: Any) -> Any:
+        """``env`` with the run's formulation and parameters bound (traced)."""
+        env = env.with_reward(reward_index)
+        return env if env_params is None else env.with_params(env_params)
+
+    def env_for(self, state: RunState) -> Any:
+        """The unwrapped env of one run (its formulation and parameters)."""
+        return self._bind(self.env, state.reward_index, state.env_params)
 
     def policy(self, state: RunState, deterministic: bool = True) -> Callable:
         """Policy ``(obs (..., obs_size), key) -> (action (..., 4), extras)``."""
@@ -189,7 +215,7 @@ class Trainer:
     # -- one iteration -----------------------------------------------------------------
     def _rollout(self, state: RunState, key: jax.Array):
         """Collect ``horizon`` steps from every env; returns data [T, N] and stats."""
-        env = self.train_wrapper(self.env.with_reward(state.reward_index))
+        env = self.train_wrapper(self.env_for(state))
         policy = self._make_policy((state.normalizer, state.params.policy), False)
         # Lazy: the PPO layer imports no env package at module level (as run.py).
         from fars_jax.env.wrappers import batched_step
@@ -257,7 +283,7 @@ class Trainer:
         values = self.networks.value_network.apply(
             state.normalizer, state.params.value, data.observation
         )
-        reward = data.reward + self.config.discount * truncation * values
+        reward = data.reward + state.hyper.discount * truncation * values
         no_truncation = {"truncation": jnp.zeros_like(truncation)}
         extras = {**data.extras, "state_extras": no_truncation}
         return data._replace(reward=jax.lax.stop_gradient(reward), extras=extras)
@@ -268,7 +294,7 @@ class Trainer:
         data = self._bootstrap_truncation(state, data)
         return jax.tree_util.tree_map(lambda x: jnp.swapaxes(x, 0, 1), data)
 
-    def _loss(self, params, normalizer, data, key):
+    def _loss(self, params, normalizer, data, key, hyper: PPOHyper):
         cfg = self.config
         loss = ppo_loss if cfg.gae == "prefix_scan" else ppo_losses.compute_ppo_loss
         return loss(
@@ -277,13 +303,13 @@ class Trainer:
             data,
             key,
             self.networks,
-            entropy_cost=cfg.entropy_cost,
-            discounting=cfg.discount,
-            reward_scaling=cfg.reward_scaling,
-            gae_lambda=cfg.gae_lambda,
-            clipping_epsilon=cfg.clip_epsilon,
+            entropy_cost=hyper.entropy_cost,
+            discounting=hyper.discount,
+            reward_scaling=hyper.reward_scaling,
+            gae_lambda=hyper.gae_lambda,
+            clipping_epsilon=hyper.clip_epsilon,
             normalize_advantage=True,
-            vf_coefficient=cfg.value_loss_coef,
+            vf_coefficient=hyper.value_loss_coef,
         )
 
     def _update(self, state: RunState, data, key: jax.Array):
@@ -294,15 +320,17 @@ class Trainer:
         def sgd_step(carry, batch_and_key):
             params, opt_state, lr, stopped = carry
             batch, k = batch_and_key
-            (_, metrics), grads = grad_fn(params, state.normalizer, batch, k)
+            (_, metrics), grads = grad_fn(
+                params, state.normalizer, batch, k, state.hyper
+            )
             updates, new_opt_state = self.optimizer.update(grads, opt_state, params)
             new_params = jax.tree_util.tree_map(
                 lambda p, u: p - lr * u, params, updates
             )
-            new_lr = adapt_learning_rate(lr, metrics["kl_mean"], cfg)
-            if cfg.kl_stop is None:
+            new_lr = adapt_learning_rate(lr, metrics["kl_mean"], state.hyper)
+            if state.hyper.kl_stop is None:
                 return (new_params, new_opt_state, new_lr, stopped), metrics
-            stopped = stopped | (metrics["kl_mean"] > cfg.kl_stop)
+            stopped = stopped | (metrics["kl_mean"] > state.hyper.kl_stop)
 
             def keep(new, old):
                 return jax.tree_util.tree_map(_select(stopped), old, new)
@@ -459,8 +487,9 @@ class Trainer:
 
     # -- many runs as one program ------------------------------------------------
     @functools.cached_property
-    def init_runs(self) -> Callable[[jax.Array, jax.Array], RunState]:
-        """jit(vmap(init)): keys (R, 2), reward indices (R,) -> stacked RunState."""
+    def init_runs(self) -> Callable[..., RunState]:
+        """jit(vmap(init)): keys (R, 2), reward indices (R,), stacked env parameters
+        and PPO scalars (leading R axis, or None for the defaults) -> RunState."""
         return jax.jit(jax.vmap(self.init))
 
     @functools.cached_property
@@ -472,7 +501,8 @@ class Trainer:
 def make_train(
     config: PPOConfig, env: Any, train_wrapper: Callable[[Any], Any] | None = None
 ) -> Callable:
-    """The whole training as one pure function of a key: ``train(key, reward_index)``.
+    """The whole training as one pure function: ``train(key, reward_index,
+    env_params=None, hyper=None)`` (None: the env's parameters, the config's scalars).
 
     Returns ``(final RunState, metrics)`` with metrics stacked over iterations. It can
     be jitted and vmapped: ``jax.jit(jax.vmap(make_train(cfg, env, AutoReset)))(keys,
@@ -483,8 +513,13 @@ def make_train(
     """
     trainer = Trainer(config, env, train_wrapper)
 
-    def train(key: jax.Array, reward_index: jax.Array | int = 0):
-        state = trainer.init(key, reward_index)
+    def train(
+        key: jax.Array,
+        reward_index: jax.Array | int = 0,
+        env_params: Any = None,
+        hyper: PPOHyper | None = None,
+    ):
+        state = trainer.init(key, reward_index, env_params, hyper)
         return trainer.chunk(state, config.iterations)
 
     return train
