@@ -17,8 +17,15 @@
 # ablate:NAME is the protocol on ABLATE_SCENARIO (default hard) with one change, into
 # $WORK/ablations/NAME (vd_potential: --env vd_mode=potential; vd_closing: --env
 # vd_speed=closing; norm_fixed: --set obs_norm_iterations=100; no_norm: --set
-# normalize_observations=false; kl_stop: --set kl_stop=0.012). Done steps are skipped
-# when the job is started again on the same machine.
+# normalize_observations=false; kl_stop: --set kl_stop=0.012).
+# screen:NAME is python -m experiments.screen (train the variants in one program,
+# evaluate, choose by the worst seed's final-gate success) into $WORK/screens/NAME,
+# each screen starting from the previous screens' choices (entry: nonfuzzy, Hard,
+# seeds 5,8,16, miss_ends_episode=0, entry_offset 1 vs 0; payment: mamdani+sugeno,
+# Hard, seeds 5,8, vd 0/1/5 x vd_progress 0/4, the gate-only control excluded;
+# SCREEN_ITERS iterations, default 200); a scenario step then runs the protocol with
+# the last screen's choice appended as --env flags. Done steps are skipped when the
+# job is started again on the same machine.
 # A machine is released after ~30 s idle: chain the calls at once.
 # Usage (repo root): OUT=dir WAIT_S=540 bash experiments/gpu_background.sh start|collect
 # Knobs: WORK (default /tmp/fars), STEPS, BENCH_ARGS, ABLATE_SCENARIO (default hard),
@@ -36,8 +43,14 @@ pack() {
   [ -n "$trace" ] && cp "$trace" "$OUT/"
   for f in job.log bench.log; do [ -f "$WORK/$f" ] && cp "$WORK/$f" "$OUT/"; done
   cat "$WORK"/probe_*.txt > "$OUT/kl_probe.txt" 2>/dev/null || rm -f "$OUT/kl_probe.txt"
-  # checkpoints (~17 MB for 15 runs) and TensorBoard events stay on the machine
-  dirs=""; for d in results ablations; do [ -d "$WORK/$d" ] && dirs="$dirs $d"; done
+  # checkpoints (~17 MB for 15 runs) and TensorBoard events stay on the machine,
+  # but for the newest checkpoint of the Easy protocol (fars-export / replay)
+  ck=$(ls -d "$WORK"/results/easy/checkpoints/[0-9]* 2>/dev/null | sort -t/ -k7 -n | tail -1)
+  [ -n "$ck" ] && [ ! -f "$OUT/easy_checkpoint.tgz" ] && [ -f "$WORK/results/easy/eval.json" ] && \
+    tar -C "$WORK/results/easy" -czf "$OUT/easy_checkpoint.tgz" config.json "checkpoints/$(basename "$ck")"
+  for f in "$WORK"/screens/*/selection.json; do
+    [ -f "$f" ] && cp "$f" "$OUT/selection_$(basename "$(dirname "$f")").json"; done
+  dirs=""; for d in results ablations screens; do [ -d "$WORK/$d" ] && dirs="$dirs $d"; done
   # shellcheck disable=SC2086  # $dirs is a list of folder names without spaces
   [ -n "$dirs" ] && tar -C "$WORK" --exclude=checkpoints --exclude='events.*' \
     --exclude=tb -czf "$OUT/results.tgz.part" $dirs && \
@@ -82,6 +95,20 @@ for step in ${STEPS:-easy probe:easy hard probe:hard medium probe:medium bench:s
         --scenarios ${ABLATE_SCENARIO:-hard} \$change ${PROTO_ARGS:-} 2>&1 \
         | grep --line-buffered -v -E "warp|^\s*\$"
       echo "ablation \$name exit \${PIPESTATUS[0]} after \$(( \$(date +%s) - t0 ))s" ;;
+    screen:*)
+      name=\${step#screen:}
+      prev=\$(cat "$WORK"/selected_args.txt 2>/dev/null)
+      its="--iterations ${SCREEN_ITERS:-200} --scenario hard"
+      case \$name in
+        entry) change="--rewards nonfuzzy --seeds 5,8,16 --env miss_ends_episode=0 --sweep entry_offset=1,0" ;;
+        payment) change="--rewards mamdani,sugeno --seeds 5,8 --sweep vd=0,1,5 --sweep vd_progress=0,4 --exclude vd=0.0,vd_progress=0.0" ;;
+        *) echo "unknown screen '\$name'; valid: entry payment"; continue ;;
+      esac
+      [ -f "$WORK/screens/\$name/selected_args.txt" ] || \
+        python3 -m experiments.screen --out "$WORK/screens/\$name" \$its \$change \$prev \
+          ${PROTO_ARGS:-} 2>&1 | grep --line-buffered -v -E "warp|^\s*\$"
+      cp "$WORK/screens/\$name/selected_args.txt" "$WORK/selected_args.txt"
+      echo "screen \$name exit \${PIPESTATUS[0]} after \$(( \$(date +%s) - t0 ))s: \$(cat "$WORK/selected_args.txt")" ;;
     probe:*)
       sc=\${step#probe:}
       [ -f "$WORK/probe_\$sc.txt" ] && continue
@@ -89,7 +116,8 @@ for step in ${STEPS:-easy probe:easy hard probe:hard medium probe:medium bench:s
       echo "kl_probe \$sc exit \$? after \$(( \$(date +%s) - t0 ))s" ;;
     *)
       python3 -m experiments.paper --results "$WORK/results" --scenarios \$step \
-        ${PROTO_ARGS:-} 2>&1 | grep --line-buffered -v -E "warp|^\s*\$"
+        \$(cat "$WORK"/selected_args.txt 2>/dev/null) ${PROTO_ARGS:-} 2>&1 \
+        | grep --line-buffered -v -E "warp|^\s*\$"
       echo "experiments.paper \$step exit \${PIPESTATUS[0]} after \$(( \$(date +%s) - t0 ))s" ;;
   esac
 done

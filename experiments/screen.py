@@ -1,0 +1,126 @@
+"""Screen variants and choose one by a rule fixed in advance.
+
+One ``fars-train --sweep`` of the variants (one compiled program), a ``fars-eval`` of
+every run, then a ranking of the variants by (the worst seed's final-gate success,
+then the mean over seeds), so a GPU job can choose a setting and go on to use it
+without a person reading the results in between. Writes, under ``--out``:
+``train/`` (the run folder, with ``eval.json``), ``selection.json`` (the ranking and
+the chosen variant's full env overrides) and ``selected_args.txt`` (those overrides
+as ``--env FIELD=VALUE`` flags for ``experiments.paper`` or ``fars-train``).
+
+    python -m experiments.screen --scenario hard --rewards mamdani,sugeno \\
+        --seeds 5,8 --iterations 200 --sweep vd=0,1,5 --sweep vd_progress=0,4 \\
+        --env miss_ends_episode=0 --exclude vd=0.0,vd_progress=0.0 --out screens/pay
+
+Only env fields (`fars_jax.env.params.SWEEPABLE_FIELDS` without the fuzzy ones) can
+be chosen this way: the choice is passed on as ``--env``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+from collections.abc import Sequence
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+
+def rank_variants(
+    eval_result: dict[str, Any], exclude: Sequence[str] = ()
+) -> list[dict[str, Any]]:
+    """Variants of an eval.json, best first: by the minimum over its runs (all
+    formulations and seeds) of final-gate success, then by the mean.
+
+    Returns dicts: variant_label, sweep (values), min, mean, runs, excluded.
+    """
+    by_label: dict[str, dict[str, Any]] = {}
+    for run in eval_result["runs"]:
+        label = run.get("variant_label", "")
+        entry = by_label.setdefault(label, {"variant_label": label, "success": []})
+        entry["success"].append(run["final_gate_success"])
+    out = []
+    for label, entry in by_label.items():
+        s = np.asarray(entry["success"], float)
+        out.append(
+            {
+                "variant_label": label,
+                "min": float(s.min()),
+                "mean": float(s.mean()),
+                "runs": len(s),
+                "excluded": label in exclude,
+            }
+        )
+    out.sort(key=lambda r: (r["excluded"], -r["min"], -r["mean"]))
+    return out
+
+
+def chosen_overrides(
+    env_overrides: dict[str, Any], sweep: dict[str, Any], label: str
+) -> dict[str, Any]:
+    """The base env overrides with the chosen variant's swept values on top."""
+    from fars_jax.ppo.run import variant_label
+
+    spec_variants = [
+        dict(zip(sweep, combo, strict=True)) for combo in _product(sweep)
+    ]
+    for values in spec_variants:
+        if variant_label(values) == label:
+            return {**env_overrides, **values}
+    raise ValueError(f"no variant {label!r} in the sweep")
+
+
+def _product(sweep: dict[str, Any]):
+    import itertools
+
+    return itertools.product(*(sweep[k] for k in sweep))
+
+
+def main(argv: Sequence[str] | None = None) -> None:
+    p = argparse.ArgumentParser(
+        prog="python -m experiments.screen", description=__doc__.split("\n\n")[0]
+    )
+    p.add_argument("--out", type=Path, required=True)
+    p.add_argument("--episodes", type=int, default=1000)
+    p.add_argument(
+        "--exclude",
+        action="append",
+        default=[],
+        metavar="LABEL",
+        help="a variant label (as in eval.json) that is trained and ranked but never "
+        "chosen, e.g. a control; repeatable",
+    )
+    args, train_args = p.parse_known_args(argv)
+    from fars_jax.ppo.checkpoint import read_json
+    from fars_jax.ppo.cli import eval_main, train_main
+
+    run_dir = args.out / "train"
+    if not (run_dir / "timings.json").exists() or not json.loads(
+        (run_dir / "timings.json").read_text()
+    ).get("finished"):
+        resume = ["--resume"] if (run_dir / "config.json").exists() else train_args
+        train_main(["--out", str(run_dir), "--no-progress", *resume])
+    if not (run_dir / "eval.json").exists():
+        eval_main([str(run_dir), "--episodes", str(args.episodes)])
+    config = read_json(run_dir / "config.json")
+    result = json.loads((run_dir / "eval.json").read_text())
+    ranking = rank_variants(result, args.exclude)
+    best = next(r for r in ranking if not r["excluded"])
+    env = chosen_overrides(config["env"], config["sweep"], best["variant_label"])
+    selection = {"ranking": ranking, "chosen": best["variant_label"], "env": env}
+    (args.out / "selection.json").write_text(json.dumps(selection, indent=2) + "\n")
+    flags = " ".join(f"--env {k}={v}" for k, v in env.items())
+    (args.out / "selected_args.txt").write_text(flags + "\n")
+    for r in ranking:
+        mark = "*" if r is best else ("x" if r["excluded"] else " ")
+        print(
+            f"{mark} {r['variant_label'] or '(none)':<40} min {r['min']:6.1%} "
+            f"mean {r['mean']:6.1%} ({r['runs']} runs)"
+        )
+    print(f"chosen: {best['variant_label']} -> {flags}", file=sys.stderr)
+
+
+if __name__ == "__main__":
+    main()
