@@ -23,7 +23,8 @@
 # each screen starting from the previous screens' choices (entry: nonfuzzy, Hard,
 # seeds 5,8,16, miss_ends_episode=0, entry_offset 1 vs 0; payment: mamdani+sugeno,
 # Hard, seeds 5,8, vd 0/1/5 x vd_progress 0/4, the gate-only control excluded;
-# SCREEN_ITERS iterations, default 200); a scenario step then runs the protocol with
+# SCREEN_ITERS iterations, default 200; PAY_SWEEP replaces the payment sweep;
+# SCREEN_BASE: --env flags of the first screen when no earlier one chose); a scenario step then runs the protocol with
 # the last screen's choice appended as --env flags. Done steps are skipped when the
 # job is started again on the same machine.
 # A machine is released after ~30 s idle: chain the calls at once.
@@ -97,11 +98,11 @@ for step in ${STEPS:-easy probe:easy hard probe:hard medium probe:medium bench:s
       echo "ablation \$name exit \${PIPESTATUS[0]} after \$(( \$(date +%s) - t0 ))s" ;;
     screen:*)
       name=\${step#screen:}
-      prev=\$(cat "$WORK"/selected_args.txt 2>/dev/null)
+      prev="\$(cat "$WORK"/selected_args.txt 2>/dev/null || echo "${SCREEN_BASE:-}")"
       its="--iterations ${SCREEN_ITERS:-200} --scenario hard"
       case \$name in
         entry) change="--rewards nonfuzzy --seeds 5,8,16 --env miss_ends_episode=0 --sweep entry_offset=1,0" ;;
-        payment) change="--rewards mamdani,sugeno --seeds 5,8 --sweep vd=0,1,5 --sweep vd_progress=0,4 --exclude vd=0.0,vd_progress=0.0" ;;
+        payment) change="--rewards mamdani,sugeno --seeds 5,8 ${PAY_SWEEP:---sweep vd=0,1,5 --sweep vd_progress=0,4} --exclude vd=0.0,vd_progress=0.0" ;;
         *) echo "unknown screen '\$name'; valid: entry payment"; continue ;;
       esac
       [ -f "$WORK/screens/\$name/selected_args.txt" ] || \
