@@ -40,7 +40,12 @@ def _grid(value: str) -> int:
 
 
 def _parser() -> argparse.ArgumentParser:
-    from fars_jax.fuzzy.reward import DISTANCE_SCALE_M, SPEED_SCALE_MPS, VD_METHODS
+    from fars_jax.fuzzy.reward import (
+        DISTANCE_SCALE_M,
+        RULE_TABLES,
+        SPEED_SCALE_MPS,
+        VD_METHODS,
+    )
 
     parser = _Parser(prog="fars-fuzzy", description="FARS fuzzy reward tools.")
     sub = parser.add_subparsers(
@@ -69,12 +74,52 @@ def _parser() -> argparse.ArgumentParser:
         help="output file; json/csv default to stdout, png defaults to "
         "./vd_<method>.png",
     )
+    s.add_argument(
+        "--rules",
+        default="paper",
+        choices=list(RULE_TABLES),
+        help="the default system's rule table",
+    )
+    s.add_argument(
+        "--spec",
+        default=None,
+        metavar="FILE.json",
+        help="evaluate this system instead (a spec, or this command's json output, "
+        "whose 'system' is read); the one fars-train --fuzzy-spec trains with",
+    )
     return parser
 
 
-def surface(method: str, n: int) -> dict[str, Any]:
-    """The r_vd surface on an n x n grid as the JSON-able dict of the CLI."""
-    import jax
+def read_spec(path: str) -> dict[str, Any]:
+    """A system spec from a JSON file: a bare spec or a ``{"system": spec}``
+    wrapper (this command's json output).
+
+    Raises:
+        ValueError: the file cannot be read, is not JSON, or holds no object.
+    """
+    try:
+        with open(path) as fh:
+            data = json.load(fh)
+    except OSError as err:
+        raise ValueError(f"cannot read {path!r}: {err.strerror}") from err
+    except json.JSONDecodeError as err:
+        raise ValueError(f"{path!r} is not valid JSON: {err}") from err
+    if isinstance(data, dict) and "system" in data and "inputs" not in data:
+        data = data["system"]
+    if not isinstance(data, dict):
+        raise ValueError(f"{path!r}: expected a JSON object (a fuzzy system spec)")
+    return data
+
+
+def surface(
+    method: str, n: int, spec: dict[str, Any] | None = None, rules: str = "paper"
+) -> dict[str, Any]:
+    """The r_vd surface on an n x n grid as the JSON-able dict of the CLI, of the
+    default system (with rule table ``rules``) or of ``spec``.
+
+    Raises:
+        ValueError: an invalid spec, or one of the other kind than ``method``.
+    """
     import jax.numpy as jnp
 
     from fars_jax.fuzzy.reward import (
@@ -83,17 +128,27 @@ def surface(method: str, n: int) -> dict[str, Any]:
         vd_reward,
         vd_spec,
     )
+    from fars_jax.fuzzy.spec import system_from_spec
 
+    if spec is None:
+        spec = vd_spec(method, rules)
+    try:
+        system = system_from_spec(spec)
+    except (KeyError, TypeError, ValueError) as err:
+        raise ValueError(f"invalid fuzzy spec: {err}") from err
     distance = np.linspace(0.0, DISTANCE_SCALE_M, n)
     speed = np.linspace(0.0, SPEED_SCALE_MPS, n)
-    f = jax.jit(lambda d, v: vd_reward(d[:, None], v[None, :], method=method))
+
+    def f(d, v):
+        return vd_reward(d[:, None], v[None, :], method=method, system=system)
+
     reward = np.asarray(f(jnp.asarray(distance), jnp.asarray(speed)), dtype=float)
     return {
         "method": method,
         "distance": distance.tolist(),
         "speed": speed.tolist(),
         "reward": reward.tolist(),
-        "system": vd_spec(method),
+        "system": spec,
     }
 
 
@@ -153,7 +208,11 @@ def main(argv: Sequence[str] | None = None) -> int:
         out = f"vd_{args.method}.png"
     if out is not None:
         _check_writable(parser, out)
-    data = surface(args.method, args.grid)
+    try:
+        spec = None if args.spec is None else read_spec(args.spec)
+        data = surface(args.method, args.grid, spec, args.rules)
+    except ValueError as err:
+        parser.error(str(err))
     if args.fmt == "png":
         _png(data, out)
         return 0

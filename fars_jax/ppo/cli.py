@@ -169,20 +169,15 @@ def _spec_from_args(args: argparse.Namespace, parser: argparse.ArgumentParser):
 
 
 def _read_fuzzy_spec(path: Path | None) -> dict | None:
-    """The JSON of --fuzzy-spec (a bare system or fars-fuzzy's {"system": ...})."""
+    """The system of --fuzzy-spec (ValueError naming the problem)."""
     if path is None:
         return None
+    from fars_jax.fuzzy.cli import read_spec
+
     try:
-        data = json.loads(path.read_text())
-    except OSError as err:
-        raise ValueError(f"--fuzzy-spec {path}: {err.strerror}") from err
-    except json.JSONDecodeError as err:
-        raise ValueError(f"--fuzzy-spec {path} is not valid JSON: {err}") from err
-    if isinstance(data, dict) and "system" in data and "inputs" not in data:
-        data = data["system"]
-    if not isinstance(data, dict):
-        raise ValueError(f"--fuzzy-spec {path}: expected a JSON object")
-    return data
+        return read_spec(str(path))
+    except ValueError as err:
+        raise ValueError(f"--fuzzy-spec: {err}") from err
 
 
 def train_main(argv: Sequence[str] | None = None) -> None:

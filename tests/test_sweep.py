@@ -1,0 +1,208 @@
+"""Variants as data: a --sweep trains in one program and equals its runs trained
+separately; swept weights, PPO scalars and fuzzy systems reach what they change."""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+from fars_jax.env import make
+from fars_jax.env.params import set_field
+from fars_jax.fuzzy import vd_reward, vd_spec
+from fars_jax.fuzzy.cli import surface
+from fars_jax.fuzzy.spec import system_from_spec
+from fars_jax.ppo.cli import train_main
+from fars_jax.ppo.config import PPOConfig, PPOHyper
+from fars_jax.ppo.run import SweepSpec, build, parse_sweep
+
+CFG = PPOConfig(
+    num_envs=4,
+    horizon=8,
+    iterations=2,
+    update_epochs=1,
+    num_minibatches=1,
+    chunk_iterations=2,
+    checkpoint_every=2,
+)
+
+
+SWEEP = SweepSpec(
+    "easy",
+    ("mamdani",),
+    (3,),
+    CFG,
+    sweep={"vd": (2.0, 5.0), "entropy_cost": (0.01, 0.05)},
+)
+
+
+@pytest.fixture(scope="module")
+def trained():
+    """The 4-variant sweep, the same sweep in another order, and every variant on
+    its own; all through one Trainer, so the 4-run program and the 1-run program
+    are each compiled once (the values are data)."""
+    trainer, _ = build(SWEEP)
+
+    def train(spec):
+        _, inputs = build(spec)
+        final, metrics = trainer.run_chunk(trainer.init_runs(*inputs), CFG.iterations)
+        return jax.device_get((final, metrics))
+
+    reordered = dataclasses.replace(
+        SWEEP, sweep={"vd": (5.0, 2.0), "entropy_cost": (0.01, 0.05)}
+    )
+    alone = [
+        train(
+            dataclasses.replace(SWEEP, sweep={k: (v,) for k, v in r["sweep"].items()})
+        )
+        for r in SWEEP.runs
+    ]
+    return trainer, train(SWEEP), (reordered, train(reordered)), alone
+
+
+def _leaves(final, i):
+    return [np.asarray(x[i]) for x in jax.tree.leaves(final.params)]
+
+
+def test_sweep_runs_equal_the_same_runs_in_another_order_bit_for_bit(trained):
+    _, (final, metrics), (reordered, (final2, metrics2)), _ = trained
+    labels2 = [r["variant_label"] for r in reordered.runs]
+    for i, run in enumerate(SWEEP.runs):
+        j = labels2.index(run["variant_label"])
+        for key in ("reward/total", "reward/vd", "loss/total", "kl"):
+            np.testing.assert_array_equal(metrics[key][i], metrics2[key][j])
+        for a, b in zip(_leaves(final, i), _leaves(final2, j), strict=True):
+            np.testing.assert_array_equal(a, b)
+
+
+def test_sweep_runs_equal_each_variant_trained_alone(trained):
+    _, (final, metrics), _, alone = trained
+    for i, (one_final, one_metrics) in enumerate(alone):
+        # Not bit-equal: XLA on CPU vectorises a batch of 4 runs differently from a
+        # batch of 1, and the float reassociation grows through the rollout
+        # (measured: ~1e-6 relative after the first iteration's update, ~1e-3 on
+        # the second iteration's loss). Within one batch size it is bit-equal
+        # (the test above).
+        for key in ("reward/total", "reward/vd", "loss/total", "kl"):
+            np.testing.assert_allclose(
+                metrics[key][i, 0], one_metrics[key][0, 0], rtol=1e-4, atol=1e-7
+            )
+            np.testing.assert_allclose(
+                metrics[key][i], one_metrics[key][0], rtol=5e-3, atol=1e-5
+            )
+        for a, b in zip(_leaves(final, i), _leaves(one_final, 0), strict=True):
+            np.testing.assert_allclose(a, b, rtol=5e-3, atol=1e-3)
+    # the variants differ from one another (the values reached the program)
+    assert not np.allclose(metrics["reward/vd"][0], metrics["reward/vd"][2])
+    assert not np.allclose(metrics["loss/entropy"][0], metrics["loss/entropy"][1])
+
+
+def test_sweep_compiles_once_per_batch_size(trained):
+    trainer = trained[0]
+    # 4 runs (two sweeps in different orders) and 1 run (four variants): 2 programs
+    assert trainer.run_chunk._cache_size() == 2
+
+
+def test_doubled_gate_weight_doubles_the_gate_reward_on_a_pass():
+    env = make("easy", "mamdani")
+    state = env.reset(jax.random.PRNGKey(0))
+    track = state.info["track"]
+    g = track.gate_pos[0]
+    n = track.gate_normal[0]
+    start = env.make_state(
+        track,
+        g - 0.2 * n,
+        jnp.array([1.0, 0.0, 0.0, 0.0]),
+        3.0 * n,
+        jnp.zeros(3),
+        jax.random.PRNGKey(1),
+    )
+    base = env.params
+    params = jax.tree.map(lambda *x: jnp.stack(x), base, set_field(base, "gate", 20.0))
+
+    def fly(p):
+        def step(s, _):
+            s = env.step(s, jnp.zeros(4), p)
+            return s, s.metrics["reward/gate"]
+
+        return jax.lax.scan(step, start, None, length=15)[1].sum()
+
+    totals = np.asarray(jax.jit(jax.vmap(fly))(params))
+    assert totals[0] == pytest.approx(10.0) and totals[1] == pytest.approx(20.0)
+
+
+def test_custom_fuzzy_spec_changes_r_vd_as_its_surface_predicts(tmp_path):
+    spec = vd_spec("mamdani", "monotone")
+    spec["inputs"][0]["terms"]["near"]["params"] = [0.0, 0.0, 0.2, 0.5]
+    env = make("easy", "mamdani")
+    params = env.params.replace(mamdani=system_from_spec(spec))
+    state = env.reset(jax.random.PRNGKey(4))
+    out = jax.jit(env.step)(state, jnp.zeros(4), params)
+    plain = jax.jit(env.step)(state, jnp.zeros(4))
+    p, v = out.pipeline_state.qpos[:3], out.pipeline_state.qvel[:3]
+    d = float(jnp.linalg.norm(p - state.info["track"].gate_pos[0]))
+    speed = float(jnp.linalg.norm(v))
+    # fars-fuzzy surface of the same spec, at that (distance, speed) point
+    data = surface("mamdani", 2, spec)
+    assert data["system"] == spec
+    r = float(vd_reward(jnp.asarray(d), jnp.asarray(speed), system=params.mamdani))
+    w = env.params.weights
+    np.testing.assert_allclose(out.metrics["reward/vd"], w.vd * r * env.dt, rtol=1e-5)
+    assert out.metrics["reward/vd"] != plain.metrics["reward/vd"]
+    # the surface's own corners are that system's values
+    corner = float(vd_reward(jnp.float32(0.0), jnp.float32(0.0), system=params.mamdani))
+    assert data["reward"][0][0] == pytest.approx(corner, abs=1e-6)
+
+
+def test_bad_sweeps_are_refused_with_the_valid_fields(tmp_path, capsys):
+    for args, message in [
+        (["--sweep", "num_envs=4,8"], "not a traced field; sweepable:"),
+        (["--sweep", "vd"], "expected FIELD=V1,V2"),
+        (["--sweep", "vd=1,abc"], "could not convert"),
+        (["--sweep", "vd=1,1"], "duplicates"),
+        (["--sweep", "rules=paper,zigzag"], "unknown rule table"),
+        (["--sweep", "mf.distance.close.1=0.1,0.2"], "unknown term"),
+        (["--set", "kl_stop=none", "--sweep", "kl_stop=0.1,0.2"], "is off"),
+        (["--fuzzy-spec", str(tmp_path / "missing.json")], "cannot read"),
+    ]:
+        out = tmp_path / "never"
+        with pytest.raises(SystemExit) as err:
+            train_main(["--out", str(out), "--iterations", "1", *args])
+        assert err.value.code == 2, args
+        assert message in capsys.readouterr().err, args
+        assert not out.exists()
+
+
+def test_parse_sweep_and_hyper_overrides():
+    assert parse_sweep(["vd=1,2", "rules=paper,monotone"]) == {
+        "vd": (1.0, 2.0),
+        "rules": ("paper", "monotone"),
+    }
+    hyper = PPOHyper.from_config(CFG, entropy_cost=0.03)
+    assert float(hyper.entropy_cost) == pytest.approx(0.03)
+    with pytest.raises(ValueError, match="clip_epsilon must be in"):
+        PPOHyper.from_config(CFG, clip_epsilon=1.5)
+
+
+def test_sweep_cli_writes_variants_everywhere(tmp_path):
+    out = tmp_path / "run"
+    train_main(
+        [
+            "--out", str(out), "--no-progress", "--scenario", "easy",
+            "--rewards", "mamdani", "--seeds", "1", "--num-envs", "4",
+            "--horizon", "4", "--iterations", "1", "--chunk", "1",
+            "--set", "update_epochs=1", "--set", "num_minibatches=1",
+            "--sweep", "rules=paper,monotone",
+        ]
+    )  # fmt: skip
+    config = json.loads((out / "config.json").read_text())
+    assert [r["variant_label"] for r in config["runs"]] == [
+        "rules=paper",
+        "rules=monotone",
+    ]
+    rows = [json.loads(x) for x in (out / "metrics.jsonl").read_text().splitlines()]
+    assert sorted(r["variant"] for r in rows) == [0, 1]
