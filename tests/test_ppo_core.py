@@ -12,7 +12,13 @@ import pytest
 from brax.training.agents.ppo import losses as brax_losses
 from brax.training.agents.ppo.losses import compute_gae as brax_gae
 
-from fars_jax.ppo.config import PRESETS, PPOConfig, parse_overrides, preset
+from fars_jax.ppo.config import (
+    PRESETS,
+    PPOConfig,
+    PPOHyper,
+    parse_overrides,
+    preset,
+)
 from fars_jax.ppo.gae import compute_gae
 from fars_jax.ppo.loss import ppo_loss
 from fars_jax.ppo.probe import TargetProbe
@@ -373,8 +379,11 @@ def test_kl_stop_skips_the_steps_after_the_threshold():
     state = Trainer(cfg, probe).init(jax.random.PRNGKey(0), 0)
 
     def one(**kw):
-        trainer = Trainer(dataclasses.replace(cfg, **kw), probe)
-        return jax.jit(trainer.iteration)(state)
+        # The PPO scalars are run state (PPOHyper): the variant's go in with it.
+        new_cfg = dataclasses.replace(cfg, **kw)
+        trainer = Trainer(new_cfg, probe)
+        hyper = PPOHyper.from_config(new_cfg)
+        return jax.jit(trainer.iteration)(state.replace(hyper=hyper))
 
     free, m_free = one()
     assert "sgd_steps" not in m_free
@@ -390,7 +399,12 @@ def test_kl_stop_skips_the_steps_after_the_threshold():
     # A bar never reached changes nothing.
     loose, m_loose = one(kl_stop=1e9)
     assert float(m_loose["sgd_steps"]) == 1.0
-    jax.tree_util.tree_map(np.testing.assert_array_equal, loose.params, free.params)
+    # (to float contraction: the selects change XLA's fusion, ~1e-7 relative)
+    jax.tree_util.tree_map(
+        lambda a, b: np.testing.assert_allclose(a, b, rtol=1e-5, atol=1e-9),
+        loose.params,
+        free.params,
+    )
     # At the mean of the free run's pre-step KLs (the first is the ~4e-5 floor, and
     # they grow): the first steps are taken, then it stops part-way.
     _, m_mid = one(kl_stop=float(m_free["kl"]))

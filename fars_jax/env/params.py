@@ -139,6 +139,7 @@ def set_field(params: EnvParams, name: str, value: Any) -> EnvParams:
 
 def as_arrays(params: EnvParams) -> EnvParams:
     """Every leaf as a float32 (or its own dtype) array: a fixed pytree for vmap."""
+
     def leaf(x):
         number = isinstance(x, int | float) and not isinstance(x, bool)
         return jnp.asarray(x, jnp.float32 if number else None)

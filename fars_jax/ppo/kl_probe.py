@@ -41,7 +41,7 @@ def _probe_fn(trainer: Any, lrs: Sequence[float], seed: int):
         key = jax.random.PRNGKey(seed + 1)
 
         def loss(params):
-            return trainer._loss(params, state.normalizer, batch, key)
+            return trainer._loss(params, state.normalizer, batch, key, state.hyper)
 
         (_, at_behaviour), grads = jax.value_and_grad(loss, has_aux=True)(state.params)
         updates, _ = trainer.optimizer.update(grads, state.opt_state, state.params)
