@@ -14,6 +14,7 @@ software EGL on a CPU machine) or ``osmesa``, chosen when ``mujoco`` is first im
 from __future__ import annotations
 
 import dataclasses
+import json
 import math
 import os
 from collections.abc import Iterator, Sequence
@@ -110,14 +111,14 @@ def camera_poses(
     centre, extent = _track_box(episode.track, q)
     half_fov = math.radians(fovy_deg) / 2
     if kind == "top":
-        # image width spans x (azimuth 90: camera up = +x rotated... see below)
+        # azimuth 90: +x to the right of the image, +y up
         span = max(extent[0] / aspect, extent[1]) * 0.5 + 0.8
         dist = span / math.tan(half_fov)
         pose = [*centre[:2], 0.0, dist, 90.0, -89.9]
     else:
-        span = max(extent[0] / aspect, extent[2]) * 0.5 + 0.8
+        span = max(extent[0] / aspect, extent[2]) * 0.5 + 0.5
         dist = span / math.tan(half_fov) + extent[1] * 0.5
-        pose = [*centre, dist, 90.0, -15.0]
+        pose = [*centre, dist, 90.0, -25.0]
     return np.tile(np.asarray(pose, np.float64), (n, 1))
 
 
@@ -372,7 +373,8 @@ def eval_video(
     height: int | None = None,
 ) -> tuple[Path, list[dict[str, Any]]]:
     """Render the first ``videos`` of fars-eval's episodes of each run (or ``run``)
-    into one video; returns (path, per-episode rows: run, episode, outcome).
+    into one video, and beside it FILE.json saying which (run, episode, outcome);
+    returns (path, those rows).
 
     Raises:
         fars_jax.export.ExportError (a ValueError): bad folder, run or path.
@@ -449,4 +451,14 @@ def eval_video(
     finally:
         renderer.close()
         tmp.unlink(missing_ok=True)
+    # Which evaluation episodes the video shows, beside it (FILE.json)
+    info = {
+        "dir": str(run_dir),
+        "iteration": loaded.iteration,
+        "episodes": episodes,
+        "seed": seed,
+        "camera": camera,
+        "clips": rows,
+    }
+    out.with_suffix(".json").write_text(json.dumps(info, indent=2) + "\n")
     return out, rows

@@ -252,12 +252,42 @@ def eval_main(argv: Sequence[str] | None = None) -> None:
         help="evaluate the checkpoint saved at this iteration (default: the latest; "
         "fars-train keeps the last two)",
     )
-    p.add_argument("--out", type=Path, default=None, help="default: DIR/eval.json")
+    p.add_argument(
+        "--out",
+        type=Path,
+        default=None,
+        help="default: DIR/eval.json; with --video the video, FILE.mp4 or FILE.gif "
+        "(default DIR/eval_video.mp4)",
+    )
+    p.add_argument(
+        "--video",
+        type=int,
+        default=None,
+        metavar="N",
+        help="instead of scoring, render the first N episodes of this evaluation "
+        "(same --episodes/--seed: same tracks) of each run (fars_jax.render)",
+    )
+    p.add_argument("--camera", choices=("chase", "top", "side"), default="chase")
+    p.add_argument("--run", type=int, default=None, help="with --video: only run I")
     args = p.parse_args(argv)
     if args.episodes < 1:
         p.error(f"--episodes must be >= 1, got {args.episodes}")
     if args.batch_size is not None and args.batch_size < 1:
         p.error(f"--batch-size must be >= 1, got {args.batch_size}")
+    if args.video is not None:
+        from fars_jax.render import eval_video
+
+        try:
+            out, rows = eval_video(
+                args.dir, args.video, args.out, args.camera, args.run,
+                args.episodes, args.seed, args.iteration,
+            )  # fmt: skip
+        except ValueError as err:  # ExportError, RenderError: bad input, no OpenGL
+            _fail(str(err))
+        print(f"wrote {out} ({len(rows)} episodes)", file=sys.stderr)
+        return
+    if args.run is not None:
+        p.error("--run selects the run of a --video; fars-eval scores every run")
 
     from fars_jax.ppo.checkpoint import CheckpointError
     from fars_jax.ppo.evaluate import evaluate_runs, format_table, summarize
