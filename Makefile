@@ -21,12 +21,18 @@ $(VENV)/.installed: $(BIN)/python pyproject.toml $(shell find fars_jax assets -t
 
 install: $(VENV)/.installed
 
+# The offscreen OpenGL back end for the rendering tests (egl or osmesa); installs
+# Mesa's from Debian's packages where neither works (tests/setup_render.sh).
+$(VENV)/.render: $(VENV)/.installed tests/setup_render.sh
+	sh tests/setup_render.sh $(BIN)/python > $@.tmp && mv $@.tmp $@
+
 train: $(VENV)/.installed
 	$(BIN)/fars-train --scenario easy --reward mamdani --seed 0 --out $(OUT) $(TRAIN_ARGS)
 
-test: $(VENV)/.installed
+test: $(VENV)/.installed $(VENV)/.render
 	$(BIN)/ruff check fars_jax tests experiments
-	cd tests && JAX_PLATFORMS=cpu ../$(BIN)/python -m pytest -q -p no:cacheprovider .
+	cd tests && MUJOCO_GL=$$(cat ../$(VENV)/.render) JAX_PLATFORMS=cpu \
+		../$(BIN)/python -m pytest -q -p no:cacheprovider .
 
 clean:
 	rm -rf $(VENV) build *.egg-info

@@ -444,6 +444,9 @@ def export_main(argv: Sequence[str] | None = None) -> None:
         meta = run_metadata(loaded, args.run, str(args.dir))
         weights = policy_weights(loaded.trainer, state, meta)
         save(weights, args.out, fmt)
+    except ImportError as err:
+        print(f"error: {err}; pip install 'fars-jax[export]'", file=sys.stderr)
+        raise SystemExit(2) from None
     except ExportError as err:
         print(f"error: {err}", file=sys.stderr)
         raise SystemExit(2) from None
