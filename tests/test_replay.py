@@ -1,0 +1,124 @@
+"""The C-engine replay's numpy observation and gate logic against the JAX env, on a
+recorded flight (one pass, then a miss), and mj_step against mjx.step on it."""
+
+from __future__ import annotations
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+from fars_jax.env import Track, make
+from fars_jax.env import quadrotor as quad
+from fars_jax.env.scenarios import MAX_GATES, PARK_POS
+from fars_jax.replay import (
+    NpTrack,
+    Start,
+    action_to_ctrl,
+    fly,
+    gate_crossing,
+    observation,
+    per_gate_success,
+)
+
+ENV = make("easy", "nonfuzzy")
+STEPS = 80
+
+
+def flight_track() -> Track:
+    """Gate 0 yawed 0.2 rad on the start line, gate 1 1.6 m further and 0.9 m to the
+    side: flying straight passes gate 0 and misses gate 1."""
+    pos = np.tile(np.asarray(PARK_POS, np.float32), (MAX_GATES, 1))
+    pos[:3] = [(0.0, 0.0, 1.0), (1.6, 0.9, 1.0), (3.2, 0.0, 1.0)]
+    yaw = np.zeros(MAX_GATES, np.float32)
+    yaw[0] = 0.2
+    return Track(
+        gate_pos=jnp.asarray(pos),
+        gate_yaw=jnp.asarray(yaw),
+        num_gates=jnp.asarray(3, jnp.int32),
+        gate_radius=jnp.asarray(0.30, jnp.float32),
+        goal_pos=jnp.asarray([4.7, 0.0, 1.0], jnp.float32),
+        start_pos=jnp.asarray([-1.0, 0.0, 1.0], jnp.float32),
+        start_yaw=jnp.asarray(0.0, jnp.float32),
+    )
+
+
+@pytest.fixture(scope="module")
+def recorded():
+    """A JAX flight: start 0.8 m before gate 0 at 3 m/s, small random actions."""
+    track = flight_track()
+    quat = jnp.array([np.cos(0.05), 0.0, 0.0, np.sin(0.05)])
+    s0 = ENV.make_state(
+        track,
+        jnp.array([-0.8, 0.02, 1.0]),
+        quat,
+        jnp.array([3.0, 0.1, 0.0]),
+        jnp.array([0.05, -0.05, 0.02]),
+        jax.random.PRNGKey(0),
+    )
+    actions = jax.random.uniform(
+        jax.random.PRNGKey(1), (STEPS, 4), minval=-0.15, maxval=0.15
+    )
+
+    def step(s, a):
+        s = ENV.step(s, a)
+        info = (s.info["gate_index"], s.info["phase"], s.info["prev_action"])
+        return s, (s.obs, s.pipeline_state.qpos, s.pipeline_state.qvel, s.metrics,
+                   info)  # fmt: skip
+
+    _, out = jax.device_get(jax.jit(lambda s: jax.lax.scan(step, s, actions))(s0))
+    return jax.device_get(s0), np.asarray(actions), out
+
+
+def test_observation_and_gates_match_the_jax_env(recorded):
+    s0, _, (obs, qpos, qvel, metrics, (k, phase, prev)) = recorded
+    track = NpTrack.from_track(s0.info["track"])
+    cfg = ENV.config
+    np.testing.assert_allclose(
+        observation(
+            np.asarray(s0.pipeline_state.qpos, np.float64),
+            np.asarray(s0.pipeline_state.qvel, np.float64),
+            track, 0, 0, np.asarray(s0.info["prev_action"]), cfg,
+        ),  # fmt: skip
+        s0.obs,
+        atol=1e-5,
+    )
+    end = int(np.argmax(metrics["miss"] > 0))
+    assert end > 0 and metrics["gates_passed"][end] == 1  # one pass, then the miss
+    p_prev = np.asarray(s0.pipeline_state.qpos[:3], np.float64)
+    gate_prev = 0
+    for t in range(end + 1):
+        o = observation(qpos[t], qvel[t], track, int(k[t]), int(phase[t]), prev[t], cfg)
+        np.testing.assert_allclose(o, obs[t], atol=1e-5, err_msg=f"step {t}")
+        passed, miss = gate_crossing(p_prev, qpos[t, :3], track, gate_prev, 0.02)
+        assert passed == (metrics["reward/gate"][t] > 0), t
+        assert miss == (metrics["miss"][t] > 0), t
+        p_prev, gate_prev = qpos[t, :3], int(k[t])
+
+
+def test_mj_step_flies_the_recorded_actions_like_mjx(recorded):
+    s0, actions, (_, qpos, _, metrics, _) = recorded
+    end = int(np.argmax(metrics["miss"] > 0))
+    it = iter(actions)
+    start = Start(
+        NpTrack.from_track(s0.info["track"]),
+        np.asarray(s0.pipeline_state.qpos, np.float64),
+        np.asarray(s0.pipeline_state.qvel, np.float64),
+        np.asarray(s0.info["prev_action"]),
+    )
+    flight = fly(ENV.mj_model, lambda obs: next(it)[None], start, ENV.config, STEPS)
+    assert flight.end == "miss" and flight.gates_passed == 1 and not flight.collision
+    assert len(flight.qpos) == end + 2  # start + steps up to the miss
+    np.testing.assert_allclose(flight.qpos[1:], qpos[: end + 1], atol=2e-4)
+    assert per_gate_success([flight], 3) == [1.0, 0.0, 0.0]
+
+
+@pytest.mark.parametrize("mapping", quad.ACTION_MAPPINGS)
+def test_action_to_ctrl_matches_the_env(mapping):
+    a = np.linspace(-1.2, 1.2, 25, dtype=np.float32)
+    u_h = ENV.config.drone.hover_ctrl
+    np.testing.assert_allclose(
+        action_to_ctrl(a, u_h, mapping),
+        np.asarray(quad.action_to_ctrl(jnp.asarray(a), u_h, mapping)),
+        atol=1e-7,
+    )
