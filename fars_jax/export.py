@@ -399,6 +399,9 @@ def select_loaded_run(run_dir: Path, run: int, iteration: int | None = None):
             f"--run {run} is out of range: {run_dir} has {len(runs)} run(s) "
             f"({listing}); pass --run 0..{len(runs) - 1}"
         )
+    if not (run_dir / "checkpoints").is_dir():
+        # checked here: opening the checkpoint manager would create the folder
+        raise ExportError(f"no checkpoint found in {run_dir / 'checkpoints'}; {hint}")
     try:
         loaded = load_run(run_dir, iteration=iteration)
     except CheckpointError as err:

@@ -1,0 +1,161 @@
+"""fars-export, the C-engine replay and fars-eval --video on a tiny CPU-trained run:
+ONNX and numpy equal the JAX policy, metadata round-trips, the replay and the video
+fly fars-eval's own episodes, bad input exits 2 writing nothing."""
+
+from __future__ import annotations
+
+import json
+import shutil
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+from fars_jax.env.racing import OBS_LAYOUT
+from fars_jax.export import (
+    METADATA_FORMAT,
+    act,
+    export_main,
+    load_npz,
+    load_policy,
+    read_metadata,
+)
+from fars_jax.ppo.checkpoint import select_run
+from fars_jax.ppo.cli import eval_main, train_main
+from fars_jax.ppo.evaluate import evaluate_runs
+from fars_jax.ppo.run import load_run
+from fars_jax.replay import main as replay_main
+from fars_jax.replay import replay
+
+TINY = [
+    "--scenario", "easy", "--reward", "mamdani", "--seeds", "3,4",
+    "--num-envs", "8", "--horizon", "8", "--iterations", "2", "--chunk", "2",
+    "--preset", "cpu", "--no-progress",
+]  # fmt: skip
+EPISODES, SEED = 4, 7
+
+
+@pytest.fixture(scope="module")
+def trained(tmp_path_factory):
+    out = tmp_path_factory.mktemp("export") / "run"
+    train_main([*TINY, "--out", str(out)])
+    return out
+
+
+@pytest.fixture(scope="module")
+def exported(trained, tmp_path_factory):
+    d = tmp_path_factory.mktemp("policies")
+    for fmt in ("onnx", "npz"):
+        export_main([str(trained), "--run", "1", "--out", str(d / f"p.{fmt}")])
+    return d / "p.onnx", d / "p.npz"
+
+
+@pytest.fixture(scope="module")
+def eval_outcomes(trained):
+    loaded = load_run(trained)
+    return evaluate_runs(loaded.trainer, loaded.states, EPISODES, seed=SEED)
+
+
+def test_onnx_and_numpy_equal_the_jax_policy(trained, exported):
+    loaded = load_run(trained)
+    state = select_run(loaded.states, 1)
+    rng = np.random.default_rng(0)
+    obs = rng.normal(size=(1000, 33)).astype(np.float32) * 3
+    obs[:50] *= 1e3  # beyond the normaliser's clip
+    want = np.asarray(
+        jax.jit(loaded.trainer.policy(state))(jnp.asarray(obs), jax.random.key(0))[0]
+    )
+    assert np.ptp(want) > 0.1  # a policy that does something
+    onnx_path, npz_path = exported
+    np.testing.assert_allclose(load_policy(onnx_path)(obs), want, atol=1e-5, rtol=0)
+    np.testing.assert_allclose(act(load_npz(npz_path), obs), want, atol=1e-5, rtol=0)
+    np.testing.assert_allclose(load_policy(npz_path)(obs[:1]), want[:1], atol=1e-5)
+
+
+def test_metadata_round_trips(trained, exported):
+    onnx_meta, npz_meta = (read_metadata(p) for p in exported)
+    assert onnx_meta == npz_meta
+    assert onnx_meta["format"] == METADATA_FORMAT
+    assert (onnx_meta["scenario"], onnx_meta["reward"], onnx_meta["seed"]) == (
+        "easy", "mamdani", 4,
+    )  # fmt: skip
+    assert onnx_meta["run_index"] == 1 and onnx_meta["iteration"] == 2
+    layout = onnx_meta["observation"]["layout"]
+    assert [(x["name"], x["size"]) for x in layout] == list(OBS_LAYOUT)
+    assert layout[-1]["start"] + layout[-1]["size"] == 33
+    action = onnx_meta["action"]
+    assert action["order"] == ["thrust_fl", "thrust_fr", "thrust_rl", "thrust_rr"]
+    assert action["mapping"] == "hover" and action["range"] == [-1.0, 1.0]
+    assert onnx_meta["control_hz"] == pytest.approx(100.0)
+    json.dumps(onnx_meta)  # plain JSON
+
+
+def test_replay_flies_fars_evals_episodes(exported, eval_outcomes):
+    for path in exported:
+        flights, env = replay(path, episodes=EPISODES, seed=SEED)
+        assert env.scenario.name == "easy"
+        gates = [f.gates_passed for f in flights]
+        collision = [f.collision for f in flights]
+        assert gates == eval_outcomes.gates_passed[1].tolist()
+        assert collision == eval_outcomes.collision[1].tolist()
+
+
+def test_replay_cli_prints_per_gate_success(exported, capsys):
+    replay_main([str(exported[0]), "--episodes", "2", "--eval-episodes", str(EPISODES),
+                 "--seed", str(SEED)])  # fmt: skip
+    out = capsys.readouterr().out
+    assert "easy: 2 episodes" in out and "success" in out
+
+
+def test_video_shows_fars_evals_episodes(trained, tmp_path, eval_outcomes):
+    import imageio.v3 as iio
+
+    out = tmp_path / "v.gif"
+    args = ["--video", "2", "--episodes", str(EPISODES), "--seed", str(SEED)]
+    eval_main([str(trained), *args, "--run", "1", "--camera", "top", "--out", str(out)])
+    frames = iio.imread(out)
+    assert frames.ndim == 4 and frames.shape[1:] == (270, 480, 3) and len(frames) > 2
+    clips = json.loads(out.with_suffix(".json").read_text())["clips"]
+    assert [(c["run"], c["episode"]) for c in clips] == [(1, 0), (1, 1)]
+    gates, collision = eval_outcomes.gates_passed[1], eval_outcomes.collision[1]
+    assert [c["gates_passed"] for c in clips] == gates[:2].tolist()
+    assert [c["collision"] for c in clips] == collision[:2].tolist()
+
+
+def _bad_inputs(trained, tmp_path):
+    empty = tmp_path / "empty"
+    empty.mkdir()
+    no_ckpt = tmp_path / "no_ckpt"
+    no_ckpt.mkdir()
+    shutil.copy(trained / "config.json", no_ckpt / "config.json")
+    a_file = tmp_path / "a_file"
+    a_file.write_text("")
+    return [
+        (empty, ["--out", str(tmp_path / "p.onnx")], "config.json not found"),
+        (no_ckpt, ["--out", str(tmp_path / "p.onnx")], "no checkpoint found"),
+        (trained, ["--run", "2", "--out", str(tmp_path / "p.onnx")], "--run 0..1"),
+        (trained, ["--out", str(tmp_path / "nope" / "p.onnx")], "does not exist"),
+        (trained, ["--out", str(a_file / "p.npz")], "does not exist"),
+        (trained, ["--out", str(tmp_path / "p.txt")], "--format onnx|npz"),
+    ]
+
+
+def test_bad_input_exits_2_with_one_line_writing_nothing(trained, tmp_path, capsys):
+    cases = _bad_inputs(trained, tmp_path)
+    before = sorted(p.name for p in tmp_path.rglob("*"))
+    for run_dir, args, needle in cases:
+        video = [a.replace("p.onnx", "v.mp4").replace("p.npz", "v.gif") for a in args]
+        for main, argv, want in (
+            (export_main, args, needle),
+            (eval_main, [*video, "--video", "1"], needle.replace("--format onnx|npz",
+                                                                 ".mp4 or .gif")),
+        ):  # fmt: skip
+            with pytest.raises(SystemExit) as err:
+                main([str(run_dir), *argv])
+            assert err.value.code == 2, (main, argv)
+            msg = capsys.readouterr().err.strip()
+            assert msg.startswith("error: ") and "\n" not in msg, msg
+            assert want in msg, msg
+    assert sorted(p.name for p in tmp_path.rglob("*")) == before
+    assert not list(trained.glob("eval_video*"))
