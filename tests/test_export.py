@@ -28,10 +28,11 @@ from fars_jax.ppo.run import load_run
 from fars_jax.replay import main as replay_main
 from fars_jax.replay import replay
 
+# test_ppo_cli's TINY exactly: the session's compilation cache then serves its programs
 TINY = [
-    "--scenario", "easy", "--reward", "mamdani", "--seeds", "3,4",
-    "--num-envs", "8", "--horizon", "8", "--iterations", "2", "--chunk", "2",
-    "--preset", "cpu", "--no-progress",
+    "--scenario", "easy", "--rewards", "mamdani,nonfuzzy", "--seeds", "3,4",
+    "--num-envs", "8", "--horizon", "8", "--iterations", "2", "--chunk", "1",
+    "--checkpoint-every", "1", "--preset", "cpu", "--no-progress",
 ]  # fmt: skip
 EPISODES, SEED = 4, 7
 
@@ -54,7 +55,9 @@ def exported(trained, tmp_path_factory):
 @pytest.fixture(scope="module")
 def eval_outcomes(trained):
     loaded = load_run(trained)
-    return evaluate_runs(loaded.trainer, loaded.states, EPISODES, seed=SEED)
+    return evaluate_runs(
+        loaded.trainer, loaded.states, EPISODES, seed=SEED, batch_size=4
+    )
 
 
 def test_onnx_and_numpy_equal_the_jax_policy(trained, exported):
@@ -134,7 +137,7 @@ def _bad_inputs(trained, tmp_path):
     return [
         (empty, ["--out", str(tmp_path / "p.onnx")], "config.json not found"),
         (no_ckpt, ["--out", str(tmp_path / "p.onnx")], "no checkpoint found"),
-        (trained, ["--run", "2", "--out", str(tmp_path / "p.onnx")], "--run 0..1"),
+        (trained, ["--run", "4", "--out", str(tmp_path / "p.onnx")], "--run 0..3"),
         (trained, ["--out", str(tmp_path / "nope" / "p.onnx")], "does not exist"),
         (trained, ["--out", str(a_file / "p.npz")], "does not exist"),
         (trained, ["--out", str(tmp_path / "p.txt")], "--format onnx|npz"),
