@@ -78,8 +78,12 @@ def test_observation_and_gates_match_the_jax_env(recorded):
         observation(
             np.asarray(s0.pipeline_state.qpos, np.float64),
             np.asarray(s0.pipeline_state.qvel, np.float64),
-            track, 0, 0, np.asarray(s0.info["prev_action"]), cfg,
-        ),  # fmt: skip
+            track,
+            0,
+            0,
+            np.asarray(s0.info["prev_action"]),
+            cfg,
+        ),
         s0.obs,
         atol=1e-5,
     )
