@@ -134,6 +134,19 @@ def policy_weights(trainer: Any, state: Any, metadata: dict[str, Any]) -> Policy
     )
 
 
+def run_env_overrides(spec: Any, run: int) -> dict[str, Any]:
+    """The make() overrides of one run: the folder's, with the run's swept env and
+    reward-weight values on top (fuzzy-system and PPO fields are not env settings)."""
+    from fars_jax.env.params import ENV_SCALARS, WEIGHT_FIELDS
+
+    swept = spec.runs[run].get("sweep", {})
+    env_fields = set(ENV_SCALARS) | set(WEIGHT_FIELDS)
+    return {
+        **spec.env_overrides,
+        **{k: v for k, v in swept.items() if k in env_fields},
+    }
+
+
 def run_metadata(loaded: Any, run: int, source: str) -> dict[str, Any]:
     """What a user of the exported policy needs: the observation it expects, what
     its outputs mean, where it came from (``loaded``: a ``ppo.run.LoadedRun``)."""
@@ -160,7 +173,7 @@ def run_metadata(loaded: Any, run: int, source: str) -> dict[str, Any]:
         "reward": r["reward"],
         "seed": r["seed"],
         "iteration": loaded.iteration,
-        "env_overrides": dict(loaded.spec.env_overrides),
+        "env_overrides": run_env_overrides(loaded.spec, run),
         "control_hz": 1.0 / env.dt,
         "observation": {
             "size": env.observation_size,

@@ -286,7 +286,7 @@ def record_eval_episodes(
     import jax
     import jax.numpy as jnp
 
-    env = trainer.env.with_reward(state.reward_index)
+    env = trainer.env_for(state)
     policy = trainer.policy(state, deterministic=True)
     keys = jax.random.split(jax.random.PRNGKey(seed), eval_episodes)[:first]
 

@@ -8,7 +8,8 @@ state (tested against the JAX env on recorded flights), and prints the per-gate
 success as ``fars-eval`` reports it. This is the check that a policy trained in MJX
 flies in the reference engine.
 
-An episode ends as in ``fars-eval``: at a contact (gate frame or floor), a missed gate,
+An episode ends as in ``fars-eval``: at a contact (gate frame or floor), a missed gate
+(where ``miss_ends_episode``),
 leaving the arena, a non-finite state, the time limit, or once the last gate is passed.
 """
 
@@ -259,7 +260,7 @@ def fly(
             lap = step + 1
         for name, hit in (
             ("collision", collided),
-            ("miss", miss),
+            ("miss", miss and cfg.miss_ends_episode > 0.5),
             ("out_of_bounds", oob),
             ("lap", lap > 0),
         ):
