@@ -275,6 +275,12 @@ def build_parser() -> argparse.ArgumentParser:
         "another --results for an ablation",
     )
     parser.add_argument(
+        "--env-preset",
+        default=None,
+        help="a named set of --env overrides applied first (fars-train "
+        "--env-preset), e.g. paper-literal",
+    )
+    parser.add_argument(
         "--env",
         dest="env_overrides",
         action="append",
@@ -294,9 +300,10 @@ def parse_args(argv: Sequence[str] | None = None) -> Protocol:
 
     try:  # fail here, not in the first fars-train
         parse_overrides(ns.overrides)
-        if ns.env_overrides:  # imports the env (JAX, MuJoCo): only when asked
-            from fars_jax.env.racing import parse_env_overrides
+        if ns.env_overrides or ns.env_preset:  # imports the env: only when asked
+            from fars_jax.env.racing import env_preset_items, parse_env_overrides
 
+            ns.env_overrides = env_preset_items(ns.env_preset) + ns.env_overrides
             parse_env_overrides(ns.env_overrides)
     except ValueError as err:
         parser.error(str(err))

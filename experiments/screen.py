@@ -63,9 +63,7 @@ def chosen_overrides(
     """The base env overrides with the chosen variant's swept values on top."""
     from fars_jax.ppo.run import variant_label
 
-    spec_variants = [
-        dict(zip(sweep, combo, strict=True)) for combo in _product(sweep)
-    ]
+    spec_variants = [dict(zip(sweep, combo, strict=True)) for combo in _product(sweep)]
     for values in spec_variants:
         if variant_label(values) == label:
             return {**env_overrides, **values}

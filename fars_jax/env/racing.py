@@ -211,6 +211,46 @@ def make_config(**overrides: Any) -> EnvConfig:
     return cfg
 
 
+ENV_PRESETS: dict[str, dict[str, Any]] = {
+    # The paper's text taken literally where it is clear: episodes end on collision
+    # only (a miss does not end them), r_vd is paid per step (its weight is ours: the
+    # paper gives none), the shaping distances are straight to the gate centre.
+    "paper-literal": {
+        "miss_ends_episode": 0.0,
+        "entry_offset": 0.0,
+        "vd": 5.0,
+        "vd_potential": 0.0,
+        "vd_progress": 0.0,
+    },
+    # The defaults of the 2026-12-13 study (docs/RESULTS_ARCHIVE_2026-12-13.md):
+    # a miss ends the episode; otherwise as paper-literal.
+    "study-2026-12-13": {
+        "miss_ends_episode": 1.0,
+        "entry_offset": 0.0,
+        "vd": 5.0,
+        "vd_potential": 0.0,
+        "vd_progress": 0.0,
+    },
+}
+"""Named sets of env overrides (``fars-train --env-preset``, ``experiments.paper
+--env-preset``); explicit ``--env`` items apply on top."""
+
+
+def env_preset_items(name: str | None) -> list[str]:
+    """``--env`` items (``FIELD=VALUE``) of a preset of `ENV_PRESETS` (None: none).
+
+    Raises:
+        ValueError: an unknown preset (lists the valid ones).
+    """
+    if name is None:
+        return []
+    if name not in ENV_PRESETS:
+        raise ValueError(
+            f"unknown env preset {name!r}; valid: {', '.join(ENV_PRESETS)}"
+        )
+    return [f"{k}={v}" for k, v in ENV_PRESETS[name].items()]
+
+
 def parse_env_overrides(items: Sequence[str]) -> dict[str, Any]:
     """``["field=value", ...]`` (``--env``) -> make() overrides: numbers as numbers,
     true/false as booleans, anything else as text; validated by ``make_config``.

@@ -25,6 +25,7 @@ def _fail(message: str, code: int = EXIT_USAGE) -> None:
 
 def _train_parser() -> argparse.ArgumentParser:
     from fars_jax.env import REWARDS, SCENARIOS
+    from fars_jax.env.racing import ENV_PRESETS
     from fars_jax.ppo.config import PRESETS
     from fars_jax.ppo.run import sweepable_fields
 
@@ -92,6 +93,13 @@ def _train_parser() -> argparse.ArgumentParser:
         "vd_speed=closing --env die=5 (docs/env.md, docs/rewards.md)",
     )
     p.add_argument(
+        "--env-preset",
+        choices=list(ENV_PRESETS),
+        default=None,
+        help="a named set of --env overrides applied first (paper-literal: the "
+        "paper's text where it is clear; docs/rewards.md)",
+    )
+    p.add_argument(
         "--sweep",
         action="append",
         default=[],
@@ -127,7 +135,7 @@ def _spec_from_args(args: argparse.Namespace, parser: argparse.ArgumentParser):
     import jax
 
     from fars_jax.env import REWARDS
-    from fars_jax.env.racing import parse_env_overrides
+    from fars_jax.env.racing import env_preset_items, parse_env_overrides
     from fars_jax.ppo.config import parse_overrides, preset
     from fars_jax.ppo.run import SweepSpec, check_sweep, parse_list, parse_sweep
 
@@ -152,7 +160,9 @@ def _spec_from_args(args: argparse.Namespace, parser: argparse.ArgumentParser):
         }
         overrides.update(parse_overrides(args.overrides))
         config = preset(name, **overrides)
-        env_overrides = parse_env_overrides(args.env_overrides)
+        env_overrides = parse_env_overrides(
+            env_preset_items(args.env_preset) + list(args.env_overrides)
+        )
         spec = SweepSpec(
             args.scenario,
             rewards,
@@ -199,7 +209,7 @@ def train_main(argv: Sequence[str] | None = None) -> None:
             for a in parser._actions
             if a.dest in vars(args) and getattr(args, a.dest) != a.default
         }
-        if {"overrides", "env_overrides", "sweep", "fuzzy_spec"} & given:
+        if {"overrides", "env_overrides", "env_preset", "sweep", "fuzzy_spec"} & given:
             _fail(
                 "--set/--env/--sweep/--fuzzy-spec cannot be combined with --resume: a "
                 f"resumed run keeps the settings in {out / CONFIG_FILE} (only "
