@@ -142,7 +142,8 @@ def test_coefficients_keep_gates_dominant():
     assert cfg.vd_mode == "per_step"
     assert w.vd * 1.0 < w.gate  # per second (per_step) or per target (potential)
     # A crossing attempt is worth making when it succeeds more than a third of the
-    # time (c3 = c1 / 2); at c3 = c1 PPO preferred a safe hover (docs/RESULTS.md).
+    # time (c3 = c1 / 2); at c3 = c1 PPO preferred a safe hover
+    # (docs/RESULTS_ARCHIVE_2026-12-13.md).
     assert 0 < w.die < w.gate
     # progress shaping: approaching a gate from 2 m pays a few units, below the bonus
     assert 1.0 <= 2.0 * w.dist < w.gate

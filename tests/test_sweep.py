@@ -188,21 +188,68 @@ def test_parse_sweep_and_hyper_overrides():
         PPOHyper.from_config(CFG, clip_epsilon=1.5)
 
 
-def test_sweep_cli_writes_variants_everywhere(tmp_path):
-    out = tmp_path / "run"
+@pytest.fixture(scope="module")
+def cli_sweep(tmp_path_factory):
+    out = tmp_path_factory.mktemp("cli") / "run"
     train_main(
         [
             "--out", str(out), "--no-progress", "--scenario", "easy",
             "--rewards", "mamdani", "--seeds", "1", "--num-envs", "4",
-            "--horizon", "4", "--iterations", "1", "--chunk", "1",
+            "--horizon", "4", "--iterations", "2", "--chunk", "1",
+            "--checkpoint-every", "1",
             "--set", "update_epochs=1", "--set", "num_minibatches=1",
             "--sweep", "rules=paper,monotone",
         ]
     )  # fmt: skip
-    config = json.loads((out / "config.json").read_text())
+    return out
+
+
+def _rows(folder):
+    return [json.loads(x) for x in (folder / "metrics.jsonl").read_text().splitlines()]
+
+
+def test_sweep_cli_writes_variants_everywhere(cli_sweep):
+    config = json.loads((cli_sweep / "config.json").read_text())
     assert [r["variant_label"] for r in config["runs"]] == [
         "rules=paper",
         "rules=monotone",
     ]
-    rows = [json.loads(x) for x in (out / "metrics.jsonl").read_text().splitlines()]
-    assert sorted(r["variant"] for r in rows) == [0, 1]
+    assert sorted(r["variant"] for r in _rows(cli_sweep)) == [0, 0, 1, 1]
+
+
+def test_branch_continues_a_run_exactly_and_under_a_variant(
+    cli_sweep, tmp_path, capsys
+):
+    same = tmp_path / "same"
+    train_main(["--from", f"{cli_sweep}:1", "--out", str(same), "--no-progress"])
+    config = json.loads((same / "config.json").read_text())
+    assert config["branched_from"]["iteration"] == 1
+    # no change: iteration 2 of the branch is iteration 2 of the source, bit for bit
+    want = [r for r in _rows(cli_sweep) if r["iteration"] == 2]
+    got = _rows(same)
+    assert [r["iteration"] for r in got] == [2, 2]
+    for a, b in zip(want, got, strict=True):
+        for key in ("reward/total", "loss/total", "kl", "learning_rate"):
+            assert a[key] == b[key], key
+    # under a variant: each source run continues under each new value
+    var = tmp_path / "var"
+    train_main(
+        ["--from", str(cli_sweep), "--out", str(var), "--iterations", "3",
+         "--no-progress", "--sweep", "gate=10,20", "--env", "miss_ends_episode=0"]
+    )  # fmt: skip
+    config = json.loads((var / "config.json").read_text())
+    assert config["branched_from"] == {"dir": str(cli_sweep), "iteration": 2,
+                                       "runs": [0, 0, 1, 1]}  # fmt: skip
+    assert config["env"] == {"miss_ends_episode": 0}
+    assert [r["iteration"] for r in _rows(var)] == [3] * 4
+    for args, message in [
+        (["--iterations", "2"], "pass --iterations above it"),
+        (["--num-envs", "8", "--iterations", "3"], "num_envs is 4"),
+        (["--sweep", "rules=paper", "--iterations", "3"], "already swept"),
+        (["--seeds", "2", "--iterations", "3"], "keeps the source folder's"),
+    ]:
+        bad = tmp_path / "bad"
+        with pytest.raises(SystemExit) as err:
+            train_main(["--from", str(cli_sweep), "--out", str(bad), *args])
+        assert err.value.code == 2 and not bad.exists(), args
+        assert message in capsys.readouterr().err, args

@@ -117,6 +117,15 @@ def _train_parser() -> argparse.ArgumentParser:
         "Mamdani or Sugeno system; replaces the default one of its kind)",
     )
     p.add_argument(
+        "--from",
+        dest="branch_from",
+        default=None,
+        metavar="DIR[:ITERATION]",
+        help="branch a run: continue DIR's runs (parameters, optimiser, normaliser; "
+        "its latest or the given kept checkpoint) into --out under the --set/--env/"
+        "--sweep given here (the rest as in DIR); --iterations must exceed DIR's",
+    )
+    p.add_argument(
         "--resume",
         action="store_true",
         help="continue the run in --out from its latest checkpoint "
@@ -190,14 +199,103 @@ def _read_fuzzy_spec(path: Path | None) -> dict | None:
         raise ValueError(f"--fuzzy-spec: {err}") from err
 
 
+def _branch_spec(args: argparse.Namespace, parser, saved):
+    """The branch's SweepSpec: ``saved`` with this command's options on top."""
+    from fars_jax.env.racing import env_preset_items, parse_env_overrides
+    from fars_jax.ppo.config import parse_overrides
+    from fars_jax.ppo.run import check_sweep, parse_sweep
+
+    try:
+        sizes = {
+            "horizon": args.horizon,
+            "iterations": args.iterations,
+            "chunk_iterations": args.chunk,
+            "checkpoint_every": args.checkpoint_every,
+            "num_envs": args.num_envs,
+        }
+        train = dataclasses.replace(
+            saved.train,
+            **{k: v for k, v in sizes.items() if v is not None},
+            **parse_overrides(args.overrides),
+        )
+        env = parse_env_overrides(
+            env_preset_items(args.env_preset) + list(args.env_overrides)
+        )
+        sweep = parse_sweep(args.sweep)
+        again = sorted(set(sweep) & set(saved.sweep))
+        if again:
+            raise ValueError(
+                f"--sweep {', '.join(again)}: already swept in the source folder; a "
+                "branch can add sweep fields, not re-sweep them"
+            )
+        spec = dataclasses.replace(
+            saved,
+            train=train,
+            env_overrides={**saved.env_overrides, **env},
+            sweep={**saved.sweep, **sweep},
+            fuzzy_spec=_read_fuzzy_spec(args.fuzzy_spec) or saved.fuzzy_spec,
+        )
+        check_sweep(spec)
+    except ValueError as err:
+        parser.error(str(err))
+    return spec
+
+
+def _branch(args: argparse.Namespace, parser) -> None:
+    """``fars-train --from DIR[:ITERATION] --out NEW ...``."""
+    from fars_jax.ppo.checkpoint import CheckpointError, read_json
+    from fars_jax.ppo.run import CONFIG_FILE, SweepSpec, branch_folder
+
+    text = args.branch_from
+    source, sep, it_text = text.rpartition(":")
+    if not sep or not it_text.isdigit():
+        source, it_text = text, ""
+    source_dir, iteration = Path(source), int(it_text) if it_text else None
+    if args.resume:
+        _fail("--from starts a new folder; continue it later with --resume alone")
+    out: Path = args.out
+    if out.exists() and any(out.iterdir()):
+        _fail(f"--out {out} exists and is not empty; choose another folder")
+    try:
+        saved = SweepSpec.from_dict(read_json(source_dir / CONFIG_FILE))
+    except CheckpointError as err:
+        _fail(f"--from: {err}")
+    given = {
+        a.dest
+        for a in parser._actions
+        if a.dest in vars(args) and getattr(args, a.dest) != a.default
+    }
+    if {"scenario", "reward", "rewards", "seed", "seeds", "preset"} & given:
+        _fail(
+            "--from keeps the source folder's scenario, rewards, seeds and preset; "
+            "change settings with --set/--env/--sweep"
+        )
+    spec = _branch_spec(args, parser, saved)
+    try:
+        start = branch_folder(source_dir, iteration, spec, out)
+    except CheckpointError as err:
+        _fail(f"--from: {err}")
+    except ValueError as err:
+        _fail(str(err))
+    print(
+        f"fars-train: branched {len(spec.runs)} run(s) of {source_dir} at iteration "
+        f"{start} -> {out}",
+        file=sys.stderr,
+    )
+    _train_and_report(spec, out, True, args)
+
+
 def train_main(argv: Sequence[str] | None = None) -> None:
     """Entry point of ``fars-train``."""
     parser = _train_parser()
     args = parser.parse_args(argv)
     from fars_jax.ppo.checkpoint import CheckpointError, read_json
-    from fars_jax.ppo.run import CONFIG_FILE, RunFailedError, SweepSpec, train_folder
+    from fars_jax.ppo.run import CONFIG_FILE, SweepSpec
 
     out: Path = args.out
+    if args.branch_from is not None:
+        _branch(args, parser)
+        return
     if args.resume:
         # Unspecified options come from the folder, so `--resume` alone suffices.
         try:
@@ -260,11 +358,19 @@ def train_main(argv: Sequence[str] | None = None) -> None:
         f"-> {out}",
         file=sys.stderr,
     )
+    _train_and_report(spec, out, args.resume, args)
+
+
+def _train_and_report(spec, out: Path, resume: bool, args: argparse.Namespace) -> None:
+    """train_folder with the CLI's messages and exit codes."""
+    from fars_jax.ppo.checkpoint import CheckpointError
+    from fars_jax.ppo.run import RunFailedError, train_folder
+
     try:
         timings = train_folder(
             spec,
             out,
-            resume=args.resume,
+            resume=resume,
             progress=not args.no_progress and sys.stderr.isatty(),
         )
     except CheckpointError as err:

@@ -74,12 +74,13 @@ class PPOConfig:
     feature constant so far (running std at its 1e-6 floor) enters the networks as
     ~1e6 the first time it changes: the racing env's phase flag does at the first lap,
     and on the H200 sweep the KL jumped to 1e3-1e14 in exactly that iteration in 11 of
-    the 14 runs that lapped (docs/RESULTS.md)."""
+    the 14 runs that lapped (docs/RESULTS_ARCHIVE_2026-12-13.md)."""
     obs_norm_iterations: int | None = None
     """The normaliser's statistics are updated in the first this-many iterations only,
     then fixed (rsl_rl's ``until``; None: always updated). On the H200 sweep the
     policies that collapsed with the lr at its floor were moved mostly by the
-    normaliser's updates (``kl_normalizer``, docs/RESULTS.md): this is the switch that
+    normaliser's updates (``kl_normalizer``, docs/RESULTS_ARCHIVE_2026-12-13.md):
+    this is the switch that
     tests whether fixing the statistics prevents it."""
     gae: str = "prefix_scan"
     """How the loss computes GAE (same values): "prefix_scan" (``fars_jax.ppo.gae``,

@@ -7,7 +7,8 @@ rollout with it, and on one minibatch reports the KL (a) at the behaviour parame
 themselves, which should be ~4e-5 (Brax's KL adds ``log(1 + 1e-5)`` per action
 dimension), and (b) after one Adam step at each of ``--lrs``, which should grow about
 as lr squared once above (a). A KL that stays flat as lr falls, or is large at (a),
-means something other than the step moves the policy (docs/RESULTS.md: the fuzzy runs
+means something other than the step moves the policy
+(docs/RESULTS_ARCHIVE_2026-12-13.md: the fuzzy runs
 whose lr sat at ``lr_min`` with the KL above target).
 """
 

@@ -215,6 +215,82 @@ def load_run(
     return LoadedRun(spec, trainer, states, int(meta["iteration"]))
 
 
+BRANCH_FIXED = ("num_envs", "policy_hidden", "value_hidden", "activation")
+"""PPOConfig fields a branch must keep: they fix the shapes of the run state."""
+
+
+def branch_folder(
+    source: Path, iteration: int | None, spec: SweepSpec, out: Path
+) -> int:
+    """Start folder ``out`` from ``source``'s checkpoint under ``spec``: every run of
+    ``spec`` continues the source run with the same reward, seed and source variant
+    (parameters, optimiser, normaliser, episodes in flight, lr, key, iteration) with
+    ``spec``'s env parameters and PPO scalars. ``spec.sweep`` may add fields to the
+    source's (each source run then continues under each new variant). Writes
+    ``config.json`` (with ``branched_from``) and the checkpoint at the source's
+    iteration, then returns that iteration; ``train_folder(spec, out, resume=True)``
+    continues it.
+
+    Raises:
+        CheckpointError: no usable checkpoint in ``source``.
+        ValueError: ``spec`` changes a state-shaping field (`BRANCH_FIXED`), the
+        scenario, or a run that has no source run.
+    """
+    loaded = load_run(source, iteration)
+    old = loaded.spec
+    for name in BRANCH_FIXED:
+        a, b = getattr(old.train, name), getattr(spec.train, name)
+        if a != b:
+            raise ValueError(
+                f"--from: {name} is {a!r} in {source} and cannot change in a branch "
+                f"(it fixes the run state's shapes), got {b!r}"
+            )
+    if spec.scenario != old.scenario:
+        raise ValueError(
+            f"--from: the scenario is {old.scenario!r} in {source}; a branch keeps it"
+        )
+    if loaded.iteration >= spec.train.iterations:
+        raise ValueError(
+            f"--from: {source} is at iteration {loaded.iteration}; pass --iterations "
+            f"above it (got {spec.train.iterations})"
+        )
+
+    def key(run: dict[str, Any]) -> tuple:
+        values = run.get("sweep", {})
+        return (run["reward"], run["seed"], tuple(values.get(k) for k in old.sweep))
+
+    source_index = {key(r): i for i, r in enumerate(old.runs)}
+    mapping = []
+    for run in spec.runs:
+        if key(run) not in source_index:
+            names = ", ".join(f"{r['reward']}/seed{r['seed']}" for r in old.runs)
+            raise ValueError(
+                f"--from: run {run['reward']}/seed{run['seed']} has no run in {source}"
+                f" (its runs: {names})"
+            )
+        mapping.append(source_index[key(run)])
+    _, (_, _, env_params, hyper) = build(spec)
+    index = jnp.asarray(mapping)
+    states = jax.tree.map(lambda x: x[index], loaded.states)
+    states = states.replace(env_params=env_params, hyper=hyper)
+    config = {
+        **spec.to_dict(),
+        "branched_from": {
+            "dir": str(source),
+            "iteration": loaded.iteration,
+            "runs": mapping,
+        },
+    }
+    out.mkdir(parents=True)
+    ckpts = Checkpoints(out / "checkpoints")
+    try:
+        ckpts.save(loaded.iteration, states, _meta(spec, loaded.iteration))
+    finally:
+        ckpts.close()
+    (out / CONFIG_FILE).write_text(json.dumps(config, indent=2) + "\n")
+    return loaded.iteration
+
+
 class _GracefulInterrupt:
     """First Ctrl-C: finish the chunk, save, exit. Second Ctrl-C: abort at once."""
 
@@ -362,7 +438,10 @@ def train_folder(
         ckpts.save(0, states, _meta(spec, 0))
         checkpoint_s += time.perf_counter() - t0
     setup_s = time.perf_counter() - t_start - checkpoint_s
-    (run_dir / CONFIG_FILE).write_text(json.dumps(spec.to_dict(), indent=2) + "\n")
+    config = spec.to_dict()
+    if resume and "branched_from" in read_json(run_dir / CONFIG_FILE):
+        config["branched_from"] = read_json(run_dir / CONFIG_FILE)["branched_from"]
+    (run_dir / CONFIG_FILE).write_text(json.dumps(config, indent=2) + "\n")
     log = MetricsLog(run_dir, spec, start)
 
     num_runs = len(spec.runs)
