@@ -348,7 +348,7 @@ def test_closing_speed_feeds_r_vd_the_velocity_towards_the_target(vel):
     # the physics is the same; only the fuzzy input changed
     np.testing.assert_array_equal(h.pipeline_state.qpos, plain.pipeline_state.qpos)
     assert h.metrics["reward/vd"][1] != plain.metrics["reward/vd"][1]
-    with pytest.raises(ValueError, match="valid choices: \\('speed', 'closing'\\)"):
+    with pytest.raises(ValueError, match="valid choices: speed, closing"):
         make("easy", "mamdani", vd_speed="radial")
 
 

@@ -391,7 +391,7 @@ def test_default_runner_calls_the_console_entry_point(monkeypatch):
         (["--preset", "gpu"], "choose from"),
         (["--episodes", "0"], "must be > 0"),
         (["--set", "lr=1"], "unknown PPOConfig field 'lr'; valid:"),
-        (["--env", "vd_speed=radial"], "valid choices: ('speed', 'closing')"),
+        (["--env", "vd_speed=radial"], "valid choices: speed, closing"),
     ],
 )
 def test_bad_arguments_exit_2(args, message, capsys):

@@ -191,7 +191,7 @@ def test_kl_adaptive_schedule():
         ({"num_envs": 10, "num_minibatches": 4}, "does not split"),
         ({"horizon": 0}, "horizon must be a positive integer"),
         ({"discount": 1.5}, "discount must be in"),
-        ({"activation": "gelu"}, "valid: elu"),
+        ({"activation": "gelu"}, "valid choices: elu"),
         ({"learning_rate": 1.0}, "must lie in"),
         ({"obs_norm_clip": 0.0}, "obs_norm_clip must be > 0 or None"),
         ({"kl_stop": 0.0}, "kl_stop must be > 0 or None"),

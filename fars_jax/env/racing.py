@@ -28,6 +28,7 @@ from fars_jax.env.rewards import (
 )
 from fars_jax.env.scenarios import ARENA_HIGH, ARENA_LOW, Scenario, get_scenario
 from fars_jax.env.track import Track, sample_track
+from fars_jax.options import check_choices
 
 RACING, HOVER = 0, 1
 """Values of info["phase"]."""
@@ -90,6 +91,14 @@ def vd_speed_input(mode: str, v: jax.Array, p: jax.Array, target: jax.Array):
     return jnp.maximum(jnp.sum(v * to_target, axis=-1) / dist, 0.0)
 
 
+ENV_CHOICES: dict[str, tuple[str, ...]] = {
+    "vd_mode": VD_MODES,
+    "vd_speed": VD_SPEEDS,
+    "action_mapping": quadrotor.ACTION_MAPPINGS,
+}
+"""The string fields of `EnvConfig` and their choices."""
+
+
 @dataclasses.dataclass(frozen=True)
 class EnvConfig:
     """Everything `make(scenario, reward, **overrides)` can override.
@@ -143,19 +152,7 @@ class EnvConfig:
     weights: RewardWeights = RewardWeights()
 
     def __post_init__(self):
-        if self.vd_mode not in VD_MODES:
-            raise ValueError(
-                f"unknown vd_mode {self.vd_mode!r}; valid choices: {VD_MODES}"
-            )
-        if self.vd_speed not in VD_SPEEDS:
-            raise ValueError(
-                f"unknown vd_speed {self.vd_speed!r}; valid choices: {VD_SPEEDS}"
-            )
-        if self.action_mapping not in quadrotor.ACTION_MAPPINGS:
-            raise ValueError(
-                f"unknown action_mapping {self.action_mapping!r}; valid choices: "
-                f"{quadrotor.ACTION_MAPPINGS}"
-            )
+        check_choices(self, ENV_CHOICES)
         if not isinstance(self.weights, RewardWeights):
             raise ValueError("weights must be a RewardWeights (set weights flat: vd=2)")
         if not isinstance(self.drone, quadrotor.DroneParams):

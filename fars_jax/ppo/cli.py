@@ -25,8 +25,9 @@ def _fail(message: str, code: int = EXIT_USAGE) -> None:
 
 def _train_parser() -> argparse.ArgumentParser:
     from fars_jax.env import REWARDS, SCENARIOS
-    from fars_jax.env.racing import ENV_PRESETS
-    from fars_jax.ppo.config import PRESETS
+    from fars_jax.env.racing import ENV_CHOICES, ENV_PRESETS
+    from fars_jax.options import describe_choices
+    from fars_jax.ppo.config import PPO_CHOICES, PRESETS
     from fars_jax.ppo.run import sweepable_fields
 
     p = argparse.ArgumentParser(
@@ -81,7 +82,8 @@ def _train_parser() -> argparse.ArgumentParser:
         default=[],
         metavar="FIELD=VALUE",
         help="override any PPOConfig field of the preset, repeatable, e.g. --set "
-        "normalize_observations=false --set kl_target=none (docs/ppo.md lists them)",
+        "normalize_observations=false --set kl_target=none (docs/ppo.md lists them); "
+        "choices: " + describe_choices(PPO_CHOICES),
     )
     p.add_argument(
         "--env",
@@ -90,7 +92,8 @@ def _train_parser() -> argparse.ArgumentParser:
         default=[],
         metavar="FIELD=VALUE",
         help="override an EnvConfig field or reward weight, repeatable, e.g. --env "
-        "vd_speed=closing --env die=5 (docs/env.md, docs/rewards.md)",
+        "vd_speed=closing --env die=5 (docs/env.md, docs/rewards.md); choices: "
+        + describe_choices(ENV_CHOICES),
     )
     p.add_argument(
         "--env-preset",

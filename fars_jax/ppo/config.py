@@ -9,8 +9,15 @@ from typing import Any
 
 from flax import struct
 
+from fars_jax.options import check_choices
+
 ACTIVATIONS = ("elu", "relu", "swish", "tanh")
 GAE_METHODS = ("prefix_scan", "brax_scan")
+PPO_CHOICES: dict[str, tuple[str, ...]] = {
+    "gae": GAE_METHODS,
+    "activation": ACTIVATIONS,
+}
+"""The string fields of `PPOConfig` and their choices."""
 HYPER_FIELDS: tuple[str, ...] = (
     "learning_rate",
     "lr_min",
@@ -179,15 +186,7 @@ class PPOConfig:
                 raise ValueError(f"{name} must be in [0, 1], got {getattr(self, name)}")
         if not 0.0 < self.clip_epsilon < 1.0:
             raise ValueError(f"clip_epsilon must be in (0, 1), got {self.clip_epsilon}")
-        if self.gae not in GAE_METHODS:
-            raise ValueError(
-                f"unknown gae {self.gae!r}; valid: {', '.join(GAE_METHODS)}"
-            )
-        if self.activation not in ACTIVATIONS:
-            raise ValueError(
-                f"unknown activation {self.activation!r}; "
-                f"valid: {', '.join(ACTIVATIONS)}"
-            )
+        check_choices(self, PPO_CHOICES)
         if not self.policy_hidden or not self.value_hidden:
             raise ValueError("policy_hidden and value_hidden need at least one layer")
 
