@@ -19,14 +19,10 @@ if str(ROOT) not in sys.path:  # `make test` runs pytest from tests/
 from experiments import figures as fg  # noqa: E402
 from experiments.paper_numbers import FORMULATIONS, NUM_GATES, SCENARIOS  # noqa: E402
 
+from fars_jax.env.rewards import REWARD_PREFIX, REWARD_TERMS  # noqa: E402
+
 METRIC_KEYS = (
-    "reward/gate",
-    "reward/final",
-    "reward/dist",
-    "reward/vd",
-    "reward/center",
-    "reward/die",
-    "reward/total",
+    *(REWARD_PREFIX + t for t in REWARD_TERMS),
     "episode_return",
     "gates_passed",
     "episode_length",

@@ -53,18 +53,16 @@ def test_train_writes_every_artifact(trained):
     ]
     assert len(records) == 2 * 4
     rec = records[-1]
+    from fars_jax.env.racing import METRIC_KEYS
+
+    reward_keys = [k for k in METRIC_KEYS if k.startswith("reward/")]
+    assert len(reward_keys) == 7
     for key in (
         "iteration",
         "env_steps",
         "seed",
         "reward",
-        "reward/gate",
-        "reward/final",
-        "reward/dist",
-        "reward/vd",
-        "reward/center",
-        "reward/die",
-        "reward/total",
+        *reward_keys,
         "gates_passed",
         "episode_length",
         "success_rate",

@@ -218,6 +218,7 @@ class Trainer:
         env = self.train_wrapper(self.env_for(state))
         policy = self._make_policy((state.normalizer, state.params.policy), False)
         # Lazy: the PPO layer imports no env package at module level (as run.py).
+        from fars_jax.env.rewards import REWARD_PREFIX
         from fars_jax.env.wrappers import batched_step
 
         # One reset state per env per rollout (AutoReset.step_from); fold_in keeps the
@@ -233,13 +234,10 @@ class Trainer:
             ep_len = ep_len + 1.0
             metrics = nxt.metrics
             # Per-step means of reward terms; episode-end sums of everything else.
-            stats = {
-                k_: jnp.mean(v) for k_, v in metrics.items() if k_.startswith("reward/")
-            }
+            per_step = {k_ for k_ in metrics if k_.startswith(REWARD_PREFIX)}
+            stats = {k_: jnp.mean(metrics[k_]) for k_ in per_step}
             ends = {
-                k_: jnp.sum(done * v)
-                for k_, v in metrics.items()
-                if not k_.startswith("reward/")
+                k_: jnp.sum(done * v) for k_, v in metrics.items() if k_ not in per_step
             }
             ends["episode_return"] = jnp.sum(done * ep_ret)
             ends["episode_length"] = jnp.sum(done * ep_len)
