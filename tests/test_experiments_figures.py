@@ -18,7 +18,6 @@ if str(ROOT) not in sys.path:  # `make test` runs pytest from tests/
 
 from experiments import figures as fg  # noqa: E402
 from experiments.paper_numbers import FORMULATIONS, NUM_GATES, SCENARIOS  # noqa: E402
-
 from fars_jax.env.rewards import REWARD_PREFIX, REWARD_TERMS  # noqa: E402
 
 METRIC_KEYS = (
