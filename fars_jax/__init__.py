@@ -19,3 +19,15 @@ if (
         if _ctypes_util.find_library(_lib):
             _os.environ["MUJOCO_GL"] = _gl
             break
+
+# mujoco.mjx imports its optional Warp back end on first import and print()s "Failed
+# to import warp" twice when it is absent. That is harmless (MJX's JAX back end is the
+# one used), so what this one import prints is swallowed, before brax or the env
+# import MJX.
+if "mujoco.mjx" not in _sys.modules:
+    import contextlib as _contextlib
+    import io as _io
+
+    # (a MuJoCo without MJX: nothing to silence)
+    with _contextlib.redirect_stdout(_io.StringIO()), _contextlib.suppress(ImportError):
+        import mujoco.mjx.warp  # noqa: F401
