@@ -253,3 +253,19 @@ def test_branch_continues_a_run_exactly_and_under_a_variant(
             train_main(["--from", str(cli_sweep), "--out", str(bad), *args])
         assert err.value.code == 2 and not bad.exists(), args
         assert message in capsys.readouterr().err, args
+
+
+def test_env_presets_expand_before_explicit_env_items():
+    from fars_jax.env.racing import ENV_PRESETS, env_preset_items, make_config
+    from fars_jax.ppo.cli import _spec_from_args, _train_parser
+
+    parser = _train_parser()
+    args = parser.parse_args(
+        ["--out", "x", "--env-preset", "paper-literal", "--env", "vd=2"]
+    )
+    spec = _spec_from_args(args, parser)
+    assert spec.env_overrides == {**ENV_PRESETS["paper-literal"], "vd": 2}
+    cfg = make_config(**spec.env_overrides)
+    assert cfg.miss_ends_episode == 0.0 and cfg.weights.vd_progress == 0.0
+    with pytest.raises(ValueError, match="unknown env preset 'nope'; valid:"):
+        env_preset_items("nope")
