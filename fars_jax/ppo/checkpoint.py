@@ -83,7 +83,7 @@ class Checkpoints:
             restored = self._manager.restore(
                 step,
                 args=ocp.args.Composite(
-                    state=ocp.args.StandardRestore(_to_flat(abstract_state)),
+                    state=ocp.args.StandardRestore(_on_local_devices(abstract_state)),
                     meta=ocp.args.JsonRestore(),
                 ),
             )
@@ -98,6 +98,20 @@ class Checkpoints:
 
     def close(self) -> None:
         self._manager.close()
+
+
+def _on_local_devices(abstract: Any) -> dict[str, Any]:
+    """The flat restore target with every leaf placed on this process's first device
+    (a leaf's own sharding where it has one): without it orbax restores onto the
+    devices recorded at save time, so a folder trained on a GPU would not load on a
+    CPU machine ("topology mismatch") and the other way round."""
+    device = jax.sharding.SingleDeviceSharding(jax.devices()[0])
+
+    def place(leaf):
+        sharding = getattr(leaf, "sharding", None) or device
+        return jax.ShapeDtypeStruct(leaf.shape, leaf.dtype, sharding=sharding)
+
+    return {k: place(v) for k, v in _to_flat(abstract).items()}
 
 
 def _to_flat(tree: Any) -> dict[str, Any]:
