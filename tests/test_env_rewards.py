@@ -148,3 +148,26 @@ def test_coefficients_keep_gates_dominant():
     # progress shaping: approaching a gate from 2 m pays a few units, below the bonus
     assert 1.0 <= 2.0 * w.dist < w.gate
     assert w.gamma == 1.0
+
+
+def test_approach_distance_leads_round_to_the_entry_side():
+    from fars_jax.env.racing import approach_distance
+
+    g, n = jnp.array([0.0, 0.0, 1.0]), jnp.array([1.0, 0.0, 0.0])
+    racing = jnp.bool_(True)
+    front = jnp.array([-2.0, 0.5, 1.0])
+    behind = jnp.array([1.0, 0.5, 1.0])
+    a = jnp.float32(1.0)
+    d_front = float(approach_distance(front, g, n, a, racing))
+    assert d_front == pytest.approx(float(jnp.linalg.norm(front - g)), rel=1e-6)
+    entry = g - a * n
+    d_behind = float(approach_distance(behind, g, n, a, racing))
+    assert d_behind == pytest.approx(float(jnp.linalg.norm(behind - entry)) + 1.0)
+    # behind the gate the path is longer than the straight line: crossing the plane
+    # outside the opening costs the jump; a = 0 is the straight distance either side
+    assert d_behind > float(jnp.linalg.norm(behind - g))
+    straight = float(approach_distance(behind, g, n, jnp.float32(0.0), racing))
+    assert straight == pytest.approx(float(jnp.linalg.norm(behind - g)), rel=1e-6)
+    # hovering (the goal as target): no side
+    hover = float(approach_distance(behind, g, n, a, jnp.bool_(False)))
+    assert hover == pytest.approx(float(jnp.linalg.norm(behind - g)), rel=1e-6)

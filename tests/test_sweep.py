@@ -269,3 +269,36 @@ def test_env_presets_expand_before_explicit_env_items():
     assert cfg.miss_ends_episode == 0.0 and cfg.weights.vd_progress == 0.0
     with pytest.raises(ValueError, match="unknown env preset 'nope'; valid:"):
         env_preset_items("nope")
+
+
+def test_a_miss_ends_the_episode_only_where_miss_ends_episode():
+    env = make("easy", "nonfuzzy")
+    state = env.reset(jax.random.PRNGKey(0))
+    track = state.info["track"]
+    g, n = track.gate_pos[0], track.gate_normal[0]
+    side = jnp.array([-n[1], n[0], 0.0])
+    start = env.make_state(
+        track,
+        g - 0.3 * n + 1.0 * side,  # beside the opening
+        jnp.array([1.0, 0.0, 0.0, 0.0]),
+        3.0 * n,
+        jnp.zeros(3),
+        jax.random.PRNGKey(1),
+    )
+    base = env.params
+    params = jax.tree.map(
+        lambda *x: jnp.stack(x), base, set_field(base, "miss_ends_episode", 0.0)
+    )
+
+    def fly(p):
+        def step(s, _):
+            s = env.step(s, jnp.zeros(4), p)
+            return s, (s.metrics["miss"], s.done, s.metrics["reward/die"])
+
+        return jax.lax.scan(step, start, None, length=20)[1]
+
+    miss, done, die = (np.asarray(x) for x in jax.jit(jax.vmap(fly))(params))
+    assert miss[0].sum() == 1 and miss[1].sum() == 1  # both cross outside once
+    t = int(np.argmax(miss[0]))
+    assert done[0, t] == 1 and die[0, t] == -base.weights.die
+    assert done[1].sum() == 0 and die[1].sum() == 0  # the episode goes on
