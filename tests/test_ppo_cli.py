@@ -108,10 +108,17 @@ def test_eval_an_earlier_checkpoint_and_a_missing_one(trained, tmp_path, capsys)
     eval_main([str(trained), "--episodes", "2", "--iteration", "1", "--out", str(out)])
     assert json.loads(out.read_text())["iteration"] == 1
     with pytest.raises(SystemExit) as err:
-        eval_main([str(trained), "--episodes", "2", "--iteration", "7"])
+        eval_main([str(trained), "--iteration", "7", "--out", str(tmp_path / "7")])
     assert err.value.code == 2
     assert "no checkpoint at iteration 7" in (msg := capsys.readouterr().err)
     assert "kept: 1, 2" in msg
+    # an existing evaluation is never replaced silently
+    before = out.read_text()
+    with pytest.raises(SystemExit) as err:
+        eval_main([str(trained), "--episodes", "2", "--out", str(out)])
+    assert err.value.code == 2
+    assert "exists (an earlier evaluation); pass --force" in capsys.readouterr().err
+    assert out.read_text() == before
 
 
 def test_existing_out_is_refused(trained, capsys):

@@ -437,6 +437,11 @@ def eval_main(argv: Sequence[str] | None = None) -> None:
     )
     p.add_argument("--camera", choices=("chase", "top", "side"), default="chase")
     p.add_argument("--run", type=int, default=None, help="with --video: only run I")
+    p.add_argument(
+        "--force",
+        action="store_true",
+        help="replace an existing --out (eval.json); without it fars-eval refuses",
+    )
     args = p.parse_args(argv)
     if args.episodes < 1:
         p.error(f"--episodes must be >= 1, got {args.episodes}")
@@ -456,6 +461,12 @@ def eval_main(argv: Sequence[str] | None = None) -> None:
         return
     if args.run is not None:
         p.error("--run selects the run of a --video; fars-eval scores every run")
+    out = args.out or args.dir / "eval.json"
+    if out.exists() and not args.force:
+        _fail(
+            f"{out} exists (an earlier evaluation); pass --force to replace it or "
+            "--out another file"
+        )
 
     from fars_jax.ppo.checkpoint import CheckpointError
     from fars_jax.ppo.evaluate import evaluate_runs, format_table, summarize
@@ -486,7 +497,6 @@ def eval_main(argv: Sequence[str] | None = None) -> None:
         **summarize(outcomes, loaded.spec.runs, num_gates, float(env.dt)),
         "wall_s": wall,
     }
-    out = args.out or args.dir / "eval.json"
     out.write_text(json.dumps(result, indent=2) + "\n")
     print(format_table(result))
     print(
