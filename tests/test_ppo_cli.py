@@ -186,3 +186,13 @@ def test_set_overrides_reach_the_run_and_refuse_resume(tmp_path, capsys):
     rows = [json.loads(x) for x in (out / "metrics.jsonl").read_text().splitlines()]
     assert max(r["iteration"] for r in rows) == 2
     assert json.loads((out / "config.json").read_text())["env"]["vd_speed"] == "closing"
+
+
+def test_resume_of_a_finished_run_does_nothing_and_says_so(trained, capsys):
+    before = (trained / "timings.json").read_text()
+    rows = (trained / "metrics.jsonl").read_text()
+    train_main(["--out", str(trained), "--resume"])
+    assert "is finished (iteration 2 of 2); nothing to do" in capsys.readouterr().err
+    assert (trained / "timings.json").read_text() == before
+    assert (trained / "metrics.jsonl").read_text() == rows
+    assert json.loads(before)["segments"][0]["iterations"] == 2

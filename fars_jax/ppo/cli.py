@@ -341,6 +341,17 @@ def train_main(argv: Sequence[str] | None = None) -> None:
             sweep=dict(saved.sweep),
             fuzzy_spec=saved.fuzzy_spec,
         )
+        from fars_jax.ppo.checkpoint import Checkpoints
+
+        done = Checkpoints(out / "checkpoints").latest()
+        if done is not None and done >= spec.train.iterations:
+            print(
+                f"fars-train: {out} is finished (iteration {done} of "
+                f"{spec.train.iterations}); nothing to do. Pass --iterations N > "
+                f"{done} with --resume to extend it",
+                file=sys.stderr,
+            )
+            return
     else:
         if out.exists() and any(out.iterdir()):
             _fail(

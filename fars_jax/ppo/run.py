@@ -524,7 +524,18 @@ def train_folder(
             "backend": jax.default_backend(),
             "device": str(jax.devices()[0].device_kind),
         }
-        (run_dir / "timings.json").write_text(json.dumps(timings, indent=2) + "\n")
+        # One entry per segment (a resumed run adds one): the top level is the
+        # newest segment's, "segments" all of them.
+        path = run_dir / "timings.json"
+        earlier = []
+        if resume and path.exists():
+            try:
+                old = json.loads(path.read_text())
+                earlier = old.get("segments", [old])
+            except (json.JSONDecodeError, AttributeError):
+                earlier = []
+        timings["segments"] = [*earlier, dict(timings)]
+        path.write_text(json.dumps(timings, indent=2) + "\n")
     return timings
 
 
