@@ -302,3 +302,22 @@ def test_a_miss_ends_the_episode_only_where_miss_ends_episode():
     t = int(np.argmax(miss[0]))
     assert done[0, t] == 1 and die[0, t] == -base.weights.die
     assert done[1].sum() == 0 and die[1].sum() == 0  # the episode goes on
+
+
+@pytest.mark.parametrize(
+    "item, message",
+    [
+        ("die=abc", "die must be a number, got 'abc'"),
+        ("weights=1", "set weights flat"),
+        ("drone=1", "set its fields flat"),
+        ("episode_seconds=x", "episode_seconds must be a number"),
+    ],
+)
+def test_bad_env_values_exit_2_before_anything_is_written(
+    tmp_path, capsys, item, message
+):
+    out = tmp_path / "never"
+    with pytest.raises(SystemExit) as err:
+        train_main(["--out", str(out), "--env", item])
+    assert err.value.code == 2 and message in capsys.readouterr().err
+    assert not out.exists()

@@ -153,6 +153,11 @@ class EnvConfig:
 
     def __post_init__(self):
         check_choices(self, ENV_CHOICES)
+        for f in dataclasses.fields(self):
+            if isinstance(f.default, float) and not _is_number(getattr(self, f.name)):
+                raise ValueError(
+                    f"{f.name} must be a number, got {getattr(self, f.name)!r}"
+                )
         if not isinstance(self.weights, RewardWeights):
             raise ValueError("weights must be a RewardWeights (set weights flat: vd=2)")
         if not isinstance(self.drone, quadrotor.DroneParams):
@@ -179,6 +184,10 @@ class EnvConfig:
         )
 
 
+def _is_number(value: Any) -> bool:
+    return isinstance(value, int | float) and not isinstance(value, bool)
+
+
 def make_config(**overrides: Any) -> EnvConfig:
     """EnvConfig with overrides; reward weights (gate, final, die, dist, vd, center,
     gamma) and DroneParams fields may be given flat, e.g. make_config(gate=12.0).
@@ -198,8 +207,11 @@ def make_config(**overrides: Any) -> EnvConfig:
         elif k in d_fields:
             d_kw[k] = v
         else:
-            valid = sorted(env_fields | w_fields | d_fields)
+            valid = sorted((env_fields - {"weights", "drone"}) | w_fields | d_fields)
             raise ValueError(f"unknown override {k!r}; valid choices: {valid}")
+    for k, v in {**w_kw, **d_kw}.items():
+        if not _is_number(v):
+            raise ValueError(f"{k} must be a number, got {v!r}")
     cfg = EnvConfig(**env_kw)
     if w_kw:
         cfg = dataclasses.replace(cfg, weights=cfg.weights.replace(**w_kw))
