@@ -196,3 +196,26 @@ def test_resume_of_a_finished_run_does_nothing_and_says_so(trained, capsys):
     assert (trained / "timings.json").read_text() == before
     assert (trained / "metrics.jsonl").read_text() == rows
     assert json.loads(before)["segments"][0]["iterations"] == 2
+
+
+@pytest.mark.parametrize("error", [KeyboardInterrupt, RuntimeError])
+def test_a_run_stopped_before_its_first_checkpoint_leaves_no_folder(
+    tmp_path, capsys, monkeypatch, error
+):
+    import fars_jax.ppo.run as run
+
+    def stop_in_setup(*args, **kwargs):
+        (tmp_path / "run" / "checkpoints").mkdir(parents=True)  # as orbax would
+        raise error("stopped")
+
+    monkeypatch.setattr(run, "build", stop_in_setup)
+    out = tmp_path / "run"
+    if error is KeyboardInterrupt:
+        with pytest.raises(SystemExit) as err:
+            train_main(["--out", str(out), "--iterations", "1"])
+        assert err.value.code == 130
+        assert "nothing to resume" in capsys.readouterr().err
+    else:
+        with pytest.raises(RuntimeError):
+            train_main(["--out", str(out), "--iterations", "1"])
+    assert not out.exists()

@@ -10,6 +10,7 @@ from __future__ import annotations
 import argparse
 import dataclasses
 import json
+import shutil
 import sys
 import time
 from collections.abc import Sequence
@@ -376,9 +377,21 @@ def train_main(argv: Sequence[str] | None = None) -> None:
 
 
 def _train_and_report(spec, out: Path, resume: bool, args: argparse.Namespace) -> None:
-    """train_folder with the CLI's messages and exit codes."""
-    from fars_jax.ppo.checkpoint import CheckpointError
+    """train_folder with the CLI's messages and exit codes. A new folder that ends
+    without a complete checkpoint (Ctrl-C or an error during set-up) is removed, so
+    the same --out can simply be used again."""
+    from fars_jax.ppo.checkpoint import CheckpointError, Checkpoints
     from fars_jax.ppo.run import RunFailedError, train_folder
+
+    def resumable() -> bool:
+        return (out / "config.json").exists() and Checkpoints(
+            out / "checkpoints"
+        ).latest() is not None
+
+    def discard_if_half_made() -> None:
+        if not resume and out.exists() and not resumable():
+            shutil.rmtree(out, ignore_errors=True)
+            print(f"removed the half-made folder {out}", file=sys.stderr)
 
     try:
         timings = train_folder(
@@ -392,11 +405,16 @@ def _train_and_report(spec, out: Path, resume: bool, args: argparse.Namespace) -
     except RunFailedError as err:
         _fail(str(err), EXIT_FAILED)
     except KeyboardInterrupt:
-        print(
-            f"interrupted; resume with: fars-train --out {out} --resume",
-            file=sys.stderr,
-        )
+        if resumable():
+            hint = f"; resume with: fars-train --out {out} --resume"
+        else:
+            discard_if_half_made()
+            hint = " before the first checkpoint; nothing to resume"
+        print(f"interrupted{hint}", file=sys.stderr)
         raise SystemExit(EXIT_INTERRUPTED) from None
+    except Exception:
+        discard_if_half_made()
+        raise
     print(
         f"done: {timings['iterations']} iterations in {timings['train_s']:.1f}s "
         f"(+{timings['compile_s']:.1f}s compile), "
