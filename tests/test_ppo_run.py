@@ -157,8 +157,28 @@ def test_corrupt_checkpoint_is_reported(straight, tmp_path):
     for f in step.rglob("*"):
         if f.is_file() and f.stat().st_size > 100:
             f.write_bytes(b"\0garbage" * 4)
-    with pytest.raises(CheckpointError, match="corrupt or does not match"):
-        load_run(copy, env=ENV)
+    with pytest.raises(CheckpointError, match="corrupt or does not match.*kept: 4"):
+        load_run(copy, iteration=6, env=ENV)
+    # the latest is damaged: the newest intact one is used, with a warning
+    loaded = load_run(copy, env=ENV)
+    assert loaded.iteration == 4
+
+
+def test_damaged_metrics_log_is_refused_before_anything_changes(straight, tmp_path):
+    copy = tmp_path / "copy"
+    shutil.copytree(straight, copy)
+    longer = dataclasses.replace(SPEC, train=dataclasses.replace(CFG, iterations=8))
+    lines = (copy / "metrics.jsonl").read_text().splitlines()
+    config = (copy / "config.json").read_text()
+    (copy / "metrics.jsonl").write_text("\n".join([lines[0], "{oops", *lines[1:]]))
+    with pytest.raises(CheckpointError, match="line 2 is not valid JSON"):
+        train_folder(longer, copy, resume=True, progress=False, env=ENV)
+    assert (copy / "config.json").read_text() == config
+    # a last line cut short (a write interrupted) is dropped, and the run resumes
+    (copy / "metrics.jsonl").write_text("\n".join([*lines, '{"iteration": 7, "se']))
+    train_folder(longer, copy, resume=True, progress=False, env=ENV)
+    rows = [json.loads(x) for x in (copy / "metrics.jsonl").read_text().splitlines()]
+    assert max(r["iteration"] for r in rows) == 8
 
 
 @dataclasses.dataclass(frozen=True)

@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import json
 import math
+import sys
 from pathlib import Path
 from typing import Any
 
@@ -73,7 +74,22 @@ class Checkpoints:
         kept = self.iterations()
         if not kept:
             raise CheckpointError(f"no checkpoint found in {self.directory}")
-        step = kept[-1] if iteration is None else iteration
+        if iteration is None:  # the newest intact one, saying so if not the newest
+            errors = []
+            for step in reversed(kept):
+                try:
+                    out = self.restore(abstract_state, step)
+                except CheckpointError as err:
+                    errors.append(err)
+                    continue
+                if errors:
+                    print(
+                        f"warning: {errors[0]}; using the older checkpoint {step}",
+                        file=sys.stderr,
+                    )
+                return out
+            raise errors[0]
+        step = iteration
         if step not in kept:
             raise CheckpointError(
                 f"no checkpoint at iteration {iteration} in {self.directory}; "
@@ -88,9 +104,13 @@ class Checkpoints:
                 ),
             )
         except Exception as err:  # orbax raises many types; say what it means here
+            # orbax / TensorStore messages can run to dozens of lines: the first
+            first = str(err).strip().splitlines()[0][:300] if str(err).strip() else ""
+            others = [k for k in kept if k != step]
+            hint = f" (kept: {', '.join(map(str, others))})" if others else ""
             raise CheckpointError(
                 f"checkpoint {step} in {self.directory} is corrupt or does not match "
-                f"this run's configuration: {type(err).__name__}: {err}"
+                f"this run's configuration: {type(err).__name__}: {first}{hint}"
             ) from err
         state = _from_flat(abstract_state, restored["state"])
         _check_shapes(abstract_state, state, step, self.directory)

@@ -326,11 +326,20 @@ class MetricsLog:
         self.path = run_dir / METRICS_FILE
         self.spec = spec
         if self.path.exists():  # drop records newer than the checkpoint we resume from
-            kept = [
-                line
-                for line in self.path.read_text().splitlines()
-                if line and json.loads(line)["iteration"] <= resume_from
-            ]
+            kept = []
+            lines = self.path.read_text().splitlines()
+            for n, line in enumerate(lines, 1):
+                try:
+                    record = json.loads(line) if line.strip() else None
+                except json.JSONDecodeError as err:
+                    if n == len(lines):  # a write cut short: drop it
+                        break
+                    raise CheckpointError(
+                        f"{self.path} line {n} is not valid JSON ({err.msg}); "
+                        "repair or delete that line, then --resume again"
+                    ) from err
+                if record is not None and record.get("iteration", 0) <= resume_from:
+                    kept.append(line)
             self.path.write_text("".join(line + "\n" for line in kept))
         self._file = self.path.open("a")
         try:
@@ -438,11 +447,11 @@ def train_folder(
         ckpts.save(0, states, _meta(spec, 0))
         checkpoint_s += time.perf_counter() - t0
     setup_s = time.perf_counter() - t_start - checkpoint_s
+    log = MetricsLog(run_dir, spec, start)  # may refuse a damaged log: before writing
     config = spec.to_dict()
     if resume and "branched_from" in read_json(run_dir / CONFIG_FILE):
         config["branched_from"] = read_json(run_dir / CONFIG_FILE)["branched_from"]
     (run_dir / CONFIG_FILE).write_text(json.dumps(config, indent=2) + "\n")
-    log = MetricsLog(run_dir, spec, start)
 
     num_runs = len(spec.runs)
     steps_per_iter = num_runs * cfg.env_steps_per_iteration
