@@ -93,6 +93,10 @@ def test_eval_writes_valid_json(trained, capsys):
         assert all(a >= b for a, b in zip(gates, gates[1:], strict=False))
         assert run["final_gate_success"] == gates[-1]
         assert 0.0 <= run["collision_rate"] <= 1.0
+        # every episode ends one way; a collision end is a collision
+        assert sum(run["end_rates"].values()) == pytest.approx(1.0)
+        assert run["end_rates"]["collision"] <= run["collision_rate"] + 1e-9
+        assert run["end_rates"]["lap"] == pytest.approx(run["final_gate_success"])
         assert 0.0 <= run["mean_gates_passed"] <= 6.0
     for name in ("mamdani", "nonfuzzy"):
         summary = result["formulations"][name]

@@ -29,10 +29,39 @@ class EpisodeOutcomes:
     gates_passed: np.ndarray  # int, gates passed before the episode ended
     collision: np.ndarray  # bool, ended by a contact with a gate frame or the floor
     lap_steps: np.ndarray  # int, steps to pass the last gate (-1 if never)
+    end: np.ndarray | None = None  # int, index into END_REASONS
+
+
+END_REASONS: tuple[str, ...] = (
+    "lap",
+    "collision",
+    "miss",
+    "out_of_bounds",
+    "nonfinite",
+    "time",
+)
+"""How an evaluation episode ends (`EpisodeOutcomes.end`): the lap completed, a
+contact, a miss (where a miss ends the episode), leaving the arena, a non-finite
+state, the time limit."""
+
+
+def end_reason(metrics: dict[str, jax.Array], finished: jax.Array) -> jax.Array:
+    """The `END_REASONS` index of a step that ends an episode (int32, batch shape):
+    the lap first, then the first event the env reports."""
+    code = jnp.full(finished.shape, END_REASONS.index("time"), jnp.int32)
+    for name, key in (
+        ("nonfinite", "nonfinite"),
+        ("out_of_bounds", "out_of_bounds"),
+        ("miss", "miss"),
+        ("collision", "collision"),
+    ):  # reversed precedence: the later where wins
+        code = jnp.where(metrics[key] > 0, END_REASONS.index(name), code)
+    return jnp.where(finished, END_REASONS.index("lap"), code)
 
 
 def make_episode_fn(trainer: Trainer):
-    """``(run_state, keys (E, 2)) -> (gates (E,), collision (E,), lap_steps (E,))``.
+    """``(run_state, keys (E, 2)) -> (gates, collision, lap_steps, end)``, each (E,)
+    (``end``: `END_REASONS` index).
 
     Pure and unbatched over runs (the caller vmaps); episodes are vmapped inside.
     """
@@ -49,7 +78,7 @@ def make_episode_fn(trainer: Trainer):
             return (step < env.episode_length) & jnp.any(alive)
 
         def body(carry):
-            step, s, alive, gates, collided, lap = carry
+            step, s, alive, gates, collided, lap, end = carry
             action, _ = policy(s.obs, jax.random.PRNGKey(0))
             s = jax.vmap(env.step)(s, action)
             g = s.metrics["gates_passed"].astype(jnp.int32)
@@ -57,8 +86,10 @@ def make_episode_fn(trainer: Trainer):
             finished = alive & (g >= num_gates)
             lap = jnp.where(finished, step + 1, lap)
             collided = collided | (alive & (s.done > 0) & (s.metrics["collision"] > 0))
+            ends = alive & ((s.done > 0) | finished)
+            end = jnp.where(ends, end_reason(s.metrics, finished), end)
             alive = alive & (s.done == 0) & ~finished
-            return step + 1, s, alive, gates, collided, lap
+            return step + 1, s, alive, gates, collided, lap, end
 
         carry = (
             jnp.zeros((), jnp.int32),
@@ -67,9 +98,10 @@ def make_episode_fn(trainer: Trainer):
             jnp.zeros((n,), jnp.int32),
             jnp.zeros((n,), bool),
             -jnp.ones((n,), jnp.int32),
+            jnp.full((n,), END_REASONS.index("time"), jnp.int32),
         )
-        _, _, _, gates, collided, lap = jax.lax.while_loop(cond, body, carry)
-        return gates, collided, lap
+        _, _, _, gates, collided, lap, end = jax.lax.while_loop(cond, body, carry)
+        return gates, collided, lap, end
 
     return episodes
 
@@ -107,10 +139,12 @@ def evaluate_runs(
             batch_padded = batch
         res = jax.device_get(fn(states, batch_padded))
         out.append(tuple(np.asarray(r)[:, : batch.shape[0]] for r in res))
-    gates, collided, lap = (
+    gates, collided, lap, end = (
         np.concatenate(parts, axis=1) for parts in zip(*out, strict=True)
     )
-    return EpisodeOutcomes(gates_passed=gates, collision=collided, lap_steps=lap)
+    return EpisodeOutcomes(
+        gates_passed=gates, collision=collided, lap_steps=lap, end=end
+    )
 
 
 def run_group(run: dict[str, Any]) -> str:
@@ -145,6 +179,16 @@ def summarize(
                 "final_gate_success": per_gate[-1],
                 "mean_gates_passed": float(np.mean(gates)),
                 "collision_rate": float(np.mean(outcomes.collision[i])),
+                **(
+                    {}
+                    if outcomes.end is None
+                    else {
+                        "end_rates": {
+                            name: float(np.mean(outcomes.end[i] == k))
+                            for k, name in enumerate(END_REASONS)
+                        }
+                    }
+                ),
                 "mean_lap_time": float(np.mean(laps[done]) * dt)
                 if done.any()
                 else None,
@@ -177,6 +221,11 @@ def summarize(
             "min": gate_matrix.min(0).tolist(),
             "max": gate_matrix.max(0).tolist(),
         }
+        if all("end_rates" in r for r in rows):
+            summary["end_rates"] = {
+                k: float(np.mean([r["end_rates"][k] for r in rows]))
+                for k in END_REASONS
+            }
         formulations[name] = summary
     return {"runs": per_run, "formulations": formulations}
 
@@ -200,6 +249,9 @@ def format_table(result: dict[str, Any]) -> str:
             f"{name:<10} {'all':>6} {f['mean']:>10.1%}  (min {f['min']:.1%}, "
             f"max {f['max']:.1%} over {len(s['seeds'])} seeds)"
         )
+        if "end_rates" in s:
+            ends = ", ".join(f"{k} {v:.1%}" for k, v in s["end_rates"].items() if v)
+            lines.append(f"{'':<10} {'ends':>6}  {ends}")
     return "\n".join(lines)
 
 
