@@ -136,6 +136,13 @@ def _train_parser() -> argparse.ArgumentParser:
         "(--iterations may extend it)",
     )
     p.add_argument(
+        "--devices",
+        default=None,
+        metavar="all|N",
+        help="spread the runs over N local devices (all: every one); the run count is "
+        "padded to a multiple of N with copies that are never written (default: 1)",
+    )
+    p.add_argument(
         "--no-progress",
         action="store_true",
         help="plain lines instead of a progress bar (the default when stderr is "
@@ -393,12 +400,19 @@ def _train_and_report(spec, out: Path, resume: bool, args: argparse.Namespace) -
             shutil.rmtree(out, ignore_errors=True)
             print(f"removed the half-made folder {out}", file=sys.stderr)
 
+    from fars_jax.ppo.devices import resolve_devices
+
+    try:
+        devices = resolve_devices(args.devices)
+    except ValueError as err:
+        _fail(str(err))
     try:
         timings = train_folder(
             spec,
             out,
             resume=resume,
             progress=not args.no_progress and sys.stderr.isatty(),
+            devices=devices,
         )
     except CheckpointError as err:
         _fail(str(err))

@@ -418,11 +418,14 @@ def train_folder(
     progress: bool = True,
     env: Any | None = None,
     on_chunk: Callable[[int], None] | None = None,
+    devices: int = 1,
 ) -> dict[str, Any]:
     """Train (or resume) every run of ``spec`` in ``run_dir``. Returns timings.
 
     ``env`` overrides the scenario's env (see ``build``); ``on_chunk(iteration)`` is
-    called after each chunk is logged (tests use it to interrupt at a known point).
+    called after each chunk is logged (tests use it to interrupt at a known point);
+    ``devices`` > 1 spreads the runs over that many local devices
+    (`fars_jax.ppo.devices`; checkpoints and logs hold the real runs only).
 
     Raises:
         CheckpointError: on resume, a missing/corrupt/mismatched checkpoint.
@@ -446,6 +449,24 @@ def train_folder(
         t0 = time.perf_counter()
         ckpts.save(0, states, _meta(spec, 0))
         checkpoint_s += time.perf_counter() - t0
+    num_runs = len(spec.runs)
+    if devices > 1:  # pad to whole devices and shard; the padding never leaves here
+        from fars_jax.ppo import devices as dev
+
+        mesh = dev.runs_mesh(devices)
+        states = dev.shard_runs(
+            dev.pad_runs(states, dev.padded(num_runs, devices)), mesh
+        )
+        run_chunk = dev.sharded_chunk(trainer.chunk, mesh)
+
+        def saved(x):
+            return dev.unpad_runs(x, num_runs)
+    else:
+        run_chunk = trainer.run_chunk
+
+        def saved(x):
+            return x
+
     setup_s = time.perf_counter() - t_start - checkpoint_s
     log = MetricsLog(run_dir, spec, start)  # may refuse a damaged log: before writing
     config = spec.to_dict()
@@ -453,7 +474,6 @@ def train_folder(
         config["branched_from"] = read_json(run_dir / CONFIG_FILE)["branched_from"]
     (run_dir / CONFIG_FILE).write_text(json.dumps(config, indent=2) + "\n")
 
-    num_runs = len(spec.runs)
     steps_per_iter = num_runs * cfg.env_steps_per_iteration
     compiled: dict[int, Any] = {}
     compile_s = 0.0
@@ -468,11 +488,11 @@ def train_folder(
                 k = min(cfg.chunk_iterations, cfg.iterations - it)
                 if k not in compiled:
                     t0 = time.perf_counter()
-                    compiled[k] = trainer.run_chunk.lower(states, k).compile()
+                    compiled[k] = run_chunk.lower(states, k).compile()
                     compile_s += time.perf_counter() - t0
                 t0 = time.perf_counter()
                 new_states, metrics = compiled[k](states)
-                metrics = jax.device_get(metrics)
+                metrics = {m: v[:num_runs] for m, v in jax.device_get(metrics).items()}
                 dt = time.perf_counter() - t0
                 train_s += dt
                 bad = _first_nonfinite(metrics)
@@ -504,7 +524,7 @@ def train_folder(
                 due = it - last_saved >= cfg.checkpoint_every or it == cfg.iterations
                 if due or interrupt.requested:
                     t0 = time.perf_counter()
-                    ckpts.save(it, states, _meta(spec, it))
+                    ckpts.save(it, saved(states), _meta(spec, it))
                     checkpoint_s += time.perf_counter() - t0
                     last_saved = it
                 if interrupt.requested:
@@ -530,6 +550,7 @@ def train_folder(
             "wall_s": time.perf_counter() - t_start,
             "env_steps_per_s": steps_per_iter * (it - start) / max(train_s, 1e-9),
             "runs": num_runs,
+            "devices": devices,
             "backend": jax.default_backend(),
             "device": str(jax.devices()[0].device_kind),
         }

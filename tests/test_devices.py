@@ -1,0 +1,86 @@
+"""Runs spread over several devices (CPU: forced host devices in a subprocess): a
+6-run sweep on 4 devices (padded to 8) equals the 1-device sweep run for run, writes
+the 6 real runs only, and resumes here on this process's device count."""
+
+from __future__ import annotations
+
+import json
+import os
+import subprocess
+import sys
+import textwrap
+
+import numpy as np
+import pytest
+
+from fars_jax.ppo.probe import TargetProbe
+from fars_jax.ppo.run import load_run, train_folder
+
+TRAIN = textwrap.dedent(
+    """
+    import sys, dataclasses, jax
+    from pathlib import Path
+    from fars_jax.ppo.config import PPOConfig
+    from fars_jax.ppo.probe import TargetProbe
+    from fars_jax.ppo.run import SweepSpec, train_folder
+    assert jax.local_device_count() == 4, jax.devices()
+    cfg = PPOConfig(num_envs=8, horizon=8, iterations=4, update_epochs=2,
+                    num_minibatches=2, chunk_iterations=2, checkpoint_every=2)
+    spec = SweepSpec("easy", ("nonfuzzy", "mamdani"), (1, 2, 3), cfg)
+    out = Path(sys.argv[1])
+    for devices in (4, 1):
+        t = train_folder(spec, out / f"d{devices}", progress=False, env=TargetProbe(),
+                         devices=devices)
+        assert t["devices"] == devices and t["runs"] == 6
+    """
+)
+
+
+@pytest.fixture(scope="module")
+def trained(tmp_path_factory):
+    root = tmp_path_factory.mktemp("devices")
+    env = {
+        **os.environ,
+        "JAX_PLATFORMS": "cpu",
+        "XLA_FLAGS": "--xla_force_host_platform_device_count=4",
+    }
+    done = subprocess.run(
+        [sys.executable, "-c", TRAIN, str(root)],
+        env=env,
+        capture_output=True,
+        text=True,
+        timeout=600,
+    )
+    assert done.returncode == 0, done.stderr[-3000:]
+    return root
+
+
+def _rows(folder):
+    rows = [json.loads(x) for x in (folder / "metrics.jsonl").read_text().splitlines()]
+    return {(r["iteration"], r["reward"], r["seed"]): r for r in rows}
+
+
+def test_four_devices_equal_one_run_for_run(trained):
+    a, b = _rows(trained / "d4"), _rows(trained / "d1")
+    assert set(a) == set(b) and len(a) == 4 * 6  # the padding runs are not logged
+    for key, row in a.items():
+        for m in ("reward/total", "loss/total", "kl", "learning_rate"):
+            # per-device batches of 2 runs vs one batch of 6: float reassociation
+            np.testing.assert_allclose(row[m], b[key][m], rtol=1e-4, atol=1e-7)
+
+
+def test_a_four_device_folder_resumes_on_this_process(trained):
+    import dataclasses
+
+    from fars_jax.ppo.run import SweepSpec
+
+    config = json.loads((trained / "d4" / "config.json").read_text())
+    spec = SweepSpec.from_dict(config)
+    assert len(spec.runs) == 6
+    longer = dataclasses.replace(
+        spec, train=dataclasses.replace(spec.train, iterations=6)
+    )
+    train_folder(longer, trained / "d4", resume=True, progress=False, env=TargetProbe())
+    loaded = load_run(trained / "d4", env=TargetProbe())
+    assert loaded.iteration == 6
+    assert np.asarray(loaded.states.iteration).tolist() == [6] * 6
