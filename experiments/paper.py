@@ -91,6 +91,8 @@ class Protocol:
     """``fars-train --set FIELD=VALUE`` items (an ablation of the paper preset)."""
     env_overrides: tuple[str, ...] = ()
     """``fars-train --env FIELD=VALUE`` items (an ablation of the environment)."""
+    devices: str | None = None
+    """``fars-train --devices`` (spread the runs over local devices)."""
 
     def run_dir(self, scenario: str) -> Path:
         """The ``fars-train --out`` folder of one scenario."""
@@ -119,6 +121,8 @@ class Protocol:
             argv += ["--preset", self.preset]
         if self.num_envs is not None:
             argv += ["--num-envs", str(self.num_envs)]
+        if self.devices is not None:
+            argv += ["--devices", self.devices]
         if resume:
             return [*argv, "--resume"]
         for item in self.overrides:
@@ -275,6 +279,13 @@ def build_parser() -> argparse.ArgumentParser:
         "another --results for an ablation",
     )
     parser.add_argument(
+        "--devices",
+        default=None,
+        metavar="all|N",
+        help="passed to fars-train --devices: spread each scenario's runs over N "
+        "local devices",
+    )
+    parser.add_argument(
         "--env-preset",
         default=None,
         help="a named set of --env overrides applied first (fars-train "
@@ -319,6 +330,7 @@ def parse_args(argv: Sequence[str] | None = None) -> Protocol:
         stages=ns.stages,
         overrides=tuple(ns.overrides),
         env_overrides=tuple(ns.env_overrides),
+        devices=ns.devices,
     )
 
 

@@ -420,3 +420,14 @@ def test_names_match_the_environment():
     assert tuple(env.SCENARIOS) == SCENARIOS
     assert tuple(env.REWARDS) == FORMULATIONS
     assert {k: v.num_gates for k, v in env.SCENARIOS.items()} == NUM_GATES
+
+
+def test_devices_and_env_preset_reach_fars_train():
+    p = paper.parse_args(
+        ["--devices", "2", "--env-preset", "paper-literal", "--env", "vd=2"]
+    )
+    argv = p.train_argv("easy")
+    assert argv[argv.index("--devices") + 1] == "2"
+    envs = [argv[i + 1] for i, a in enumerate(argv) if a == "--env"]
+    assert envs[0] == "miss_ends_episode=0.0" and envs[-1] == "vd=2"
+    assert "--devices" in p.train_argv("easy", resume=True)
