@@ -252,10 +252,30 @@ def _branch_spec(args: argparse.Namespace, parser, saved):
     return spec
 
 
+def _saved_spec(folder: Path, prefix: str):
+    """The SweepSpec of a fars-train folder, or exit 2 with ``prefix`` + why not."""
+    from fars_jax.ppo.checkpoint import CheckpointError, read_json
+    from fars_jax.ppo.run import CONFIG_FILE, SweepSpec
+
+    try:
+        return SweepSpec.from_dict(read_json(folder / CONFIG_FILE))
+    except CheckpointError as err:
+        _fail(f"{prefix}{err}")
+
+
+def _given(args: argparse.Namespace, parser: argparse.ArgumentParser) -> set[str]:
+    """The options given on the command line (those not at their default)."""
+    return {
+        a.dest
+        for a in parser._actions
+        if a.dest in vars(args) and getattr(args, a.dest) != a.default
+    }
+
+
 def _branch(args: argparse.Namespace, parser) -> None:
     """``fars-train --from DIR[:ITERATION] --out NEW ...``."""
-    from fars_jax.ppo.checkpoint import CheckpointError, read_json
-    from fars_jax.ppo.run import CONFIG_FILE, SweepSpec, branch_folder
+    from fars_jax.ppo.checkpoint import CheckpointError
+    from fars_jax.ppo.run import branch_folder
 
     text = args.branch_from
     source, sep, it_text = text.rpartition(":")
@@ -267,15 +287,8 @@ def _branch(args: argparse.Namespace, parser) -> None:
     out: Path = args.out
     if out.exists() and any(out.iterdir()):
         _fail(f"--out {out} exists and is not empty; choose another folder")
-    try:
-        saved = SweepSpec.from_dict(read_json(source_dir / CONFIG_FILE))
-    except CheckpointError as err:
-        _fail(f"--from: {err}")
-    given = {
-        a.dest
-        for a in parser._actions
-        if a.dest in vars(args) and getattr(args, a.dest) != a.default
-    }
+    saved = _saved_spec(source_dir, "--from: ")
+    given = _given(args, parser)
     if {"scenario", "reward", "rewards", "seed", "seeds", "preset"} & given:
         _fail(
             "--from keeps the source folder's scenario, rewards, seeds and preset; "
@@ -300,8 +313,7 @@ def train_main(argv: Sequence[str] | None = None) -> None:
     """Entry point of ``fars-train``."""
     parser = _train_parser()
     args = parser.parse_args(argv)
-    from fars_jax.ppo.checkpoint import CheckpointError, read_json
-    from fars_jax.ppo.run import CONFIG_FILE, SweepSpec
+    from fars_jax.ppo.run import CONFIG_FILE
 
     out: Path = args.out
     if args.branch_from is not None:
@@ -309,15 +321,8 @@ def train_main(argv: Sequence[str] | None = None) -> None:
         return
     if args.resume:
         # Unspecified options come from the folder, so `--resume` alone suffices.
-        try:
-            saved = SweepSpec.from_dict(read_json(out / CONFIG_FILE))
-        except CheckpointError as err:
-            _fail(f"cannot resume: {err}")
-        given = {
-            a.dest
-            for a in parser._actions
-            if a.dest in vars(args) and getattr(args, a.dest) != a.default
-        }
+        saved = _saved_spec(out, "cannot resume: ")
+        given = _given(args, parser)
         if {"overrides", "env_overrides", "env_preset", "sweep", "fuzzy_spec"} & given:
             _fail(
                 "--set/--env/--sweep/--fuzzy-spec cannot be combined with --resume: a "
