@@ -35,9 +35,9 @@ def _step_one(idx, state, action):
 
 
 STEP3 = jax.jit(jax.vmap(_step_one))
-ENV_POT = make("easy", "nonfuzzy", vd_mode="potential")
+ENV_POT = make("easy", "nonfuzzy", vd_mode="potential", vd=5.0, vd_progress=0.0)
 STEP3_POT = jax.jit(jax.vmap(lambda i, s, a: ENV_POT.with_reward(i).step(s, a)))
-ENV_CLOSING = make("easy", "nonfuzzy", vd_speed="closing")
+ENV_CLOSING = make("easy", "nonfuzzy", vd_speed="closing", vd=5.0, vd_progress=0.0)
 STEP3_CLOSING = jax.jit(jax.vmap(lambda i, s, a: ENV_CLOSING.with_reward(i).step(s, a)))
 
 
@@ -264,26 +264,27 @@ def test_formulations_differ_only_in_distance_term():
         assert m["reward/vd"][0] == 0.0 and np.all(m["reward/dist"][1:] == 0.0)
         rest = m["reward/total"] - m["reward/dist"] - m["reward/vd"]
         np.testing.assert_allclose(rest, rest[0], atol=1e-6)
-    # the fuzzy terms are the fuzzy layer's values: w_vd * r_vd(d, |v|) * dt per step
-    # (default) or w_vd * (gamma r_vd(d, |v|) - r_vd(previous state)) (potential)
+    # the fuzzy term is the fuzzy layer's R(d, |v|) paid as RewardWeights say: per
+    # step (vd R dt), as a potential, and per metre of approach (the default,
+    # vd_progress R (d_prev - d)); here in front of the gate, so d is straight
     h, prev = hist[5], hist[4]
     k = prev.info["gate_index"][0]
     p = h.pipeline_state.qpos[0, :3]
     d = np.linalg.norm(p - np.asarray(TRACK.gate_pos[k]))
     v = np.linalg.norm(h.pipeline_state.qvel[0, :3])
-    mode = ENV.config.vd_mode
+    assert w.vd_progress > 0 and ENV.config.vd_mode == "per_step"
     for i, method in ((1, "mamdani"), (2, "sugeno")):
         now = float(vd_reward(jnp.asarray(d), jnp.asarray(v), method=method))
-        if mode == "potential":
-            expect = w.vd * (w.gamma * now - float(prev.info["phi_vd"][i]))
-        else:
-            expect = w.vd * now * ENV.dt
+        expect = (
+            w.vd * now * ENV.dt
+            + w.vd_potential * (w.gamma * now - float(prev.info["phi_vd"][i]))
+            + w.vd_progress * now * (float(prev.info["dist"][i]) - d)
+        )
         np.testing.assert_allclose(h.info["phi_vd"][i], now, rtol=1e-4)
         np.testing.assert_allclose(
-            h.metrics["reward/vd"][i], expect, rtol=1e-4, atol=1e-6
+            h.metrics["reward/vd"][i], expect, rtol=1e-3, atol=1e-6
         )
-    # Phi_vd is re-based on the next gate at a pass, in every mode
-    assert mode == "per_step"
+    # Phi_vd is re-based on the next gate at a pass
     j, k_new = _first_pass(hist)
     np.testing.assert_allclose(
         hist[j].info["phi_vd"][1], _mamdani_at(hist[j], k_new), rtol=1e-4

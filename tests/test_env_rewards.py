@@ -133,14 +133,15 @@ def test_fuzzy_gradients_are_finite():
 
 
 def test_coefficients_keep_gates_dominant():
-    """Design guard (docs/rewards.md). The default is the paper's per-step r_vd,
-    vd * R * dt: one second of the best R is worth less than one gate, so passing a
-    gate beats waiting in front of it for a second. The potential mode pays at most
-    vd * (max - min of R) <= vd towards one target, also below one gate bonus."""
+    """Design guard (docs/rewards.md). The default pays R per metre of approach
+    (vd_progress R (d_prev - d)) and nothing per step, so standing still earns
+    nothing; approaching a gate from 2 m at the best R is worth less than passing
+    it. The paper's per-step form stays one preset away (paper-literal)."""
     w = RewardWeights()
     cfg = EnvConfig()
-    assert cfg.vd_mode == "per_step"
-    assert w.vd * 1.0 < w.gate  # per second (per_step) or per target (potential)
+    assert cfg.vd_mode == "per_step" and w.vd == 0.0 and w.vd_potential == 0.0
+    assert 0 < w.vd_progress * (5 / 6) * 2.0 < w.gate
+    assert cfg.miss_ends_episode == 0.0 and cfg.entry_offset > 0
     # A crossing attempt is worth making when it succeeds more than a third of the
     # time (c3 = c1 / 2); at c3 = c1 PPO preferred a safe hover
     # (docs/RESULTS_ARCHIVE_2026-12-13.md).

@@ -21,7 +21,7 @@ from fars_jax.replay import (
     per_gate_success,
 )
 
-ENV = make("easy", "nonfuzzy")
+ENV = make("easy", "nonfuzzy", miss_ends_episode=1.0)  # the flight ends at its miss
 STEPS = 80
 
 

@@ -138,7 +138,7 @@ def test_doubled_gate_weight_doubles_the_gate_reward_on_a_pass():
 def test_custom_fuzzy_spec_changes_r_vd_as_its_surface_predicts(tmp_path):
     spec = vd_spec("mamdani", "monotone")
     spec["inputs"][0]["terms"]["near"]["params"] = [0.0, 0.0, 0.2, 0.5]
-    env = make("easy", "mamdani")
+    env = make("easy", "mamdani", vd=5.0, vd_progress=0.0)  # R paid per step
     params = env.params.replace(mamdani=system_from_spec(spec))
     state = env.reset(jax.random.PRNGKey(4))
     out = jax.jit(env.step)(state, jnp.zeros(4), params)
@@ -285,7 +285,7 @@ def test_a_miss_ends_the_episode_only_where_miss_ends_episode():
         jnp.zeros(3),
         jax.random.PRNGKey(1),
     )
-    base = env.params
+    base = set_field(env.params, "miss_ends_episode", 1.0)
     params = jax.tree.map(
         lambda *x: jnp.stack(x), base, set_field(base, "miss_ends_episode", 0.0)
     )

@@ -140,8 +140,8 @@ class EnvConfig:
     start_vel_noise: float = 0.1
     start_angvel_noise: float = 0.1
     pass_margin: float = 0.02
-    miss_ends_episode: float = 1.0
-    entry_offset: float = 0.0
+    miss_ends_episode: float = 0.0
+    entry_offset: float = 1.0
     pos_scale: float = 2.0
     vel_scale: float = 5.0
     angvel_scale: float = 10.0

@@ -64,9 +64,9 @@ class RewardWeights:
     final: jax.Array | float = 2.0
     die: jax.Array | float = 5.0
     dist: jax.Array | float = 2.0
-    vd: jax.Array | float = 5.0
+    vd: jax.Array | float = 0.0
     vd_potential: jax.Array | float = 0.0
-    vd_progress: jax.Array | float = 0.0
+    vd_progress: jax.Array | float = 4.0
     center: jax.Array | float = 1.0
     gamma: jax.Array | float = 1.0
 
