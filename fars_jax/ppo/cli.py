@@ -440,6 +440,34 @@ def _train_and_report(spec, out: Path, resume: bool, args: argparse.Namespace) -
         f"{timings['env_steps_per_s']:,.0f} env-steps/s on {timings['device']}",
         file=sys.stderr,
     )
+    print(_summary(out), file=sys.stderr)
+
+
+def _summary(out: Path) -> str:
+    """What the last iteration reached (per run, training episodes) and the next
+    commands, for the end of fars-train."""
+    from fars_jax.ppo.run import METRICS_FILE
+
+    rows = [json.loads(x) for x in (out / METRICS_FILE).read_text().splitlines() if x]
+    last = max(r["iteration"] for r in rows)
+    lines = [f"iteration {last} (training episodes, stochastic policy):"]
+    for r in (r for r in rows if r["iteration"] == last):
+        gates, success = r.get("gates_passed"), r.get("success_rate")
+        what = (
+            "no episode ended"
+            if gates is None
+            else (f"{gates:.2f} gates per episode, {success:.0%} laps")
+        )
+        name = r["reward"] + (f" v{r['variant']}" if "variant" in r else "")
+        lines.append(f"  {name} seed {r['seed']}: {what}")
+    lines += [
+        f"files: {out}/ (config.json, metrics.jsonl, checkpoints/, tb/)",
+        "next:",
+        f"  fars-eval {out}                       # deterministic per-gate success",
+        f"  python -m experiments.compare {out} --out {out}/figures   # curves",
+        f"  tensorboard --logdir {out}/tb          # (pip install tensorboard)",
+    ]
+    return "\n".join(lines)
 
 
 def eval_main(argv: Sequence[str] | None = None) -> None:
