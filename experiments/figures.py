@@ -40,6 +40,27 @@ PALETTE: dict[str, str] = {
     "sugeno": "#8172B3",  # purple
 }
 """One colour per formulation, used by every figure."""
+VARIANT_COLORS: tuple[str, ...] = (
+    "#55A868",  # green
+    "#C44E52",  # red
+    "#8C8C8C",  # grey
+    "#CCB974",  # sand
+    "#64B5CD",  # light blue
+    "#937860",  # brown
+    "#DA8BC3",  # pink
+)
+"""Further colours, for the groups of a sweep (`formulation [variant]`)."""
+
+
+def color_of(name: str, names: Sequence[str]) -> str:
+    """A formulation's `PALETTE` colour; a sweep's groups (``mamdani [vd=2.0]``) get
+    one colour each, in the order of ``names``."""
+    if name in PALETTE and all(n in PALETTE for n in names):
+        return PALETTE[name]
+    others = [n for n in names if "[" in n or n not in PALETTE]
+    if name not in others:
+        return PALETTE.get(name, "black")
+    return (list(PALETTE.values()) + list(VARIANT_COLORS))[others.index(name) % 10]
 
 GATE_COLORS: dict[str, str] = {
     "passed": "#2CA02C",  # green
@@ -65,11 +86,30 @@ CONVERGENCE_HALF_WINDOW = 5
 # --------------------------------------------------------------------------- reading
 
 
+def _variant_groups(folder: Path) -> dict[tuple[str, int, int], str]:
+    """(reward, seed, variant) -> the run's group (``mamdani [vd=2.0]``) for the runs
+    of a sweep in ``folder/config.json`` (empty without one or without variants)."""
+    from fars_jax.ppo.evaluate import run_group
+
+    try:
+        runs = json.loads((folder / "config.json").read_text()).get("runs", [])
+    except (OSError, json.JSONDecodeError):
+        return {}
+    return {
+        (r["reward"], int(r["seed"]), int(r["variant"])): run_group(r)
+        for r in runs
+        if "variant" in r
+    }
+
+
 def read_metrics(path: str | Path) -> list[dict[str, Any]]:
     """Reads ``metrics.jsonl``: one dict per line.
 
     A run killed mid-write can leave a truncated last line; that line is dropped. A
-    malformed line anywhere else raises ``ValueError`` naming it.
+    malformed line anywhere else raises ``ValueError`` naming it. In a sweep (rows with
+    ``variant``) each row's ``reward`` becomes its group, formulation and variant
+    (``mamdani [vd=2.0]``, from the folder's config.json), so every figure and table
+    treats each variant as its own formulation.
     """
     lines = Path(path).read_text().splitlines()
     rows = []
@@ -82,12 +122,22 @@ def read_metrics(path: str | Path) -> list[dict[str, Any]]:
             if i == len(lines) - 1:
                 break
             raise ValueError(f"{path}:{i + 1}: not JSON ({err})") from err
+    groups = _variant_groups(Path(path).parent)
+    for row in rows:
+        key = (row.get("reward"), int(row.get("seed", -1)), row.get("variant"))
+        if row.get("variant") is not None and key in groups:
+            row["reward"] = groups[key]
     return rows
 
 
 def read_eval(path: str | Path) -> dict[str, Any]:
-    """Reads ``eval.json``."""
-    return json.loads(Path(path).read_text())
+    """Reads ``eval.json``; in a sweep each run's ``reward`` becomes its ``group`` (as
+    in `read_metrics`)."""
+    result = json.loads(Path(path).read_text())
+    for run in result.get("runs", []):
+        if "variant" in run and "group" in run:
+            run["reward"] = run["group"]
+    return result
 
 
 def ordered(names: Iterable[str], order: Sequence[str]) -> list[str]:
@@ -257,7 +307,7 @@ def training_curves(
                 if values.size == 0:
                     continue
                 mean, lo, hi = spread(values)
-                color = PALETTE.get(f, "black")
+                color = color_of(f, formulations)
                 ax.fill_between(
                     iterations, lo, hi, color=color, alpha=0.2, lw=0, gid=f"band:{f}"
                 )
@@ -306,7 +356,7 @@ def per_gate_success(eval_by_scenario: Mapping[str, Mapping[str, Any]]) -> Figur
                 np.arange(1, rates.shape[1] + 1)
                 + (k - (len(formulations) - 1) / 2) * 0.18
             )
-            color = PALETTE.get(f, "black")
+            color = color_of(f, formulations)
             ax.vlines(x, lo, hi, color=color, lw=2, gid=f"range:{f}")
             ax.plot(
                 x,

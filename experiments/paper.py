@@ -93,6 +93,8 @@ class Protocol:
     """``fars-train --env FIELD=VALUE`` items (an ablation of the environment)."""
     devices: str | None = None
     """``fars-train --devices`` (spread the runs over local devices)."""
+    sweeps: tuple[str, ...] = ()
+    """``fars-train --sweep FIELD=V1,V2`` items (variants; figures group by them)."""
 
     def run_dir(self, scenario: str) -> Path:
         """The ``fars-train --out`` folder of one scenario."""
@@ -129,6 +131,8 @@ class Protocol:
             argv += ["--set", item]
         for item in self.env_overrides:
             argv += ["--env", item]
+        for item in self.sweeps:
+            argv += ["--sweep", item]
         return argv
 
     def eval_argv(self, scenario: str) -> list[str]:
@@ -149,6 +153,8 @@ class Protocol:
             request["set"] = list(self.overrides)
         if self.env_overrides:
             request["env"] = list(self.env_overrides)
+        if self.sweeps:
+            request["sweep"] = list(self.sweeps)
         return request
 
 
@@ -279,6 +285,15 @@ def build_parser() -> argparse.ArgumentParser:
         "another --results for an ablation",
     )
     parser.add_argument(
+        "--sweep",
+        dest="sweeps",
+        action="append",
+        default=[],
+        metavar="FIELD=V1,V2",
+        help="passed to fars-train --sweep (variants in one program); the figures and "
+        "tables treat each formulation x variant as its own group",
+    )
+    parser.add_argument(
         "--devices",
         default=None,
         metavar="all|N",
@@ -311,6 +326,10 @@ def parse_args(argv: Sequence[str] | None = None) -> Protocol:
 
     try:  # fail here, not in the first fars-train
         parse_overrides(ns.overrides)
+        if ns.sweeps:
+            from fars_jax.ppo.run import parse_sweep
+
+            parse_sweep(ns.sweeps)
         if ns.env_overrides or ns.env_preset:  # imports the env: only when asked
             from fars_jax.env.racing import env_preset_items, parse_env_overrides
 
@@ -331,6 +350,7 @@ def parse_args(argv: Sequence[str] | None = None) -> Protocol:
         overrides=tuple(ns.overrides),
         env_overrides=tuple(ns.env_overrides),
         devices=ns.devices,
+        sweeps=tuple(ns.sweeps),
     )
 
 

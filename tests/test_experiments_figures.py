@@ -423,3 +423,26 @@ def test_trajectory_plot_all_passed_has_no_active_gate():
     }
     fig = fg.trajectory_plot(many)
     assert sum(ax.get_visible() for ax in fig.get_axes()) == 5
+
+
+def test_sweep_variants_become_their_own_groups(tmp_path):
+    """A sweep folder: metrics rows and eval runs are relabelled by their group, so
+    every figure and table pools seeds per formulation and variant."""
+    runs = [
+        {"reward": "mamdani", "seed": s, "variant": v, "variant_label": f"vd={vd}"}
+        for v, vd in enumerate((2.0, 5.0))
+        for s in (1, 2)
+    ]
+    (tmp_path / "config.json").write_text(json.dumps({"runs": runs}))
+    rows = [metrics_row(1, r["seed"], "mamdani", variant=r["variant"]) for r in runs]
+    (tmp_path / "metrics.jsonl").write_text("".join(json.dumps(r) + "\n" for r in rows))
+    got = fg.read_metrics(tmp_path / "metrics.jsonl")
+    assert fg.formulations_in(got) == ["mamdani [vd=2.0]", "mamdani [vd=5.0]"]
+    it, values, seeds = fg.seed_curves(got, "reward/gate", "mamdani [vd=5.0]")
+    assert seeds == [1, 2]
+    ev = {"runs": [{**r, "group": f"mamdani [{r['variant_label']}]"} for r in runs]}
+    (tmp_path / "eval.json").write_text(json.dumps(ev))
+    names = {r["reward"] for r in fg.read_eval(tmp_path / "eval.json")["runs"]}
+    assert names == {"mamdani [vd=2.0]", "mamdani [vd=5.0]"}
+    colors = {fg.color_of(n, sorted(names)) for n in names}
+    assert len(colors) == 2
