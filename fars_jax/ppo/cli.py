@@ -560,6 +560,7 @@ def eval_main(argv: Sequence[str] | None = None) -> None:
         args.episodes,
         seed=args.seed,
         batch_size=args.batch_size,
+        progress=True,
     )
     wall = time.perf_counter() - t0
     from fars_jax.env import SCENARIOS

@@ -112,6 +112,7 @@ def evaluate_runs(
     episodes: int,
     seed: int = 1_000_003,
     batch_size: int | None = None,
+    progress: bool = False,
 ) -> EpisodeOutcomes:
     """Evaluate every stacked run on ``episodes`` fresh tracks, in batches.
 
@@ -122,7 +123,12 @@ def evaluate_runs(
         seed: seed of the evaluation tracks (independent of the training keys).
         batch_size: episodes per compiled call (default: all at once on a GPU, 512
             on CPU).
+        progress: print a line to stderr after each batch (the first includes the
+            compilation).
     """
+    import sys
+    import time
+
     if episodes < 1:
         raise ValueError(f"episodes must be >= 1, got {episodes}")
     if batch_size is None:
@@ -130,6 +136,7 @@ def evaluate_runs(
     fn = jax.jit(jax.vmap(make_episode_fn(trainer), in_axes=(0, None)))
     keys = jax.random.split(jax.random.PRNGKey(seed), episodes)
     out: list[tuple[np.ndarray, ...]] = []
+    t0 = time.perf_counter()
     for start in range(0, episodes, batch_size):
         batch = keys[start : start + batch_size]
         if batch.shape[0] < batch_size:  # pad to one compiled shape, then trim
@@ -139,6 +146,14 @@ def evaluate_runs(
             batch_padded = batch
         res = jax.device_get(fn(states, batch_padded))
         out.append(tuple(np.asarray(r)[:, : batch.shape[0]] for r in res))
+        if progress:
+            done = min(start + batch_size, episodes)
+            print(
+                f"evaluated {done}/{episodes} episodes of {res[0].shape[0]} run(s) "
+                f"({time.perf_counter() - t0:.0f} s)",
+                file=sys.stderr,
+                flush=True,
+            )
     gates, collided, lap, end = (
         np.concatenate(parts, axis=1) for parts in zip(*out, strict=True)
     )

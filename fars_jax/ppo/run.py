@@ -480,16 +480,25 @@ def train_folder(
     train_s = 0.0
     log_s = 0.0
     last_saved = start
-    bar = _progress(cfg.iterations, start) if progress else None
+    bar = None  # made after the first compilation, so its estimate excludes it
     it = start
     try:
         with _GracefulInterrupt() as interrupt:
             while it < cfg.iterations:
                 k = min(cfg.chunk_iterations, cfg.iterations - it)
                 if k not in compiled:
+                    if not compiled:
+                        print(
+                            f"compiling the training program ({num_runs} run(s), "
+                            f"{k} iterations a chunk; about a minute on a CPU)...",
+                            file=sys.stderr,
+                            flush=True,
+                        )
                     t0 = time.perf_counter()
                     compiled[k] = run_chunk.lower(states, k).compile()
                     compile_s += time.perf_counter() - t0
+                if progress and bar is None:
+                    bar = _progress(cfg.iterations, it)
                 t0 = time.perf_counter()
                 new_states, metrics = compiled[k](states)
                 metrics = {m: v[:num_runs] for m, v in jax.device_get(metrics).items()}
