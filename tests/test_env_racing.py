@@ -199,14 +199,18 @@ def test_flight_through_yawed_gate_and_backwards_crossing():
     assert first(hist, "miss").sum() == 0.0 and not hist[-1].done[0]
 
 
-def test_flight_beside_gate_is_a_miss():
+def test_flight_beside_gate_is_a_miss_that_does_not_end_the_episode():
+    """By default (the paper's rule) only collisions end episodes: the miss is
+    reported, costs no `die`, and the approach distance jumps (the drone is now behind
+    the gate, so its distance runs round through the entry point)."""
     hist = fly(start3(TRACK, (-0.3, 0.8, 1.0), (3.0, 0.0, 0.0)), 25)
-    last = hist[-1]
-    assert last.done[0] == 1.0
-    assert last.metrics["miss"][0] == 1.0 and last.metrics["collision"][0] == 0.0
-    assert last.metrics["reward/die"][0] == -ENV.config.weights.die
-    assert last.metrics["gates_passed"][0] == 0.0
-    assert last.info["truncation"][0] == 0.0
+    t = int(np.argmax(first(hist, "miss")))
+    h = hist[t]
+    assert h.metrics["miss"][0] == 1.0 and first(hist, "miss").sum() == 1.0
+    assert h.done[0] == 0.0 and h.metrics["reward/die"][0] == 0.0
+    assert h.metrics["collision"][0] == 0.0 and h.metrics["gates_passed"][0] == 0.0
+    # nonfuzzy: crossing outside the opening costs the jump of the approach distance
+    assert h.metrics["reward/dist"][0] < -ENV.config.weights.dist * 1.0
 
 
 def test_flight_into_frame_is_a_collision():
