@@ -175,9 +175,14 @@ def test_flight_through_gate_centre_counts_a_pass_and_rebases():
     assert h.info["gate_index"][0] == 1 and h.metrics["gates_passed"][0] == 1
     assert not any(x.done[0] for x in hist)
     assert all(x.metrics["collision"][0] == 0 for x in hist)
-    # the shaping never jumps: |r_dist| <= w_dist * (distance moved) + tiny
+    # the shaping never jumps at a pass: |r_dist| <= w_dist * (distance moved) + tiny
+    # (up to the miss of gate 1 that this straight flight runs into: a miss does not
+    # end the episode, and crossing outside costs the approach distance's jump)
     w = ENV.config.weights.dist
-    rd = first(hist, "reward/dist")
+    misses = first(hist, "miss")
+    until = int(np.argmax(misses)) if misses.any() else len(hist)
+    assert until > t + 1
+    rd = first(hist, "reward/dist")[:until]
     assert np.all(np.abs(rd) <= w * 3.2 * ENV.dt + 1e-4), rd
     # ... and the distance is re-based on gate 1 at the pass
     p = h.pipeline_state.qpos[0, :3]

@@ -629,6 +629,10 @@ class RacingEnv(brax_base.Env):
         dist_new, off_new = self._distances(track, p, new_k, new_phase, prm)
         tgt, _ = self._target(track, k, phase)
         tgt_new, _ = self._target(track, new_k, new_phase)
+        # Through the opening the drone is behind the gate it passed: that step's
+        # progress is to the centre it flew through, not round to its front.
+        straight = jnp.linalg.norm(p - tgt).astype(jnp.float32)
+        dist = jnp.where(ev["passed"], straight, dist)
         # One (2,) fuzzy call: R for this step's target and for the next one.
         vd_now, vd_new = self._vd(
             prm,
