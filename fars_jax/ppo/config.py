@@ -271,8 +271,8 @@ PRESETS: dict[str, PPOConfig] = {
     # The paper's settings (rl_games on IsaacLab): 2048 envs x 128 steps x 400 epochs.
     "paper": PPOConfig(),
     # Sized for a 2-core CPU machine: finishes in minutes and visibly learns on Easy
-    # (256 envs: ~1 gate per deterministic episode after ~170 s of training on 2 cores
-    # with the default reward; 128 envs reached 0.76, docs/RESULTS.md).
+    # (256 envs rather than 128: more gates per deterministic episode for about twice
+    # the training time; measured in docs/RESULTS.md).
     "cpu": PPOConfig(
         num_envs=256,
         horizon=64,
