@@ -80,9 +80,10 @@ def _geometry(**kw):
 @pytest.mark.parametrize("idx", [0, 1, 2])
 def test_reward_terms_each_way_of_paying_vd(idx):
     geo = _geometry()
+    per_step = RewardWeights(vd=5.0, vd_progress=0.0)
     for mode, w in [
-        ("per_step", RewardWeights()),
-        ("potential", RewardWeights().for_vd_mode("potential")),
+        ("per_step", per_step),
+        ("potential", per_step.for_vd_mode("potential")),
         ("progress", RewardWeights(vd=0.0, vd_progress=4.0)),
     ]:
         t = reward_terms(idx, w, geo, DT)
@@ -115,7 +116,11 @@ def test_reward_terms_events_scale_with_weights():
 def test_reward_terms_vmap_over_formulations_and_weights():
     idx = jnp.arange(3, dtype=jnp.int32)
     weights = jax.tree.map(lambda x: jnp.full((3,), x), RewardWeights())
-    weights = weights.replace(vd_potential=jnp.array([1.0, 2.0, 4.0]), vd=jnp.zeros(3))
+    weights = weights.replace(
+        vd_potential=jnp.array([1.0, 2.0, 4.0]),
+        vd=jnp.zeros(3),
+        vd_progress=jnp.zeros(3),
+    )
     out = jax.jit(jax.vmap(lambda i, w: reward_terms(i, w, _geometry(), DT)))(
         idx, weights
     )
