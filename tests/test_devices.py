@@ -1,6 +1,7 @@
 """Runs spread over several devices (CPU: forced host devices in a subprocess): a
 6-run sweep on 4 devices (padded to 8) equals the 1-device sweep run for run, writes
-the 6 real runs only, and resumes here on this process's device count."""
+the 6 real runs only, and resumes here on this process's device count; fars-eval's
+episodes of 6 runs are the same on 4 devices as on 1."""
 
 from __future__ import annotations
 
@@ -32,6 +33,20 @@ TRAIN = textwrap.dedent(
         t = train_folder(spec, out / f"d{devices}", progress=False, env=TargetProbe(),
                          devices=devices)
         assert t["devices"] == devices and t["runs"] == 6
+    # fars-eval's episodes of 6 (untrained) racing policies on 4 devices and on 1
+    import numpy as np
+    from fars_jax.ppo.evaluate import evaluate_runs
+    from fars_jax.ppo.run import build
+    race = SweepSpec("easy", ("nonfuzzy", "mamdani"), (1, 2, 3),
+                     dataclasses.replace(cfg, num_envs=4))
+    trainer, inputs = build(race)
+    states = trainer.init_runs(*inputs)
+    a = evaluate_runs(trainer, states, 6, devices=4)
+    b = evaluate_runs(trainer, states, 6, devices=1)
+    assert a.gates_passed.shape == (6, 6)
+    for x, y in ((a.gates_passed, b.gates_passed), (a.end, b.end),
+                 (a.lap_steps, b.lap_steps)):
+        np.testing.assert_array_equal(x, y)
     """
 )
 

@@ -518,6 +518,12 @@ def eval_main(argv: Sequence[str] | None = None) -> None:
         action="store_true",
         help="replace an existing --out (eval.json); without it fars-eval refuses",
     )
+    p.add_argument(
+        "--devices",
+        default=None,
+        metavar="all|N",
+        help="spread the runs over N local devices (all: every one; default 1)",
+    )
     args = p.parse_args(argv)
     if args.episodes < 1:
         p.error(f"--episodes must be >= 1, got {args.episodes}")
@@ -537,6 +543,12 @@ def eval_main(argv: Sequence[str] | None = None) -> None:
         return
     if args.run is not None:
         p.error("--run selects the run of a --video; fars-eval scores every run")
+    from fars_jax.ppo.devices import resolve_devices
+
+    try:
+        devices = resolve_devices(args.devices)
+    except ValueError as err:
+        _fail(str(err))
     out = args.out or args.dir / "eval.json"
     if out.exists() and not args.force:
         _fail(
@@ -561,6 +573,7 @@ def eval_main(argv: Sequence[str] | None = None) -> None:
         seed=args.seed,
         batch_size=args.batch_size,
         progress=True,
+        devices=devices,
     )
     wall = time.perf_counter() - t0
     from fars_jax.env import SCENARIOS

@@ -113,6 +113,7 @@ def evaluate_runs(
     seed: int = 1_000_003,
     batch_size: int | None = None,
     progress: bool = False,
+    devices: int = 1,
 ) -> EpisodeOutcomes:
     """Evaluate every stacked run on ``episodes`` fresh tracks, in batches.
 
@@ -125,6 +126,8 @@ def evaluate_runs(
             on CPU).
         progress: print a line to stderr after each batch (the first includes the
             compilation).
+        devices: spread the runs over this many local devices (padded with copies
+            of the last run, dropped from the outcomes; `fars_jax.ppo.devices`).
     """
     import sys
     import time
@@ -133,7 +136,28 @@ def evaluate_runs(
         raise ValueError(f"episodes must be >= 1, got {episodes}")
     if batch_size is None:
         batch_size = episodes if jax.default_backend() != "cpu" else min(episodes, 512)
-    fn = jax.jit(jax.vmap(make_episode_fn(trainer), in_axes=(0, None)))
+    num_runs = jax.tree.leaves(states)[0].shape[0]
+    per_runs = jax.vmap(make_episode_fn(trainer), in_axes=(0, None))
+    if devices > 1:
+        from jax.sharding import PartitionSpec as P
+
+        from fars_jax.ppo import devices as dev
+
+        mesh = dev.runs_mesh(devices)
+        states = dev.shard_runs(
+            dev.pad_runs(states, dev.padded(num_runs, devices)), mesh
+        )
+        fn = jax.jit(
+            jax.shard_map(
+                per_runs,
+                mesh=mesh,
+                in_specs=(P(dev.AXIS), P()),
+                out_specs=P(dev.AXIS),
+                check_vma=False,
+            )
+        )
+    else:
+        fn = jax.jit(per_runs)
     keys = jax.random.split(jax.random.PRNGKey(seed), episodes)
     out: list[tuple[np.ndarray, ...]] = []
     t0 = time.perf_counter()
@@ -145,11 +169,11 @@ def evaluate_runs(
         else:
             batch_padded = batch
         res = jax.device_get(fn(states, batch_padded))
-        out.append(tuple(np.asarray(r)[:, : batch.shape[0]] for r in res))
+        out.append(tuple(np.asarray(r)[:num_runs, : batch.shape[0]] for r in res))
         if progress:
             done = min(start + batch_size, episodes)
             print(
-                f"evaluated {done}/{episodes} episodes of {res[0].shape[0]} run(s) "
+                f"evaluated {done}/{episodes} episodes of {num_runs} run(s) "
                 f"({time.perf_counter() - t0:.0f} s)",
                 file=sys.stderr,
                 flush=True,
