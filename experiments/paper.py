@@ -137,7 +137,8 @@ class Protocol:
 
     def eval_argv(self, scenario: str) -> list[str]:
         """``fars-eval`` arguments for one scenario."""
-        return [str(self.run_dir(scenario)), "--episodes", str(self.episodes)]
+        argv = [str(self.run_dir(scenario)), "--episodes", str(self.episodes)]
+        return argv + (["--devices", self.devices] if self.devices else [])
 
     def train_request(self) -> dict[str, Any]:
         """The settings a finished training must match to be reused."""

@@ -431,3 +431,4 @@ def test_devices_and_env_preset_reach_fars_train():
     envs = [argv[i + 1] for i, a in enumerate(argv) if a == "--env"]
     assert envs[0] == "miss_ends_episode=0.0" and envs[-1] == "vd=2"
     assert "--devices" in p.train_argv("easy", resume=True)
+    assert p.eval_argv("easy")[-2:] == ["--devices", "2"]
