@@ -62,6 +62,7 @@ def color_of(name: str, names: Sequence[str]) -> str:
         return PALETTE.get(name, "black")
     return (list(PALETTE.values()) + list(VARIANT_COLORS))[others.index(name) % 10]
 
+
 GATE_COLORS: dict[str, str] = {
     "passed": "#2CA02C",  # green
     "active": "#FFD000",  # yellow

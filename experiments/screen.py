@@ -57,23 +57,15 @@ def rank_variants(
     return out
 
 
-def chosen_overrides(
-    env_overrides: dict[str, Any], sweep: dict[str, Any], label: str
-) -> dict[str, Any]:
-    """The base env overrides with the chosen variant's swept values on top."""
+def chosen_overrides(spec: Any, label: str) -> dict[str, Any]:
+    """The folder's env overrides with the chosen variant's swept values on top
+    (``spec``: the folder's `SweepSpec`, whose ``variants`` are the sweep's)."""
     from fars_jax.ppo.run import variant_label
 
-    spec_variants = [dict(zip(sweep, combo, strict=True)) for combo in _product(sweep)]
-    for values in spec_variants:
+    for values in spec.variants:
         if variant_label(values) == label:
-            return {**env_overrides, **values}
+            return {**spec.env_overrides, **values}
     raise ValueError(f"no variant {label!r} in the sweep")
-
-
-def _product(sweep: dict[str, Any]):
-    import itertools
-
-    return itertools.product(*(sweep[k] for k in sweep))
 
 
 def main(argv: Sequence[str] | None = None) -> None:
@@ -93,6 +85,7 @@ def main(argv: Sequence[str] | None = None) -> None:
     args, train_args = p.parse_known_args(argv)
     from fars_jax.ppo.checkpoint import read_json
     from fars_jax.ppo.cli import eval_main, train_main
+    from fars_jax.ppo.run import SweepSpec
 
     run_dir = args.out / "train"
     if not (run_dir / "timings.json").exists() or not json.loads(
@@ -102,11 +95,11 @@ def main(argv: Sequence[str] | None = None) -> None:
         train_main(["--out", str(run_dir), "--no-progress", *resume])
     if not (run_dir / "eval.json").exists():
         eval_main([str(run_dir), "--episodes", str(args.episodes)])
-    config = read_json(run_dir / "config.json")
+    spec = SweepSpec.from_dict(read_json(run_dir / "config.json"))
     result = json.loads((run_dir / "eval.json").read_text())
     ranking = rank_variants(result, args.exclude)
     best = next(r for r in ranking if not r["excluded"])
-    env = chosen_overrides(config["env"], config["sweep"], best["variant_label"])
+    env = chosen_overrides(spec, best["variant_label"])
     selection = {"ranking": ranking, "chosen": best["variant_label"], "env": env}
     (args.out / "selection.json").write_text(json.dumps(selection, indent=2) + "\n")
     flags = " ".join(f"--env {k}={v}" for k, v in env.items())

@@ -29,7 +29,7 @@ class EpisodeOutcomes:
     gates_passed: np.ndarray  # int, gates passed before the episode ended
     collision: np.ndarray  # bool, ended by a contact with a gate frame or the floor
     lap_steps: np.ndarray  # int, steps to pass the last gate (-1 if never)
-    end: np.ndarray | None = None  # int, index into END_REASONS
+    end: np.ndarray  # int, index into END_REASONS
 
 
 END_REASONS: tuple[str, ...] = (
@@ -218,16 +218,10 @@ def summarize(
                 "final_gate_success": per_gate[-1],
                 "mean_gates_passed": float(np.mean(gates)),
                 "collision_rate": float(np.mean(outcomes.collision[i])),
-                **(
-                    {}
-                    if outcomes.end is None
-                    else {
-                        "end_rates": {
-                            name: float(np.mean(outcomes.end[i] == k))
-                            for k, name in enumerate(END_REASONS)
-                        }
-                    }
-                ),
+                "end_rates": {
+                    name: float(np.mean(outcomes.end[i] == k))
+                    for k, name in enumerate(END_REASONS)
+                },
                 "mean_lap_time": float(np.mean(laps[done]) * dt)
                 if done.any()
                 else None,
@@ -260,11 +254,9 @@ def summarize(
             "min": gate_matrix.min(0).tolist(),
             "max": gate_matrix.max(0).tolist(),
         }
-        if all("end_rates" in r for r in rows):
-            summary["end_rates"] = {
-                k: float(np.mean([r["end_rates"][k] for r in rows]))
-                for k in END_REASONS
-            }
+        summary["end_rates"] = {
+            k: float(np.mean([r["end_rates"][k] for r in rows])) for k in END_REASONS
+        }
         formulations[name] = summary
     return {"runs": per_run, "formulations": formulations}
 
