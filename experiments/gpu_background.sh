@@ -18,6 +18,8 @@
 # $WORK/ablations/NAME (vd_potential: --env vd_mode=potential; vd_closing: --env
 # vd_speed=closing; norm_fixed: --set obs_norm_iterations=100; no_norm: --set
 # normalize_observations=false; kl_stop: --set kl_stop=0.012).
+# sweepbench trains the 15-run protocol program and a 16-run sweep program
+# (Hard, SWEEPBENCH_ITERS iterations, default 20) into $WORK/sweepbench for timings.json.
 # screen:NAME is python -m experiments.screen (train the variants in one program,
 # evaluate, choose by the worst seed's final-gate success) into $WORK/screens/NAME,
 # each screen starting from the previous screens' choices (entry: nonfuzzy, Hard,
@@ -51,7 +53,7 @@ pack() {
     tar -C "$WORK/results/easy" -czf "$OUT/easy_checkpoint.tgz" config.json "checkpoints/$(basename "$ck")"
   for f in "$WORK"/screens/*/selection.json; do
     [ -f "$f" ] && cp "$f" "$OUT/selection_$(basename "$(dirname "$f")").json"; done
-  dirs=""; for d in results ablations screens; do [ -d "$WORK/$d" ] && dirs="$dirs $d"; done
+  dirs=""; for d in results ablations screens sweepbench; do [ -d "$WORK/$d" ] && dirs="$dirs $d"; done
   # shellcheck disable=SC2086  # $dirs is a list of folder names without spaces
   [ -n "$dirs" ] && tar -C "$WORK" --exclude=checkpoints --exclude='events.*' \
     --exclude=tb -czf "$OUT/results.tgz.part" $dirs && \
@@ -110,6 +112,19 @@ for step in ${STEPS:-easy probe:easy hard probe:hard medium probe:medium bench:s
           ${PROTO_ARGS:-} 2>&1 | grep --line-buffered -v -E "warp|^\s*\$"
       cp "$WORK/screens/\$name/selected_args.txt" "$WORK/selected_args.txt"
       echo "screen \$name exit \${PIPESTATUS[0]} after \$(( \$(date +%s) - t0 ))s: \$(cat "$WORK/selected_args.txt")" ;;
+    sweepbench)
+      # issue 13: the 16-run sweep program (2 rewards x 2 seeds x vd 0/5 x vd_progress 0/4)
+      # beside the 15-run protocol program, same card, same sizes, short runs
+      for prog in runs15 sweep16; do
+        [ -f "$WORK/sweepbench/\$prog/timings.json" ] && continue
+        case \$prog in
+          runs15) args="--rewards nonfuzzy,mamdani,sugeno --seeds 5,8,16,32,36" ;;
+          sweep16) args="--rewards mamdani,sugeno --seeds 5,8 --sweep vd=0,5 --sweep vd_progress=0,4" ;;
+        esac
+        python3 -m fars_jax.ppo.cli --scenario hard \$args --iterations ${SWEEPBENCH_ITERS:-20} \
+          --out "$WORK/sweepbench/\$prog" --no-progress 2>&1 | grep --line-buffered -v -E "warp|^\s*\$" | tail -3
+      done
+      echo "sweepbench exit after \$(( \$(date +%s) - t0 ))s" ;;
     probe:*)
       sc=\${step#probe:}
       [ -f "$WORK/probe_\$sc.txt" ] && continue
