@@ -229,6 +229,23 @@ def test_flight_into_frame_is_a_collision():
     assert hist[-1].metrics["collision"][0] == 1.0
 
 
+def test_frame_contact_on_the_crossing_step_is_a_collision_not_a_pass():
+    """At 15 m/s (15 cm a step) an arm can touch the frame on the very step whose
+    centre crosses the plane inside the opening: a crash, so no gate reward, no
+    gate counted, no miss. Nearer the centre the same flight is a clean pass."""
+    hist = fly(start3(TRACK, (-0.5, 0.22, 1.0), (15.0, 0.0, 0.0)), 6)
+    t = int(np.argmax(first(hist, "collision")))
+    h = hist[t]
+    p_prev, p = hist[t - 1].pipeline_state.qpos[0, :3], h.pipeline_state.qpos[0, :3]
+    assert p_prev[0] < 0.0 <= p[0]  # the centre crossed the plane on this step
+    assert abs(float(p[1])) < float(TRACK.gate_radius) - ENV.config.pass_margin
+    assert h.done[0] == 1.0 and h.metrics["reward/die"][0] == -ENV.config.weights.die
+    assert first(hist, "reward/gate").sum() == 0.0 and first(hist, "miss").sum() == 0.0
+    assert h.metrics["gates_passed"][0] == 0.0
+    clean = fly(start3(TRACK, (-0.5, 0.10, 1.0), (15.0, 0.0, 0.0)), 6)
+    assert first(clean, "reward/gate").sum() > 0 and first(clean, "collision").sum() == 0
+
+
 def test_floor_contact_terminates():
     hist = fly(start3(TRACK, (-1.5, 0.0, 0.3), (0.0, 0.0, -3.0)), 30)
     assert hist[-1].metrics["collision"][0] == 1.0 and hist[-1].done[0] == 1.0

@@ -605,9 +605,13 @@ class RacingEnv(brax_base.Env):
         inside = (jnp.abs(jnp.dot(p_cross - g, lateral)) <= half) & (
             jnp.abs(p_cross[2] - g[2]) <= half
         )
-        miss = crossed & ~inside
         # Contacts: only drone-vs-(floor, gate) pairs exist (collision filtering).
+        # mjx.step finds them on the state before the step (p_prev): a frame touched
+        # on the step whose centre crosses the plane was touched before the crossing,
+        # so that step is a collision, neither a pass nor a miss.
         collision = jnp.any(data._impl.contact.dist < 0.0) & finite
+        crossed = crossed & ~collision
+        miss = crossed & ~inside
         low, high = jnp.asarray(ARENA_LOW), jnp.asarray(ARENA_HIGH)
         oob = (jnp.any(p < low) | jnp.any(p > high)) & finite
         miss_ends = miss & (params.miss_ends_episode > 0.5)
