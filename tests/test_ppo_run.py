@@ -120,14 +120,22 @@ def test_resume_equals_uninterrupted(straight, tmp_path):
 def test_ctrl_c_saves_and_resume_continues(straight, tmp_path):
     run_dir = tmp_path / "interrupted"
 
+    second_press = []
+
     def interrupt_after_first_chunk(iteration):
         if iteration == 2:
             signal.raise_signal(signal.SIGINT)
+            # a second Ctrl-C is the default action (ends the process at once, even
+            # inside a compile), not a Python handler
+            second_press.append(signal.getsignal(signal.SIGINT))
 
+    before = signal.getsignal(signal.SIGINT)
     with pytest.raises(KeyboardInterrupt):
         train_folder(
             SPEC, run_dir, progress=False, env=ENV, on_chunk=interrupt_after_first_chunk
         )
+    assert second_press == [signal.SIG_DFL]
+    assert signal.getsignal(signal.SIGINT) is before
     assert Checkpoints(run_dir / "checkpoints").latest() == 2
     cut = json.loads((run_dir / "timings.json").read_text())
     assert cut["iterations"] == 2 and not cut["finished"]

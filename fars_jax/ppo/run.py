@@ -292,7 +292,16 @@ def branch_folder(
 
 
 class _GracefulInterrupt:
-    """First Ctrl-C: finish the chunk, save, exit. Second Ctrl-C: abort at once."""
+    """First Ctrl-C: finish the chunk, save, exit. Second Ctrl-C: abort at once.
+
+    The second press is the default SIGINT action (the process ends by the signal,
+    exit status 130 in a shell), not a Python handler: a handler runs only when the
+    main thread returns to Python, so during an XLA compile (up to minutes) it would
+    wait, and a KeyboardInterrupt raised in the middle of JAX's dispatch left the
+    runtime in a state that segfaulted at interpreter exit. Checkpoints are written
+    to a temporary folder and renamed, so the folder stays resumable (checkpoint 0
+    is written before the first compile).
+    """
 
     def __init__(self) -> None:
         self.requested = False
@@ -302,13 +311,13 @@ class _GracefulInterrupt:
         return self
 
     def _handle(self, signum, frame) -> None:
-        if self.requested:
-            raise KeyboardInterrupt
         self.requested = True
+        signal.signal(signal.SIGINT, signal.SIG_DFL)
         print(
             "\ninterrupt: finishing this chunk, then saving a checkpoint "
-            "(Ctrl-C again to abort without saving)",
+            "(Ctrl-C again to abort at once; the last checkpoint is kept)",
             file=sys.stderr,
+            flush=True,
         )
 
     def __exit__(self, *exc) -> None:
