@@ -72,11 +72,14 @@ def run(
     log: Callable[[str], None] = lambda line: None,
     sections: tuple[str, ...] = SECTIONS,
     profile_dir: str | None = None,
+    contacts: str = "mjx",
 ) -> dict[str, Any]:
     """Times ``sections`` (a subset of SECTIONS) and returns the results dict (one
     entry per timed part, ratios, and ``meta``); ``log`` gets a line per part. With
     ``profile_dir`` (and the ppo section), one chunk of one run is traced there with
-    ``jax.profiler`` after it is timed (``python -m fars_jax.trace_summary DIR``)."""
+    ``jax.profiler`` after it is timed (``python -m fars_jax.trace_summary DIR``).
+    ``contacts`` is the ppo section's `EnvConfig.contacts` (the step section times
+    both)."""
     check_sections(sections)
     from fars_jax.env import AutoReset, make
     from fars_jax.ppo.config import preset
@@ -86,11 +89,13 @@ def run(
     train_env = AutoReset(env)
     steps = horizon
     results: dict[str, Any] = {"meta": _meta(scenario, num_envs, horizon, iterations)}
+    results["meta"]["ppo_contacts"] = contacts
     if "step" in sections:
         _step_timings(results, env, train_env, num_envs, steps, repeats)
         log(
             f"mjx.step {results['mjx_step']['s_per_step'] * 1e3:.3f} ms, env.step "
-            f"{results['env_step']['s_per_step'] * 1e3:.3f} ms, ratio "
+            f"{results['env_step']['s_per_step'] * 1e3:.3f} ms, analytic contacts "
+            f"{results['env_step_analytic']['s_per_step'] * 1e3:.3f} ms, ratio "
             f"{results['ratio_env_to_mjx']:.2f} (reset every step: "
             f"{results['ratio_env_reset_every_step_to_mjx']:.2f})"
         )
@@ -101,7 +106,8 @@ def run(
         cfg = preset(
             "paper", num_envs=num_envs, horizon=horizon, chunk_iterations=iterations
         )
-        trainer = Trainer(cfg, env, train_wrapper=AutoReset)
+        ppo_env = make(scenario, "mamdani", contacts=contacts)
+        trainer = Trainer(cfg, ppo_env, train_wrapper=AutoReset)
         for num_runs in sorted({1, runs}):
             p = results[f"ppo_{num_runs}_runs"] = _ppo_timings(
                 trainer, num_runs, iterations, repeats,
@@ -135,7 +141,7 @@ def _step_timings(results, env, train_env, num_envs, steps, repeats):
     """1. bare mjx.step and 2. env.step rollouts of ``steps`` steps, into results."""
     from mujoco import mjx
 
-    from fars_jax.env import batched_step
+    from fars_jax.env import AutoReset, batched_step, make
 
     keys = jax.random.split(jax.random.PRNGKey(0), num_envs)
     state = jax.jit(jax.vmap(train_env.reset))(keys)
@@ -158,7 +164,7 @@ def _step_timings(results, env, train_env, num_envs, steps, repeats):
     # 2. env.step (hover command plus noise so drones move and some episodes end), as
     # the trainer runs it (one reset state per env per rollout, AutoReset.step_from)
     # and through the Brax API (AutoReset.step: a reset computed every step).
-    def env_rollout(per_rollout: bool):
+    def env_rollout(per_rollout: bool, train_env=train_env):
         @jax.jit
         def rollout(s, key):
             k_spare, k_steps = jax.random.split(key)
@@ -182,6 +188,19 @@ def _step_timings(results, env, train_env, num_envs, steps, repeats):
             "s_per_step": t / steps,
             "env_steps_per_s": num_envs * steps / t,
         }
+    # the same rollout with MJX's contacts off and the closed-form capsule test
+    # (EnvConfig.contacts = "analytic"), from the same states
+    analytic = AutoReset(make(env.scenario.name, "mamdani", contacts="analytic"))
+    fn = env_rollout(True, analytic)
+    t = _best_time(lambda: fn(state, jax.random.PRNGKey(1)), repeats)
+    results["env_step_analytic"] = {
+        "s_per_step": t / steps,
+        "env_steps_per_s": num_envs * steps / t,
+    }
+    results["ratio_analytic_to_mjx_contacts"] = (
+        results["env_step_analytic"]["env_steps_per_s"]
+        / results["env_step"]["env_steps_per_s"]
+    )
     mjx_rate = results["mjx_step"]["env_steps_per_s"]
     results["ratio_env_to_mjx"] = results["env_step"]["env_steps_per_s"] / mjx_rate
     results["ratio_env_reset_every_step_to_mjx"] = (
@@ -296,6 +315,10 @@ def format_results(r: dict[str, Any]) -> str:
             "M env-steps/s"
             f"  ({r['env_step']['s_per_step'] * 1e3:.3f} ms/step)",
             f"  ratio env.step / mjx.step = {r['ratio_env_to_mjx']:.2f}",
+            "env.step, analytic   "
+            f"{r['env_step_analytic']['env_steps_per_s'] / 1e6:8.3f} M env-steps/s"
+            f"  (x{r['ratio_analytic_to_mjx_contacts']:.2f} of env.step; "
+            "contacts=analytic)",
             "env.step, reset every "
             f"step {r['env_step_reset_every_step']['env_steps_per_s'] / 1e6:8.3f} "
             "M env-steps/s"
@@ -334,6 +357,8 @@ def format_results(r: dict[str, Any]) -> str:
 
 
 def main(argv: list[str] | None = None) -> None:
+    from fars_jax.env.racing import CONTACT_MODELS
+
     p = argparse.ArgumentParser(
         prog="python -m fars_jax.bench",
         description=__doc__,
@@ -367,6 +392,12 @@ def main(argv: list[str] | None = None) -> None:
         help="trace one timed chunk of the 1-run PPO into DIR (jax.profiler; "
         "summarise with python -m fars_jax.trace_summary DIR)",
     )
+    p.add_argument(
+        "--contacts",
+        default="mjx",
+        choices=list(CONTACT_MODELS),
+        help="EnvConfig.contacts of the ppo section (the step section times both)",
+    )
     a = p.parse_args(argv)
     sections = tuple(x for x in a.sections.split(",") if x)
     try:
@@ -386,7 +417,7 @@ def main(argv: list[str] | None = None) -> None:
 
     r = run(
         a.scenario, a.num_envs, a.horizon, a.runs, a.iterations, a.repeats, log,
-        sections, a.profile,
+        sections, a.profile, a.contacts,
     )  # fmt: skip
     text = format_results(r)
     print(text)

@@ -127,10 +127,11 @@ def build_model(
         A fresh mujoco.MjModel (a copy, safe to edit).
     """
     params = DroneParams() if params is None else params
-    return _copy_model(_build_model_cached(float(gate_diameter), params))
+    return copy_model(_build_model_cached(float(gate_diameter), params))
 
 
-def _copy_model(model: mujoco.MjModel) -> mujoco.MjModel:
+def copy_model(model: mujoco.MjModel) -> mujoco.MjModel:
+    """An independent copy (MjModel's copy is deep)."""
     import copy
 
     return copy.copy(model)

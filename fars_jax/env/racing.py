@@ -9,11 +9,12 @@ from typing import Any
 
 import jax
 import jax.numpy as jnp
+import mujoco
 import numpy as np
 from brax.envs import base as brax_base
 from mujoco import mjx
 
-from fars_jax.env import quadrotor
+from fars_jax.env import collision, quadrotor
 from fars_jax.env.params import ENV_SCALARS, EnvParams, as_arrays
 from fars_jax.env.rewards import (
     REWARD_PREFIX,
@@ -91,10 +92,15 @@ def vd_speed_input(mode: str, v: jax.Array, p: jax.Array, target: jax.Array):
     return jnp.maximum(jnp.sum(v * to_target, axis=-1) / dist, 0.0)
 
 
+CONTACT_MODELS = ("mjx", "analytic")
+"""How contacts are found: MJX's collision pipeline, or `fars_jax.env.collision`'s
+closed-form capsule test with MJX's contacts off (same episodes end, much cheaper)."""
+
 ENV_CHOICES: dict[str, tuple[str, ...]] = {
     "vd_mode": VD_MODES,
     "vd_speed": VD_SPEEDS,
     "action_mapping": quadrotor.ACTION_MAPPINGS,
+    "contacts": CONTACT_MODELS,
 }
 """The string fields of `EnvConfig` and their choices."""
 
@@ -128,6 +134,9 @@ class EnvConfig:
         vd_speed: the fuzzy system's speed input: "speed" (default, the paper's
             |v|) or "closing" (the velocity component towards the active target,
             0 when moving away); docs/rewards.md.
+        contacts: "mjx" (MJX's collision pipeline finds contacts) or "analytic"
+            (MJX's contacts off; `fars_jax.env.collision` tests the same capsules
+            in closed form on the same pre-step state).
         drone: physical parameters.
         weights: reward coefficients.
     """
@@ -148,6 +157,7 @@ class EnvConfig:
     obs_clip: float = 10.0
     vd_mode: str = "per_step"
     vd_speed: str = "speed"
+    contacts: str = "mjx"
     drone: quadrotor.DroneParams = quadrotor.DroneParams()
     weights: RewardWeights = RewardWeights()
 
@@ -364,7 +374,15 @@ class RacingEnv(brax_base.Env):
         self._mj_model = quadrotor.build_model(
             self._scenario.gate_diameter, self._config.drone
         )
-        self._mjx_model = mjx.put_model(self._mj_model)
+        self._colliders = None
+        physics_model = self._mj_model
+        if self._config.contacts == "analytic":
+            # MJX never sees a contact (its collision pipeline is skipped); the C
+            # model keeps them, for the replay and the renderer
+            self._colliders = collision.colliders_from_model(self._mj_model)
+            physics_model = quadrotor.copy_model(self._mj_model)
+            physics_model.opt.disableflags |= mujoco.mjtDisableBit.mjDSBL_CONTACT
+        self._mjx_model = mjx.put_model(physics_model)
         # Uncommitted copies: states built eagerly (make_state) and under jit then
         # hit the same compiled step.
         self._data0 = jax.tree.map(
@@ -586,7 +604,23 @@ class RacingEnv(brax_base.Env):
         )
         return data, finite, action, action_ok
 
-    def _gate_events(self, info, p_prev, p, data, finite, params: EnvParams):
+    def _touching(self, d_prev: mjx.Data, data: mjx.Data) -> jax.Array:
+        """() bool: the drone touches the floor or a gate on the pre-step state
+        (mjx.step finds contacts before it integrates; the analytic test looks at
+        the same state, so both end the same episodes on the same steps)."""
+        if self._colliders is None:
+            # only drone-vs-(floor, gate) pairs exist (collision filtering)
+            return jnp.any(data._impl.contact.dist < 0.0)
+        gap = collision.clearance(
+            self._colliders,
+            d_prev.qpos[:3],
+            d_prev.qpos[3:7],
+            d_prev.mocap_pos,
+            d_prev.mocap_quat,
+        )
+        return gap < 0.0
+
+    def _gate_events(self, info, p_prev, p, d_prev, data, finite, params: EnvParams):
         """Pass / miss of the active gate on segment p_prev -> p (crossing its plane
         forward, inside / outside the opening), contacts, leaving the arena.
         Returns a dict of () bools: passed, miss, collision, oob, terminated."""
@@ -605,11 +639,10 @@ class RacingEnv(brax_base.Env):
         inside = (jnp.abs(jnp.dot(p_cross - g, lateral)) <= half) & (
             jnp.abs(p_cross[2] - g[2]) <= half
         )
-        # Contacts: only drone-vs-(floor, gate) pairs exist (collision filtering).
-        # mjx.step finds them on the state before the step (p_prev): a frame touched
+        # Contacts are found on the state before the step (p_prev): a frame touched
         # on the step whose centre crosses the plane was touched before the crossing,
         # so that step is a collision, neither a pass nor a miss.
-        collision = jnp.any(data._impl.contact.dist < 0.0) & finite
+        collision = self._touching(d_prev, data) & finite
         crossed = crossed & ~collision
         miss = crossed & ~inside
         low, high = jnp.asarray(ARENA_LOW), jnp.asarray(ARENA_HIGH)
@@ -700,7 +733,7 @@ class RacingEnv(brax_base.Env):
         d_prev: mjx.Data = state.pipeline_state
         data, finite, action, action_ok = self._physics(d_prev, action)
         p_prev, p = d_prev.qpos[:3], data.qpos[:3]
-        ev = self._gate_events(info, p_prev, p, data, finite, prm)
+        ev = self._gate_events(info, p_prev, p, d_prev, data, finite, prm)
 
         k, phase = info["gate_index"], info["phase"]
         new_k = k + ev["passed"].astype(jnp.int32)
