@@ -62,20 +62,26 @@ class AutoReset(brax_base.Wrapper):
 
 
 def batched_step(
-    env: Any, key: jax.Array, num_envs: int
+    env: Any,
+    key: jax.Array,
+    num_envs: int,
+    select: Callable[[jax.Array], jax.Array] | None = None,
 ) -> Callable[[brax_base.State, jax.Array], brax_base.State]:
     """The step of ``num_envs`` batched envs for one rollout.
 
     For an env with ``step_from`` (AutoReset) it draws the rollout's reset states once,
     from ``key``, and every call restarts finished episodes from them; any other env
-    is stepped with ``vmap(env.step)`` (``key`` unused).
+    is stepped with ``vmap(env.step)`` (``key`` unused). ``select`` maps the
+    ``num_envs`` reset keys to those of the envs stepped here (a device's share when
+    a run's envs are sharded; None: all).
 
     Returns:
         ``(state [N], action [N, A]) -> state [N]``.
     """
     if not hasattr(env, "step_from"):
         return jax.vmap(env.step)
-    spare = jax.vmap(env.reset)(jax.random.split(key, num_envs))
+    keys = jax.random.split(key, num_envs)
+    spare = jax.vmap(env.reset)(keys if select is None else select(keys))
 
     def step(state: brax_base.State, action: jax.Array) -> brax_base.State:
         return jax.vmap(env.step_from)(state, action, spare)

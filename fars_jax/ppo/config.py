@@ -55,6 +55,13 @@ class PPOConfig:
     """Minibatches per pass; each holds ``num_envs // num_minibatches`` whole
     environment trajectories (Brax's layout: GAE is recomputed per minibatch with the
     current critic)."""
+    env_shards: int = 1
+    """Equal blocks of environments that each SGD epoch permutes separately: minibatch
+    m joins every block's m-th slice. 1 is one permutation of all envs; ``fars-train
+    --shard envs --devices D`` sets D (each device owns whole blocks, so it builds its
+    part of every minibatch without communication), and the same value on one device
+    trains the same minibatches (docs/ppo.md). num_envs / num_minibatches must divide
+    by it."""
     learning_rate: float = 4e-4
     """Initial Adam learning rate."""
     kl_target: float | None = 0.008
@@ -153,6 +160,17 @@ class PPOConfig:
                 f"num_envs={self.num_envs} does not split into "
                 f"num_minibatches={self.num_minibatches}: choose num_envs divisible by "
                 f"{self.num_minibatches} (minibatches hold whole env trajectories)"
+            )
+        if not isinstance(self.env_shards, int) or self.env_shards < 1:
+            raise ValueError(
+                f"env_shards must be a positive integer, got {self.env_shards!r}"
+            )
+        if self.minibatch_envs % self.env_shards:
+            raise ValueError(
+                f"num_envs={self.num_envs} / num_minibatches={self.num_minibatches} = "
+                f"{self.minibatch_envs} envs a minibatch do not split into "
+                f"env_shards={self.env_shards} blocks: choose num_envs divisible by "
+                f"{self.num_minibatches * self.env_shards}"
             )
         for name in (
             "learning_rate",

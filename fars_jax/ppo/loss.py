@@ -6,6 +6,13 @@ KL of the pre-tanh Gaussians for the adaptive learning rate), with two changes t
 not alter its value: GAE goes through ``fars_jax.ppo.gae.compute_gae`` (no ``T``-step
 loop; why in that module), and only the metrics the trainer logs are returned.
 ``tests/test_ppo_core.py`` checks loss, metrics and gradients against Brax's.
+
+With ``env_axis`` (a run's envs sharded over devices, ``fars_jax.ppo.shard_envs``)
+the minibatch is this device's share of the columns of a global one: the advantages
+are normalised with the global mean and std, and the entropy's sample uses this
+device's slice of the global minibatch's noise. The returned loss and metrics are
+still this device's means (the trainer averages them and the gradients across
+devices, which is the global mean as every device holds equally many envs).
 """
 
 from __future__ import annotations
@@ -34,10 +41,12 @@ def ppo_loss(
     clipping_epsilon: float,
     normalize_advantage: bool,
     vf_coefficient: float,
+    env_axis: str | None = None,
 ) -> tuple[jax.Array, dict[str, jax.Array]]:
     """Scalar loss and metrics for a minibatch ``data`` with leading dims [B, T]
     (extras: ``state_extras.truncation``, ``policy_extras.raw_action``,
-    ``log_prob`` and ``distribution_params``, as Brax's loss needs)."""
+    ``log_prob`` and ``distribution_params``, as Brax's loss needs). ``env_axis``:
+    the mesh axis the minibatch's B envs are split over (None: all here)."""
     dist = ppo_network.parametric_action_distribution
     data = jax.tree_util.tree_map(lambda x: jnp.swapaxes(x, 0, 1), data)  # [T, B]
     logits = ppo_network.policy_network.apply(
@@ -53,15 +62,23 @@ def ppo_loss(
     vs, advantages = compute_gae(
         truncation, termination, rewards, baseline, bootstrap, gae_lambda, discounting
     )
-    if normalize_advantage:
+    if normalize_advantage and env_axis is None:
         advantages = (advantages - advantages.mean()) / (advantages.std() + 1e-8)
+    elif normalize_advantage:  # two passes, as jnp.std: the global mean, then spread
+        mean = jax.lax.pmean(advantages.mean(), env_axis)
+        std = jnp.sqrt(jax.lax.pmean(jnp.mean(jnp.square(advantages - mean)), env_axis))
+        advantages = (advantages - mean) / (std + 1e-8)
 
     log_prob = dist.log_prob(logits, data.extras["policy_extras"]["raw_action"])
     rho = jnp.exp(log_prob - data.extras["policy_extras"]["log_prob"])
     clipped = jnp.clip(rho, 1 - clipping_epsilon, 1 + clipping_epsilon)
     policy_loss = -jnp.mean(jnp.minimum(rho * advantages, clipped * advantages))
     v_loss = jnp.mean(jnp.square(vs - baseline)) * 0.5 * vf_coefficient
-    entropy_loss = -entropy_cost * jnp.mean(dist.entropy(logits, rng))
+    if env_axis is None:
+        entropy = dist.entropy(logits, rng)
+    else:
+        entropy = _sharded_entropy(dist, logits, rng, env_axis)
+    entropy_loss = -entropy_cost * jnp.mean(entropy)
     total = policy_loss + v_loss + entropy_loss
 
     old_logits = data.extras["policy_extras"]["distribution_params"]
@@ -84,3 +101,28 @@ def policy_kl(
     dist = ppo_network.parametric_action_distribution
     new, old = dist.create_dist(new_logits), dist.create_dist(old_logits)
     return jnp.mean(new.kl_divergence(old))
+
+
+def own_slice(x: jax.Array, axis_name: str, axis: int = 0) -> jax.Array:
+    """This device's equal part of ``x`` along ``axis``, the ``axis_index``-th of
+    ``axis_size(axis_name)`` (for arrays every device computes whole, e.g. the noise
+    of all envs, so that an env's draw does not depend on the device count)."""
+    size = x.shape[axis] // jax.lax.axis_size(axis_name)
+    start = jax.lax.axis_index(axis_name) * size
+    return jax.lax.dynamic_slice_in_dim(x, start, size, axis)
+
+
+def _sharded_entropy(
+    dist: Any, logits: jax.Array, rng: jax.Array, env_axis: str
+) -> jax.Array:
+    """Brax's ``NormalTanhDistribution.entropy`` (Gaussian entropy plus the tanh
+    log-Jacobian at one sample) on logits [T, b, 2A] that are this device's columns
+    of a global [T, b * devices, 2A]: the sample's noise is drawn for the global shape
+    and sliced, so it equals the unsharded loss's draw."""
+    normal = dist.create_dist(logits)
+    shape = list(normal.loc.shape)
+    shape[1] *= jax.lax.axis_size(env_axis)
+    noise = own_slice(jax.random.normal(rng, tuple(shape)), env_axis, axis=1)
+    sample = noise * normal.scale + normal.loc  # as _NormalDistribution.sample
+    entropy = normal.entropy() + dist._postprocessor.forward_log_det_jacobian(sample)
+    return jnp.sum(entropy, axis=-1)

@@ -32,7 +32,7 @@ from brax.training.agents.ppo import networks as ppo_networks
 from flax import linen
 
 from fars_jax.ppo.config import PPOConfig, PPOHyper
-from fars_jax.ppo.loss import policy_kl, ppo_loss
+from fars_jax.ppo.loss import own_slice, policy_kl, ppo_loss
 
 _ACTIVATION = {
     "elu": linen.elu,
@@ -131,6 +131,11 @@ class Trainer:
     Nothing here holds training state: every method maps explicit pytrees to pytrees.
     The environment must follow docs/ARCHITECTURE.md: unbatched ``reset``/``step``,
     ``with_reward(index)`` and ``info["truncation"]``.
+
+    With ``env_axis`` the steps run inside ``shard_map`` with the run's envs split
+    over that mesh axis (``fars_jax.ppo.shard_envs``): the env leaves of ``RunState``
+    are this device's envs, everything else is replicated, and every reduction over
+    envs (gradients, losses, KL, normaliser, rollout statistics) is a collective.
     """
 
     def __init__(
@@ -138,14 +143,25 @@ class Trainer:
         config: PPOConfig,
         env: Any,
         train_wrapper: Callable[[Any], Any] | None = None,
+        env_axis: str | None = None,
     ):
         """Args:
         config: hyperparameters.
         env: the (unwrapped) environment; evaluation uses it as it is.
         train_wrapper: applied to ``env.with_reward(i)`` for training rollouts,
             e.g. ``fars_jax.env.AutoReset`` (an env that resets itself needs none).
+        env_axis: the mesh axis a run's envs are sharded over (None: not sharded).
+
+        Raises:
+            ValueError: ``env_axis`` with ``gae="brax_scan"`` (Brax's loss
+            normalises advantages per device).
         """
+        if env_axis is not None and config.gae != "prefix_scan":
+            raise ValueError(
+                f"sharding a run's envs needs gae='prefix_scan', got {config.gae!r}"
+            )
         self.config = config
+        self.env_axis = env_axis
         self.env = env
         self.train_wrapper = train_wrapper or (lambda e: e)
         self.networks = make_networks(config, env)
@@ -212,22 +228,63 @@ class Trainer:
         """Policy ``(obs (..., obs_size), key) -> (action (..., 4), extras)``."""
         return self._make_policy((state.normalizer, state.params.policy), deterministic)
 
+    # -- env sharding (identity without env_axis) ----------------------------------
+    def _pmean(self, tree: Any) -> Any:
+        """Mean over devices of per-device means (equal env counts: the global mean)."""
+        if self.env_axis is None:
+            return tree
+        return jax.lax.pmean(tree, self.env_axis)
+
+    def _psum(self, tree: Any) -> Any:
+        if self.env_axis is None:
+            return tree
+        return jax.lax.psum(tree, self.env_axis)
+
+    def _own(self, x: jax.Array) -> jax.Array:
+        """This device's rows of ``x`` [num_envs or env_shards, ...], computed whole
+        on every device so that an env's randomness is independent of the split."""
+        return x if self.env_axis is None else own_slice(x, self.env_axis)
+
+    def _sample_actions(self, state: RunState, obs: jax.Array, key: jax.Array):
+        """The stochastic policy on this device's ``obs`` [n, obs_size]: Brax's
+        ``make_inference_fn`` policy, except that the noise is drawn for all
+        ``num_envs`` and sliced (Brax's draws it for the local shape)."""
+        if self.env_axis is None:
+            return self._make_policy((state.normalizer, state.params.policy), False)(
+                obs, key
+            )
+        logits = self.networks.policy_network.apply(
+            state.normalizer, state.params.policy, obs
+        )
+        dist = self.networks.parametric_action_distribution
+        normal = dist.create_dist(logits)
+        shape = (self.config.num_envs,) + normal.loc.shape[1:]
+        noise = self._own(jax.random.normal(key, shape))
+        raw = noise * normal.scale + normal.loc  # as _NormalDistribution.sample
+        extras = {
+            "log_prob": dist.log_prob(logits, raw),
+            "raw_action": raw,
+            "distribution_params": logits,
+        }
+        return dist.postprocess(raw), extras
+
     # -- one iteration -----------------------------------------------------------------
     def _rollout(self, state: RunState, key: jax.Array):
         """Collect ``horizon`` steps from every env; returns data [T, N] and stats."""
         env = self.train_wrapper(self.env_for(state))
-        policy = self._make_policy((state.normalizer, state.params.policy), False)
         # Lazy: the PPO layer imports no env package at module level (as run.py).
         from fars_jax.env.rewards import REWARD_PREFIX
         from fars_jax.env.wrappers import batched_step
 
         # One reset state per env per rollout (AutoReset.step_from); fold_in keeps the
         # rollout's own key stream.
-        env_step = batched_step(env, jax.random.fold_in(key, 1), self.config.num_envs)
+        env_step = batched_step(
+            env, jax.random.fold_in(key, 1), self.config.num_envs, select=self._own
+        )
 
         def step(carry, k):
             env_state, ep_ret, ep_len = carry
-            action, extras = policy(env_state.obs, k)
+            action, extras = self._sample_actions(state, env_state.obs, k)
             nxt = env_step(env_state, action)
             done = nxt.done
             ep_ret = ep_ret + nxt.reward
@@ -262,8 +319,8 @@ class Trainer:
         (env_state, ep_ret, ep_len), (data, stats, ends) = jax.lax.scan(
             step, carry, keys
         )
-        stats = jax.tree_util.tree_map(jnp.mean, stats)
-        ends = jax.tree_util.tree_map(jnp.sum, ends)
+        stats = self._pmean(jax.tree_util.tree_map(jnp.mean, stats))
+        ends = self._psum(jax.tree_util.tree_map(jnp.sum, ends))
         return env_state, ep_ret, ep_len, data, stats, ends
 
     def _bootstrap_truncation(self, state: RunState, data):
@@ -308,6 +365,7 @@ class Trainer:
             clipping_epsilon=hyper.clip_epsilon,
             normalize_advantage=True,
             vf_coefficient=hyper.value_loss_coef,
+            **({} if self.env_axis is None else {"env_axis": self.env_axis}),
         )
 
     def _update(self, state: RunState, data, key: jax.Array):
@@ -321,6 +379,7 @@ class Trainer:
             (_, metrics), grads = grad_fn(
                 params, state.normalizer, batch, k, state.hyper
             )
+            grads, metrics = self._pmean((grads, metrics))  # as Brax's pmap PPO
             updates, new_opt_state = self.optimizer.update(grads, opt_state, params)
             new_params = jax.tree_util.tree_map(
                 lambda p, u: p - lr * u, params, updates
@@ -347,13 +406,16 @@ class Trainer:
 
         def epoch(carry, k):
             k_perm, k_sgd = jax.random.split(k)
-            perm = jax.random.permutation(k_perm, cfg.num_envs)
-            batches = jax.tree_util.tree_map(
-                lambda x: x[perm].reshape(
-                    (cfg.num_minibatches, cfg.minibatch_envs) + x.shape[1:]
-                ),
-                data,
-            )
+            if cfg.env_shards == 1:
+                perm = jax.random.permutation(k_perm, cfg.num_envs)
+                batches = jax.tree_util.tree_map(
+                    lambda x: x[perm].reshape(
+                        (cfg.num_minibatches, cfg.minibatch_envs) + x.shape[1:]
+                    ),
+                    data,
+                )
+            else:
+                batches = self._block_minibatches(k_perm, data)
             sgd_keys = jax.random.split(k_sgd, cfg.num_minibatches)
             return jax.lax.scan(sgd_step, carry, (batches, sgd_keys))
 
@@ -364,6 +426,32 @@ class Trainer:
         )
         return params, opt_state, lr, jax.tree_util.tree_map(jnp.mean, metrics)
 
+    def _block_minibatches(self, key: jax.Array, data):
+        """Data [n, T] (this device's envs) -> minibatches [M, n / M, T]: each of the
+        config's ``env_shards`` equal blocks of envs is permuted with its own key
+        (``split(key, env_shards)``) and minibatch m joins every block's m-th slice,
+        blocks in order. A device holds whole blocks, so its part of minibatch m is
+        the same envs in the same order as its columns of the unsharded one."""
+        cfg = self.config
+        num_local = jax.tree_util.tree_leaves(data)[0].shape[0]
+        blocks = cfg.env_shards * num_local // cfg.num_envs  # blocks on this device
+        block_envs = cfg.num_envs // cfg.env_shards
+        keys = self._own(jax.random.split(key, cfg.env_shards))  # [blocks]
+        perms = jax.vmap(lambda k: jax.random.permutation(k, block_envs))(keys)
+        index = perms + block_envs * jnp.arange(blocks)[:, None]  # local env index
+        index = index.reshape(blocks, cfg.num_minibatches, -1).swapaxes(0, 1)
+        index = index.reshape(cfg.num_minibatches, -1)  # [M, blocks * M-th slice]
+        return jax.tree_util.tree_map(lambda x: x[index], data)
+
+    def _shift_sample(self, x: jax.Array, per_block: int) -> jax.Array:
+        """The first ``per_block`` rows of each of this device's env blocks (the first
+        ``per_block`` rows with one block), joined: x [n, ...] -> [blocks*per_block]."""
+        if self.config.env_shards == 1:
+            return x[:per_block]
+        blocks = self.config.env_shards * x.shape[0] // self.config.num_envs
+        x = x.reshape((blocks, -1) + x.shape[1:])[:, :per_block]
+        return x.reshape((-1,) + x.shape[2:])
+
     def _policy_shift(self, state: RunState, data, params, normalizer):
         """How far this iteration moved the behaviour policy, on the first
         ``minibatch_envs`` envs of the batch data [N, T]: KL (as ``kl``) to (a) the same
@@ -373,10 +461,17 @@ class Trainer:
         one observation feature's statistics alone causes, ``kl_normalizer_feature_kl``,
         with that feature's index, ``kl_normalizer_feature`` (-1 without
         normalisation). The adaptive lr sees only the parameters' share of (b); (a) is
-        the share it cannot see, (c) says which input carries it."""
-        sub = data.observation[: self.config.minibatch_envs]
+        the share it cannot see, (c) says which input carries it.
+
+        With ``env_shards`` B > 1 "the first envs" are the first ``minibatch_envs /
+        B`` of every block and the sample is ``FEATURE_KL_SAMPLES / B`` of each
+        block's observations, so that the envs sharded (whole blocks a device) give
+        the same figures."""
+        cfg = self.config
+        per_block = cfg.minibatch_envs // cfg.env_shards
+        sub = self._shift_sample(data.observation, per_block)
         old = data.extras["policy_extras"]["distribution_params"]
-        old = old[: self.config.minibatch_envs]
+        old = self._shift_sample(old, per_block)
         apply = self.networks.policy_network.apply
         out = {
             "kl_iteration": policy_kl(
@@ -388,16 +483,22 @@ class Trainer:
             out["kl_normalizer"] = policy_kl(self.networks, old, old)
             out["kl_normalizer_feature"] = jnp.asarray(-1.0, jnp.float32)
             out["kl_normalizer_feature_kl"] = out["kl_normalizer"]
-            return out
+            return self._pmean(out)
         out["kl_normalizer"] = policy_kl(
             self.networks, apply(normalizer, state.params.policy, sub), old
         )
+        out = self._pmean(out)
         # Feature j's attribution: the old statistics with row j's mean and std
         # replaced by the updated ones; one vmapped forward pass over all F features.
-        flat_obs = sub.reshape(-1, sub.shape[-1])
-        stride = max(1, flat_obs.shape[0] // FEATURE_KL_SAMPLES)
-        few_obs = flat_obs[::stride][:FEATURE_KL_SAMPLES]
-        few_old = old.reshape(-1, old.shape[-1])[::stride][:FEATURE_KL_SAMPLES]
+        blocks = cfg.env_shards * data.observation.shape[0] // cfg.num_envs
+        samples = max(1, FEATURE_KL_SAMPLES // cfg.env_shards)  # per block
+
+        def few(x):  # [blocks * per_block, T, C] -> [blocks * samples, C]
+            x = x.reshape(blocks, -1, x.shape[-1])
+            stride = max(1, x.shape[1] // samples)
+            return x[:, ::stride][:, :samples].reshape(-1, x.shape[-1])
+
+        few_obs, few_old = few(sub), few(old)
         size = state.normalizer.mean.shape[-1]
         one_hot = jnp.eye(size, dtype=bool)  # [F, F]
 
@@ -409,7 +510,7 @@ class Trainer:
             logits = apply(mixed, state.params.policy, few_obs)
             return policy_kl(self.networks, logits, few_old)
 
-        per_feature = jax.vmap(kl_of_feature)(one_hot)  # [F]
+        per_feature = self._pmean(jax.vmap(kl_of_feature)(one_hot))  # [F]
         out["kl_normalizer_feature"] = jnp.argmax(per_feature).astype(jnp.float32)
         out["kl_normalizer_feature_kl"] = jnp.max(per_feature)
         return out
@@ -424,7 +525,9 @@ class Trainer:
         # behaviour policy saw them (else the first iterations' KL is pure rescaling).
         normalizer = state.normalizer
         if self.config.normalize_observations:
-            normalizer = running_statistics.update(normalizer, data.observation)
+            normalizer = running_statistics.update(
+                normalizer, data.observation, pmap_axis_name=self.env_axis
+            )
             if self.config.obs_norm_iterations is not None:
                 frozen = state.iteration >= self.config.obs_norm_iterations
                 keep = functools.partial(jax.tree_util.tree_map, _select(frozen))
@@ -457,7 +560,7 @@ class Trainer:
             "kl": losses["kl_mean"],
             **shift,
             "policy_std": losses["policy_dist_mean_std"],
-            "policy_mean_abs": jnp.mean(jnp.abs(loc)),
+            "policy_mean_abs": self._pmean(jnp.mean(jnp.abs(loc))),
             "learning_rate": lr,
         }
         if "sgd_steps" in losses:  # kl_stop: the fraction of SGD steps taken
