@@ -189,10 +189,12 @@ def _step_timings(results, env, train_env, num_envs, steps, repeats):
             "env_steps_per_s": num_envs * steps / t,
         }
     # the same rollout with MJX's contacts off and the closed-form capsule test
-    # (EnvConfig.contacts = "analytic"), from the same states
+    # (EnvConfig.contacts = "analytic"), from the same starts (its Data holds no
+    # contact slots, so the states are its own)
     analytic = AutoReset(make(env.scenario.name, "mamdani", contacts="analytic"))
+    a_state = jax.jit(jax.vmap(analytic.reset))(keys)
     fn = env_rollout(True, analytic)
-    t = _best_time(lambda: fn(state, jax.random.PRNGKey(1)), repeats)
+    t = _best_time(lambda: fn(a_state, jax.random.PRNGKey(1)), repeats)
     results["env_step_analytic"] = {
         "s_per_step": t / steps,
         "env_steps_per_s": num_envs * steps / t,
