@@ -47,10 +47,13 @@ pack() {
   for f in job.log bench.log; do [ -f "$WORK/$f" ] && cp "$WORK/$f" "$OUT/"; done
   cat "$WORK"/probe_*.txt > "$OUT/kl_probe.txt" 2>/dev/null || rm -f "$OUT/kl_probe.txt"
   # checkpoints (~17 MB for 15 runs) and TensorBoard events stay on the machine,
-  # but for the newest checkpoint of the Easy protocol (fars-export / replay)
-  ck=$(ls -d "$WORK"/results/easy/checkpoints/[0-9]* 2>/dev/null | sort -t/ -k7 -n | tail -1)
-  [ -n "$ck" ] && [ ! -f "$OUT/easy_checkpoint.tgz" ] && [ -f "$WORK/results/easy/eval.json" ] && \
-    tar -C "$WORK/results/easy" -czf "$OUT/easy_checkpoint.tgz" config.json "checkpoints/$(basename "$ck")"
+  # but for the newest checkpoint of the Easy and Hard protocols (fars-export, the C
+  # replay, the README's video), once evaluated
+  for sc in easy hard; do
+    ck=$(ls -d "$WORK/results/$sc"/checkpoints/[0-9]* 2>/dev/null | sort -t/ -k7 -n | tail -1)
+    [ -n "$ck" ] && [ ! -f "$OUT/${sc}_checkpoint.tgz" ] && [ -f "$WORK/results/$sc/eval.json" ] && \
+      tar -C "$WORK/results/$sc" -czf "$OUT/${sc}_checkpoint.tgz" config.json "checkpoints/$(basename "$ck")"
+  done
   for f in "$WORK"/screens/*/selection.json; do
     [ -f "$f" ] && cp "$f" "$OUT/selection_$(basename "$(dirname "$f")").json"; done
   dirs=""; for d in results ablations screens sweepbench; do [ -d "$WORK/$d" ] && dirs="$dirs $d"; done
