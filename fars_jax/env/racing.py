@@ -382,11 +382,15 @@ class RacingEnv(brax_base.Env):
             self._colliders = collision.colliders_from_model(self._mj_model)
             physics_model = quadrotor.copy_model(self._mj_model)
             physics_model.opt.disableflags |= mujoco.mjtDisableBit.mjDSBL_CONTACT
-        self._mjx_model = mjx.put_model(physics_model)
+        # This process's first device, not MJX's default jax.devices()[0]: under
+        # jax.distributed that is process 0's, which the others cannot address.
+        device = jax.local_devices()[0]
+        self._mjx_model = mjx.put_model(physics_model, device=device)
         # Uncommitted copies: states built eagerly (make_state) and under jit then
         # hit the same compiled step.
         self._data0 = jax.tree.map(
-            lambda x: jnp.asarray(np.asarray(x)), mjx.make_data(self._mjx_model)
+            lambda x: jnp.asarray(np.asarray(x)),
+            mjx.make_data(self._mjx_model, device=device),
         )
         self._hover_ctrl = self._config.drone.hover_ctrl
         self._hover_action = quadrotor.hover_action(

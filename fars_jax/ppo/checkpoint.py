@@ -17,6 +17,7 @@ from typing import Any
 
 import jax
 import jax.numpy as jnp
+import numpy as np
 import orbax.checkpoint as ocp
 
 
@@ -29,10 +30,18 @@ class Checkpoints:
 
     def __init__(self, directory: str | Path, max_to_keep: int = 2):
         self.directory = Path(directory).absolute()
+        # Under jax.distributed only process 0 opens a folder (docs/distributed.md):
+        # orbax must not wait for the others at its barriers.
+        alone = {jax.process_index()}
         self._manager = ocp.CheckpointManager(
             self.directory,
             options=ocp.CheckpointManagerOptions(
-                max_to_keep=max_to_keep, create=True, enable_async_checkpointing=False
+                max_to_keep=max_to_keep,
+                create=True,
+                enable_async_checkpointing=False,
+                multiprocessing_options=ocp.options.MultiprocessingOptions(
+                    primary_host=jax.process_index(), active_processes=alone
+                ),
             ),
             item_names=("state", "meta"),
         )
@@ -49,10 +58,13 @@ class Checkpoints:
 
     def save(self, iteration: int, state: Any, meta: dict[str, Any]) -> None:
         """Save ``state`` (a pytree of arrays) at ``iteration``; wait until durable."""
+        flat = _to_flat(state)
+        if jax.process_count() > 1:  # orbax refuses host-local jax.Arrays there
+            flat = {k: np.asarray(v) for k, v in flat.items()}
         self._manager.save(
             int(iteration),
             args=ocp.args.Composite(
-                state=ocp.args.StandardSave(_to_flat(state)),
+                state=ocp.args.StandardSave(flat),
                 meta=ocp.args.JsonSave(meta),
             ),
             force=True,
@@ -125,7 +137,7 @@ def _on_local_devices(abstract: Any) -> dict[str, Any]:
     (a leaf's own sharding where it has one): without it orbax restores onto the
     devices recorded at save time, so a folder trained on a GPU would not load on a
     CPU machine ("topology mismatch") and the other way round."""
-    device = jax.sharding.SingleDeviceSharding(jax.devices()[0])
+    device = jax.sharding.SingleDeviceSharding(jax.local_devices()[0])
 
     def place(leaf):
         sharding = getattr(leaf, "sharding", None) or device

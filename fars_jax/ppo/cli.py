@@ -8,6 +8,7 @@ interrupted (a checkpoint was saved; ``--resume`` continues).
 from __future__ import annotations
 
 import argparse
+import contextlib
 import dataclasses
 import json
 import shutil
@@ -157,7 +158,76 @@ def _train_parser() -> argparse.ArgumentParser:
         help="plain lines instead of a progress bar (the default when stderr is "
         "not a terminal)",
     )
+    p.add_argument(
+        "--distributed",
+        action="store_true",
+        help="one job over several processes/hosts (jax.distributed): each trains "
+        "its share of the runs on its --devices, process 0 alone writes --out (the "
+        "others need no access to it); start the same command on every process with "
+        + _distributed_help()
+        + " (docs/distributed.md)",
+    )
     return p
+
+
+def _distributed_help() -> str:
+    from fars_jax.ppo.distributed import ENV_HELP
+
+    return ENV_HELP
+
+
+def _start_distributed(prog: str) -> bool:
+    """``jax.distributed.initialize`` for --distributed (exit 2 with the reason when
+    the settings are bad or the coordinator cannot be reached). True on process 0."""
+    import jax
+
+    from fars_jax.ppo.distributed import DistributedError, initialize
+
+    try:
+        s = initialize()
+    except DistributedError as err:
+        _fail(str(err))
+    print(
+        f"{prog}: process {s.process_id} of {s.num_processes}, "
+        f"{jax.local_device_count()} local device(s), coordinator {s.coordinator}",
+        file=sys.stderr,
+    )
+    return s.process_id == 0
+
+
+@contextlib.contextmanager
+def _leading():
+    """Process 0 of --distributed: an end before training (an error: its exit
+    status; a finished folder: 0) ends the other processes with the same status."""
+    from fars_jax.ppo.distributed import publish
+
+    try:
+        yield
+    except SystemExit as err:
+        publish("cli", {"exit": err.code if isinstance(err.code, int) else 1})
+        raise
+    except BaseException:
+        publish("cli", {"exit": EXIT_FAILED})
+        raise
+    publish("cli", {"exit": 0})
+
+
+def _follow(args: argparse.Namespace) -> None:
+    """A process other than 0 of --distributed: train what process 0 decided (its
+    spec and folder), or end as it did."""
+    from fars_jax.ppo.distributed import receive
+    from fars_jax.ppo.run import SweepSpec
+
+    message = receive("cli")
+    if "exit" in message:
+        if message["exit"]:
+            print(
+                f"fars-train: process 0 stopped (exit status {message['exit']})",
+                file=sys.stderr,
+            )
+        raise SystemExit(message["exit"])
+    spec = SweepSpec.from_dict(message["spec"])
+    _train_and_report(spec, Path(message["out"]), message["resume"], args)
 
 
 def _spec_from_args(args: argparse.Namespace, parser: argparse.ArgumentParser):
@@ -323,6 +393,21 @@ def train_main(argv: Sequence[str] | None = None) -> None:
     """Entry point of ``fars-train``."""
     parser = _train_parser()
     args = parser.parse_args(argv)
+    if not args.distributed:
+        _train(args, parser)
+        return
+    from fars_jax.ppo.distributed import fail_fast
+
+    with fail_fast():
+        if not _start_distributed("fars-train"):
+            _follow(args)
+        else:
+            with _leading():
+                _train(args, parser)
+
+
+def _train(args: argparse.Namespace, parser: argparse.ArgumentParser) -> None:
+    """fars-train after parsing (on process 0 only, under --distributed)."""
     from fars_jax.ppo.run import CONFIG_FILE
 
     out: Path = args.out
@@ -423,6 +508,7 @@ def _train_and_report(spec, out: Path, resume: bool, args: argparse.Namespace) -
     without a complete checkpoint (Ctrl-C or an error during set-up) is removed, so
     the same --out can simply be used again."""
     from fars_jax.ppo.checkpoint import CheckpointError, Checkpoints
+    from fars_jax.ppo.distributed import is_leader, publish
     from fars_jax.ppo.run import RunFailedError, train_folder
 
     def resumable() -> bool:
@@ -431,7 +517,7 @@ def _train_and_report(spec, out: Path, resume: bool, args: argparse.Namespace) -
         ).latest() is not None
 
     def discard_if_half_made() -> None:
-        if not resume and out.exists() and not resumable():
+        if is_leader() and not resume and out.exists() and not resumable():
             shutil.rmtree(out, ignore_errors=True)
             print(f"removed the half-made folder {out}", file=sys.stderr)
 
@@ -441,6 +527,8 @@ def _train_and_report(spec, out: Path, resume: bool, args: argparse.Namespace) -
         devices = resolve_devices(args.devices)
     except ValueError as err:
         _fail(str(err))
+    if args.distributed and is_leader():  # the other processes join in
+        publish("cli", {"spec": spec.to_dict(), "out": str(out), "resume": resume})
     try:
         timings = train_folder(
             spec,
@@ -455,6 +543,8 @@ def _train_and_report(spec, out: Path, resume: bool, args: argparse.Namespace) -
     except RunFailedError as err:
         _fail(str(err), EXIT_FAILED)
     except KeyboardInterrupt:
+        if not is_leader():
+            raise SystemExit(EXIT_INTERRUPTED) from None
         if resumable():
             hint = f"; resume with: fars-train --out {out} --resume"
         else:
@@ -471,7 +561,8 @@ def _train_and_report(spec, out: Path, resume: bool, args: argparse.Namespace) -
         f"{timings['env_steps_per_s']:,.0f} env-steps/s on {timings['device']}",
         file=sys.stderr,
     )
-    print(_summary(out), file=sys.stderr)
+    if is_leader():
+        print(_summary(out), file=sys.stderr)
 
 
 def _summary(out: Path) -> str:

@@ -22,6 +22,7 @@ import numpy as np
 
 from fars_jax.ppo.checkpoint import CheckpointError, Checkpoints, read_json
 from fars_jax.ppo.config import HYPER_FIELDS, PPOConfig, PPOHyper
+from fars_jax.ppo.distributed import Share
 from fars_jax.ppo.train import RunState, Trainer
 
 CONFIG_FILE = "config.json"
@@ -399,6 +400,20 @@ def _variant_tag(run: dict[str, Any]) -> str:
     return f"v{run['variant']}/" if "variant" in run else ""
 
 
+class _Nowhere:
+    """The checkpoints and log of a process other than 0 (``jax.distributed``): it
+    writes nothing; process 0 writes every run's."""
+
+    def save(self, *args) -> None:
+        pass
+
+    def write(self, *args) -> None:
+        pass
+
+    def close(self) -> None:
+        pass
+
+
 def _first_nonfinite(metrics: dict[str, np.ndarray]) -> tuple[int, int] | None:
     bad = np.argwhere(metrics["finite"] < 0.5)
     if bad.size == 0:
@@ -452,24 +467,33 @@ def train_folder(
         shard_envs.check_env_shards(cfg, devices)
     elif shard != "runs":
         raise ValueError(f"shard must be 'runs' or 'envs', got {shard!r}")
-    run_dir.mkdir(parents=True, exist_ok=True)
+    num_runs = len(spec.runs)
+    share = Share.here(num_runs)  # jax.distributed: this process's runs; else all
+    progress = progress and share.leader
+    if share.leader:  # the only process that touches the folder
+        run_dir.mkdir(parents=True, exist_ok=True)
     trainer, inputs = build(spec, env)
-    ckpts = Checkpoints(run_dir / "checkpoints")
+    ckpts = Checkpoints(run_dir / "checkpoints") if share.leader else _Nowhere()
     t_start = time.perf_counter()
     checkpoint_s = 0.0
     if resume:
-        saved = SweepSpec.from_dict(read_json(run_dir / CONFIG_FILE))
-        _check_same(saved, spec)
         abstract = jax.eval_shape(trainer.init_runs, *inputs)
-        states, meta = ckpts.restore(abstract)
-        start = int(meta["iteration"])
+
+        def restore():
+            saved = SweepSpec.from_dict(read_json(run_dir / CONFIG_FILE))
+            _check_same(saved, spec)
+            states, meta = ckpts.restore(abstract)
+            return states, int(meta["iteration"])
+
+        states, start = share.decide("restore", restore)
+        states = share.local(share.from_leader(states, abstract))
     else:
-        states = jax.block_until_ready(trainer.init_runs(*inputs))
+        states = jax.block_until_ready(trainer.init_runs(*share.local(inputs)))
         start = 0
         t0 = time.perf_counter()
-        ckpts.save(0, states, _meta(spec, 0))
+        ckpts.save(0, share.gather(states), _meta(spec, 0))
         checkpoint_s += time.perf_counter() - t0
-    num_runs = len(spec.runs)
+    own_runs = share.size  # this process's runs (num_runs on one process)
     if devices > 1 and shard == "envs":  # saved states gather to the normal layout
         mesh = shard_envs.envs_mesh(devices)
         states = shard_envs.shard_states(states, mesh)
@@ -482,12 +506,12 @@ def train_folder(
 
         mesh = dev.runs_mesh(devices)
         states = dev.shard_runs(
-            dev.pad_runs(states, dev.padded(num_runs, devices)), mesh
+            dev.pad_runs(states, dev.padded(own_runs, devices)), mesh
         )
         run_chunk = dev.sharded_chunk(trainer.chunk, mesh)
 
         def saved(x):
-            return dev.unpad_runs(x, num_runs)
+            return dev.unpad_runs(x, own_runs)
     else:
         run_chunk = trainer.run_chunk
 
@@ -495,11 +519,14 @@ def train_folder(
             return x
 
     setup_s = time.perf_counter() - t_start - checkpoint_s
-    log = MetricsLog(run_dir, spec, start)  # may refuse a damaged log: before writing
+    log = _Nowhere()
+    if share.leader:
+        log = MetricsLog(run_dir, spec, start)  # may refuse a damaged log: first
     config = {**spec.to_dict(), "shard": shard}  # this segment's placement
-    if resume and "branched_from" in read_json(run_dir / CONFIG_FILE):
+    if share.leader and resume and "branched_from" in read_json(run_dir / CONFIG_FILE):
         config["branched_from"] = read_json(run_dir / CONFIG_FILE)["branched_from"]
-    (run_dir / CONFIG_FILE).write_text(json.dumps(config, indent=2) + "\n")
+    if share.leader:
+        (run_dir / CONFIG_FILE).write_text(json.dumps(config, indent=2) + "\n")
 
     steps_per_iter = num_runs * cfg.env_steps_per_iteration
     compiled: dict[int, Any] = {}
@@ -514,7 +541,7 @@ def train_folder(
             while it < cfg.iterations:
                 k = min(cfg.chunk_iterations, cfg.iterations - it)
                 if k not in compiled:
-                    if not compiled:
+                    if not compiled and share.leader:
                         print(
                             f"compiling the training program ({num_runs} run(s), "
                             f"{k} iterations a chunk; about a minute on a CPU)...",
@@ -528,7 +555,8 @@ def train_folder(
                     bar = _progress(cfg.iterations, it)
                 t0 = time.perf_counter()
                 new_states, metrics = compiled[k](states)
-                metrics = {m: v[:num_runs] for m, v in jax.device_get(metrics).items()}
+                metrics = {m: v[:own_runs] for m, v in jax.device_get(metrics).items()}
+                metrics = share.gather(metrics)  # every run's, on every process
                 dt = time.perf_counter() - t0
                 train_s += dt
                 bad = _first_nonfinite(metrics)
@@ -552,18 +580,19 @@ def train_folder(
                 if bar is not None:
                     bar.update(k)
                     bar.set_postfix(_postfix(metrics, steps_per_s), refresh=False)
-                else:  # logs and CI: one plain line per chunk
+                elif share.leader:  # logs and CI: one plain line per chunk
                     fields = " ".join(
                         f"{k_}={v}" for k_, v in _postfix(metrics, steps_per_s).items()
                     )
                     print(f"iteration {it}/{cfg.iterations} {fields}", file=sys.stderr)
                 due = it - last_saved >= cfg.checkpoint_every or it == cfg.iterations
-                if due or interrupt.requested:
+                stop = share.any(interrupt.requested)  # a Ctrl-C on any process
+                if due or stop:
                     t0 = time.perf_counter()
-                    ckpts.save(it, saved(states), _meta(spec, it))
+                    ckpts.save(it, share.gather(saved(states)), _meta(spec, it))
                     checkpoint_s += time.perf_counter() - t0
                     last_saved = it
-                if interrupt.requested:
+                if stop:
                     raise KeyboardInterrupt
     finally:
         if bar is not None:
@@ -586,7 +615,8 @@ def train_folder(
             "wall_s": time.perf_counter() - t_start,
             "env_steps_per_s": steps_per_iter * (it - start) / max(train_s, 1e-9),
             "runs": num_runs,
-            "devices": devices,
+            "devices": devices,  # per process
+            "processes": share.processes,
             "shard": shard,
             "backend": jax.default_backend(),
             "device": str(jax.devices()[0].device_kind),
@@ -595,14 +625,15 @@ def train_folder(
         # newest segment's, "segments" all of them.
         path = run_dir / "timings.json"
         earlier = []
-        if resume and path.exists():
+        if resume and share.leader and path.exists():
             try:
                 old = json.loads(path.read_text())
                 earlier = old.get("segments", [old])
             except (json.JSONDecodeError, AttributeError):
                 earlier = []
         timings["segments"] = [*earlier, dict(timings)]
-        path.write_text(json.dumps(timings, indent=2) + "\n")
+        if share.leader:
+            path.write_text(json.dumps(timings, indent=2) + "\n")
     return timings
 
 
