@@ -29,6 +29,8 @@
 # SCREEN_BASE: --env flags of the first screen when no earlier one chose); a scenario step then runs the protocol with
 # the last screen's choice appended as --env flags. Done steps are skipped when the
 # job is started again on the same machine.
+# collect also brings back each evaluated scenario's policies as fars-export .npz
+# (policies_<scenario>.tgz with its config.json and eval.json: the C replay and videos).
 # A machine is released after ~30 s idle: chain the calls at once.
 # Usage (repo root): OUT=dir WAIT_S=540 bash experiments/gpu_background.sh start|collect
 # Knobs: WORK (default /tmp/fars), STEPS, BENCH_ARGS, ABLATE_SCENARIO (default hard),
@@ -49,11 +51,29 @@ pack() {
   # checkpoints (~17 MB for 15 runs) and TensorBoard events stay on the machine,
   # but for the newest checkpoint of the Easy and Hard protocols (fars-export, the C
   # replay, the README's video), once evaluated
-  for sc in easy hard; do
-    ck=$(ls -d "$WORK/results/$sc"/checkpoints/[0-9]* 2>/dev/null | sort -t/ -k7 -n | tail -1)
-    [ -n "$ck" ] && [ ! -f "$OUT/${sc}_checkpoint.tgz" ] && [ -f "$WORK/results/$sc/eval.json" ] && \
-      tar -C "$WORK/results/$sc" -czf "$OUT/${sc}_checkpoint.tgz" config.json "checkpoints/$(basename "$ck")"
+  # The checkpoints hold every env's MJX state (83 MB for Hard's 15 runs, over what a
+  # call brings back), so what comes back is each evaluated run's policy as fars-export
+  # .npz (weights and normaliser, ~100 KB a run): the C replay and the videos need no
+  # more. The Easy checkpoint is also packed when it is small enough.
+  for sc in easy medium hard; do
+    [ -f "$WORK/results/$sc/eval.json" ] || continue
+    [ -f "$OUT/policies_$sc.tgz" ] && continue
+    mkdir -p "$WORK/policies/$sc"
+    # one process for all runs (one JAX start-up)
+    python3 - "$WORK/results/$sc" "$WORK/policies/$sc" > /dev/null 2>&1 <<'PY'
+import json, pathlib, sys
+from fars_jax.export import export_main
+run_dir, out = sys.argv[1], pathlib.Path(sys.argv[2])
+for i in range(len(json.loads((pathlib.Path(run_dir) / "config.json").read_text())["runs"])):
+    if not (out / f"run{i}.npz").exists():
+        export_main([run_dir, "--run", str(i), "--out", str(out / f"run{i}.npz")])
+PY
+    cp "$WORK/results/$sc/config.json" "$WORK/results/$sc/eval.json" "$WORK/policies/$sc/"
+    tar -C "$WORK/policies" -czf "$OUT/policies_$sc.tgz" "$sc"
   done
+  ck=$(ls -d "$WORK"/results/easy/checkpoints/[0-9]* 2>/dev/null | sort -t/ -k7 -n | tail -1)
+  [ -n "$ck" ] && [ ! -f "$OUT/easy_checkpoint.tgz" ] && [ -f "$WORK/results/easy/eval.json" ] && \
+    tar -C "$WORK/results/easy" -czf "$OUT/easy_checkpoint.tgz" config.json "checkpoints/$(basename "$ck")"
   for f in "$WORK"/screens/*/selection.json; do
     [ -f "$f" ] && cp "$f" "$OUT/selection_$(basename "$(dirname "$f")").json"; done
   dirs=""; for d in results ablations screens sweepbench; do [ -d "$WORK/$d" ] && dirs="$dirs $d"; done
