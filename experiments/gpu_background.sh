@@ -48,13 +48,11 @@ pack() {
   [ -n "$trace" ] && cp "$trace" "$OUT/"
   for f in job.log bench.log; do [ -f "$WORK/$f" ] && cp "$WORK/$f" "$OUT/"; done
   cat "$WORK"/probe_*.txt > "$OUT/kl_probe.txt" 2>/dev/null || rm -f "$OUT/kl_probe.txt"
-  # checkpoints (~17 MB for 15 runs) and TensorBoard events stay on the machine,
-  # but for the newest checkpoint of the Easy and Hard protocols (fars-export, the C
-  # replay, the README's video), once evaluated
-  # The checkpoints hold every env's MJX state (83 MB for Hard's 15 runs, over what a
-  # call brings back), so what comes back is each evaluated run's policy as fars-export
-  # .npz (weights and normaliser, ~100 KB a run): the C replay and the videos need no
-  # more. The Easy checkpoint is also packed when it is small enough.
+  # Checkpoints and TensorBoard events stay on the machine: a checkpoint holds every
+  # env's MJX state (83 MB for Hard's 15 runs, over what a call brings back). What
+  # comes back is each evaluated run's policy as fars-export .npz (weights and
+  # normaliser, ~100 KB a run), which the C replay needs, and the Easy checkpoint
+  # (dropped by the call if too large).
   for sc in easy medium hard; do
     [ -f "$WORK/results/$sc/eval.json" ] || continue
     [ -f "$OUT/policies_$sc.tgz" ] && continue

@@ -7,6 +7,7 @@ every process with exit status 2."""
 
 from __future__ import annotations
 
+import contextlib
 import dataclasses
 import json
 import os
@@ -14,6 +15,7 @@ import shutil
 import socket
 import subprocess
 import sys
+import tempfile
 import textwrap
 from pathlib import Path
 
@@ -99,29 +101,32 @@ def _cluster(port: int, index: int, count: int = 2) -> dict[str, str]:
 
 
 def _two_processes(command: list[str], timeout: float = 300) -> list:
-    """``command`` as processes 0 and 1 of one job; their CompletedProcess-like
-    (returncode, stdout, stderr)."""
+    """``command`` as processes 0 and 1 of one job: (returncode, stdout, stderr) of
+    each (output to files, so a chatty process cannot block on a full pipe)."""
     port = _free_port()
-    procs = [
-        subprocess.Popen(
-            command,
-            env=_cluster(port, i),
-            stdout=subprocess.PIPE,
-            stderr=subprocess.PIPE,
-            text=True,
-        )
-        for i in (0, 1)
-    ]
-    out = []
-    try:
-        for p in procs:
-            stdout, stderr = p.communicate(timeout=timeout)
-            out.append((p.returncode, stdout, stderr))
-    finally:
-        for p in procs:
-            if p.poll() is None:
-                p.kill()
-    return out
+    with contextlib.ExitStack() as stack:
+        logs = [
+            [stack.enter_context(tempfile.TemporaryFile("w+")) for _ in "oe"]
+            for _ in "01"
+        ]
+        procs = [
+            subprocess.Popen(
+                command, env=_cluster(port, i), stdout=out, stderr=err, text=True
+            )
+            for i, (out, err) in enumerate(logs)
+        ]
+        try:
+            for p in procs:
+                p.wait(timeout=timeout)
+        finally:
+            for p in procs:
+                if p.poll() is None:
+                    p.kill()
+                    p.wait()
+        for f in (f for pair in logs for f in pair):
+            f.seek(0)
+        done = zip(procs, logs, strict=True)
+        return [(p.returncode, o.read(), e.read()) for p, (o, e) in done]
 
 
 def _can_run_cpu_multiprocess() -> tuple[bool, str]:
