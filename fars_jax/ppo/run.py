@@ -27,6 +27,10 @@ from fars_jax.ppo.train import RunState, Trainer
 
 CONFIG_FILE = "config.json"
 METRICS_FILE = "metrics.jsonl"
+LOGGED_AS: dict[str, str] = {"success": "success_rate"}
+"""Metrics whose metrics.jsonl / TensorBoard name differs from the trainer's: the env's
+``success`` is a per-step flag (lap done); averaged over the episodes that ended in an
+iteration it is the rate of finished laps, logged as ``success_rate``."""
 
 
 class RunFailedError(RuntimeError):
@@ -379,7 +383,7 @@ class MetricsLog:
                 for key, value in metrics.items():
                     if key in ("finite",):
                         continue
-                    name = "success_rate" if key == "success" else key
+                    name = LOGGED_AS.get(key, key)
                     record[name] = _json_value(float(value[r, j]))
                 record["env_steps_per_s"] = steps_per_s
                 self._file.write(json.dumps(record) + "\n")
