@@ -4,14 +4,12 @@ devices, the array sharded over both, restored here on this process's devices.""
 
 from __future__ import annotations
 
-import os
-import subprocess
-import sys
 import textwrap
 
 import jax
 import jax.numpy as jnp
 import numpy as np
+from conftest import run_on_forced_devices
 
 from fars_jax.ppo.checkpoint import Checkpoints
 
@@ -31,18 +29,7 @@ SAVE = textwrap.dedent(
 
 
 def test_checkpoint_from_another_device_layout_restores_here(tmp_path):
-    env = {
-        **os.environ,
-        "JAX_PLATFORMS": "cpu",
-        "XLA_FLAGS": "--xla_force_host_platform_device_count=2",
-    }
-    done = subprocess.run(
-        [sys.executable, "-c", SAVE, str(tmp_path / "ck")],
-        env=env,
-        capture_output=True,
-        text=True,
-        timeout=300,
-    )
+    done = run_on_forced_devices(SAVE, str(tmp_path / "ck"), devices=2, timeout=300)
     assert done.returncode == 0, done.stderr[-2000:]
     abstract = jax.eval_shape(
         lambda: {"x": jnp.zeros((4, 3)), "k": jnp.zeros((), jnp.int32)}

@@ -6,13 +6,11 @@ episodes of 6 runs are the same on 4 devices as on 1."""
 from __future__ import annotations
 
 import json
-import os
-import subprocess
-import sys
 import textwrap
 
 import numpy as np
 import pytest
+from conftest import run_on_forced_devices
 
 from fars_jax.ppo.probe import TargetProbe
 from fars_jax.ppo.run import load_run, train_folder
@@ -54,18 +52,7 @@ TRAIN = textwrap.dedent(
 @pytest.fixture(scope="module")
 def trained(tmp_path_factory):
     root = tmp_path_factory.mktemp("devices")
-    env = {
-        **os.environ,
-        "JAX_PLATFORMS": "cpu",
-        "XLA_FLAGS": "--xla_force_host_platform_device_count=4",
-    }
-    done = subprocess.run(
-        [sys.executable, "-c", TRAIN, str(root)],
-        env=env,
-        capture_output=True,
-        text=True,
-        timeout=600,
-    )
+    done = run_on_forced_devices(TRAIN, str(root), devices=4)
     assert done.returncode == 0, done.stderr[-3000:]
     return root
 

@@ -243,7 +243,8 @@ def test_frame_contact_on_the_crossing_step_is_a_collision_not_a_pass():
     assert first(hist, "reward/gate").sum() == 0.0 and first(hist, "miss").sum() == 0.0
     assert h.metrics["gates_passed"][0] == 0.0
     clean = fly(start3(TRACK, (-0.5, 0.10, 1.0), (15.0, 0.0, 0.0)), 6)
-    assert first(clean, "reward/gate").sum() > 0 and first(clean, "collision").sum() == 0
+    assert first(clean, "reward/gate").sum() > 0
+    assert first(clean, "collision").sum() == 0
 
 
 def test_floor_contact_terminates():

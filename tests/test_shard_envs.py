@@ -8,15 +8,13 @@ from __future__ import annotations
 
 import dataclasses
 import json
-import os
-import subprocess
-import sys
 import textwrap
 
 import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
+from conftest import run_on_forced_devices
 
 from fars_jax.env.wrappers import AutoReset
 from fars_jax.ppo.config import PPOConfig
@@ -68,18 +66,7 @@ TRAIN = textwrap.dedent(
 @pytest.fixture(scope="module")
 def trained(tmp_path_factory):
     root = tmp_path_factory.mktemp("shard_envs")
-    env = {
-        **os.environ,
-        "JAX_PLATFORMS": "cpu",
-        "XLA_FLAGS": "--xla_force_host_platform_device_count=4",
-    }
-    done = subprocess.run(
-        [sys.executable, "-c", TRAIN, str(root)],
-        env=env,
-        capture_output=True,
-        text=True,
-        timeout=600,
-    )
+    done = run_on_forced_devices(TRAIN, str(root), devices=4)
     assert done.returncode == 0, done.stderr[-3000:]
     assert "multiple of 16" in done.stderr, done.stderr[-2000:]
     return root
