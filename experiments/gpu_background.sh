@@ -18,6 +18,8 @@
 # $WORK/ablations/NAME (vd_potential: --env vd_mode=potential; vd_closing: --env
 # vd_speed=closing; norm_fixed: --set obs_norm_iterations=100; no_norm: --set
 # normalize_observations=false; kl_stop: --set kl_stop=0.012).
+# video:NAME renders the scenario's best run's first evaluation episode as a GIF
+# (fars-eval --video 1 --camera chase; video_NAME.gif, the README's).
 # sweepbench trains the 15-run protocol program and a 16-run sweep program
 # (Hard, SWEEPBENCH_ITERS iterations, default 20) into $WORK/sweepbench for timings.json.
 # screen:NAME is python -m experiments.screen (train the variants in one program,
@@ -46,7 +48,8 @@ pack() {
   for f in "$WORK"/bench_*.json; do [ -f "$f" ] && cp "$f" "$OUT/"; done
   trace=$(find "$WORK/profile" -name perfetto_trace.json.gz 2>/dev/null | head -1)
   [ -n "$trace" ] && cp "$trace" "$OUT/"
-  for f in job.log bench.log; do [ -f "$WORK/$f" ] && cp "$WORK/$f" "$OUT/"; done
+  for f in job.log bench.log video.log; do [ -f "$WORK/$f" ] && cp "$WORK/$f" "$OUT/"; done
+  for f in "$WORK"/video_*.gif "$WORK"/video_*.json; do [ -f "$f" ] && cp "$f" "$OUT/"; done
   cat "$WORK"/probe_*.txt > "$OUT/kl_probe.txt" 2>/dev/null || rm -f "$OUT/kl_probe.txt"
   # Checkpoints and TensorBoard events stay on the machine: a checkpoint holds every
   # env's MJX state (83 MB for Hard's 15 runs, over what a call brings back). What
@@ -146,6 +149,16 @@ for step in ${STEPS:-easy probe:easy hard probe:hard medium probe:medium bench:s
           --out "$WORK/sweepbench/\$prog" --no-progress 2>&1 | grep --line-buffered -v -E "warp|^\s*\$" | tail -3
       done
       echo "sweepbench exit after \$(( \$(date +%s) - t0 ))s" ;;
+    video:*)
+      # the README's GIF: the scenario's best run (final-gate success), its first
+      # evaluation episode, chase camera (MUJOCO_GL=egl on a GPU machine)
+      sc=\${step#video:}
+      [ -f "$WORK/video_\$sc.gif" ] && continue
+      best=\$(python3 -c "import json,sys; r=json.load(open(sys.argv[1]))['runs']; print(max(range(len(r)), key=lambda i: r[i]['final_gate_success']))" "$WORK/results/\$sc/eval.json")
+      MUJOCO_GL=\${MUJOCO_GL:-egl} python3 -c "from fars_jax.ppo.cli import eval_main; eval_main()" \
+        "$WORK/results/\$sc" --video 1 --camera chase --run \$best --out "$WORK/video_\$sc.gif" \
+        >> "$WORK/video.log" 2>&1
+      echo "video \$sc run \$best exit \$? after \$(( \$(date +%s) - t0 ))s" ;;
     probe:*)
       sc=\${step#probe:}
       [ -f "$WORK/probe_\$sc.txt" ] && continue
