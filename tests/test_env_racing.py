@@ -15,12 +15,12 @@ import pytest
 
 from fars_jax.env import REWARDS, SCENARIOS, AutoReset, Track, make
 from fars_jax.env import quadrotor as quad
+from fars_jax.env.collision import quat_to_mat
 from fars_jax.env.racing import (
     HOVER,
     METRIC_KEYS,
     OBS_LAYOUT,
     RACING,
-    _quat_to_mat,
     observation_feature_names,
 )
 from fars_jax.env.scenarios import MAX_GATES, PARK_POS
@@ -503,7 +503,7 @@ def make_expert(env, v_ref=2.0, lookahead=0.8):
         d, info = state.pipeline_state, state.info
         tr = info["track"]
         pos, v, w = d.qpos[:3], d.qvel[:3], d.qvel[3:6]
-        R = _quat_to_mat(d.qpos[3:7])
+        R = quat_to_mat(d.qpos[3:7])
         k = jnp.clip(info["gate_index"], 0, tr.num_gates - 1)
         hovering = info["phase"] == HOVER
         g, yaw = tr.gate_pos[k], tr.gate_yaw[k]

@@ -299,19 +299,6 @@ def parse_env_overrides(items: Sequence[str]) -> dict[str, Any]:
     return out
 
 
-def _quat_to_mat(q: jax.Array) -> jax.Array:
-    """MuJoCo quaternion (w, x, y, z) -> body-to-world rotation matrix (3, 3)."""
-    q = q / jnp.linalg.norm(q)
-    w, x, y, z = q[0], q[1], q[2], q[3]
-    return jnp.array(
-        [
-            [1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)],
-            [2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)],
-            [2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)],
-        ]
-    )
-
-
 def _euler_to_quat(roll: jax.Array, pitch: jax.Array, yaw: jax.Array) -> jax.Array:
     """Z-Y-X Euler angles -> MuJoCo quaternion (w, x, y, z)."""
     cr, sr = jnp.cos(roll / 2), jnp.sin(roll / 2)
@@ -557,7 +544,7 @@ class RacingEnv(brax_base.Env):
         cfg = self._config
         track: Track = info["track"]
         p, quat = data.qpos[:3], data.qpos[3:7]
-        R = _quat_to_mat(quat)
+        R = collision.quat_to_mat(quat)
         Rt = R.T
         k, phase = info["gate_index"], info["phase"]
         tgt, nrm = self._target(track, k, phase)
