@@ -183,24 +183,24 @@ def _step_timings(results, env, train_env, num_envs, steps, repeats):
 
         return rollout
 
-    for name, per_rollout in (("env_step", True), ("env_step_reset_every_step", False)):
-        fn = env_rollout(per_rollout)
-        t = _best_time(lambda fn=fn: fn(state, jax.random.PRNGKey(1)), repeats)
+    # ... and the trainer's path with MJX's contacts off and the closed-form capsule
+    # test (EnvConfig.contacts = "analytic"), from the same starts (its Data holds no
+    # contact slots, so the states are its own)
+    analytic = AutoReset(make(env.scenario.name, "mamdani", contacts="analytic"))
+    a_state = jax.jit(jax.vmap(analytic.reset))(keys)
+    for name, per_rollout, rollout_env, start in (
+        ("env_step", True, train_env, state),
+        ("env_step_reset_every_step", False, train_env, state),
+        ("env_step_analytic", True, analytic, a_state),
+    ):
+        fn = env_rollout(per_rollout, rollout_env)
+        t = _best_time(
+            lambda fn=fn, start=start: fn(start, jax.random.PRNGKey(1)), repeats
+        )
         results[name] = {
             "s_per_step": t / steps,
             "env_steps_per_s": num_envs * steps / t,
         }
-    # the same rollout with MJX's contacts off and the closed-form capsule test
-    # (EnvConfig.contacts = "analytic"), from the same starts (its Data holds no
-    # contact slots, so the states are its own)
-    analytic = AutoReset(make(env.scenario.name, "mamdani", contacts="analytic"))
-    a_state = jax.jit(jax.vmap(analytic.reset))(keys)
-    fn = env_rollout(True, analytic)
-    t = _best_time(lambda: fn(a_state, jax.random.PRNGKey(1)), repeats)
-    results["env_step_analytic"] = {
-        "s_per_step": t / steps,
-        "env_steps_per_s": num_envs * steps / t,
-    }
     results["ratio_analytic_to_mjx_contacts"] = (
         results["env_step_analytic"]["env_steps_per_s"]
         / results["env_step"]["env_steps_per_s"]
@@ -361,7 +361,7 @@ def format_results(r: dict[str, Any]) -> str:
 
 
 def main(argv: list[str] | None = None) -> None:
-    from fars_jax.env.racing import CONTACT_MODELS
+    from fars_jax.env.racing import CONTACT_MODELS, EnvConfig
 
     p = argparse.ArgumentParser(
         prog="python -m fars_jax.bench",
@@ -398,7 +398,7 @@ def main(argv: list[str] | None = None) -> None:
     )
     p.add_argument(
         "--contacts",
-        default="mjx",
+        default=EnvConfig().contacts,
         choices=list(CONTACT_MODELS),
         help="EnvConfig.contacts of the ppo section (the step section times both)",
     )

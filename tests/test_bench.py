@@ -20,6 +20,10 @@ def test_bench_tiny_reports_every_section(tmp_path, capsys):
     assert r["meta"]["num_envs"] == 4 and r["meta"]["backend"] == "cpu"
     ratio = r["env_step"]["env_steps_per_s"] / r["mjx_step"]["env_steps_per_s"]
     assert abs(r["ratio_env_to_mjx"] - ratio) < 1e-9 and ratio > 0
+    analytic = r["env_step_analytic"]["env_steps_per_s"]
+    assert r["ratio_analytic_to_mjx_contacts"] == pytest.approx(
+        analytic / r["env_step"]["env_steps_per_s"]
+    )
     p = r["ppo_1_runs"]
     assert p["iteration_s"] > 0 and p["runs"] == 1
     # 4 envs x 2 steps per iteration
