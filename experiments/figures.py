@@ -60,7 +60,8 @@ def color_of(name: str, names: Sequence[str]) -> str:
     others = [n for n in names if "[" in n or n not in PALETTE]
     if name not in others:
         return PALETTE.get(name, "black")
-    return (list(PALETTE.values()) + list(VARIANT_COLORS))[others.index(name) % 10]
+    colors = [*PALETTE.values(), *VARIANT_COLORS]
+    return colors[others.index(name) % len(colors)]
 
 
 GATE_COLORS: dict[str, str] = {
