@@ -112,17 +112,26 @@ def own_slice(x: jax.Array, axis_name: str, axis: int = 0) -> jax.Array:
     return jax.lax.dynamic_slice_in_dim(x, start, size, axis)
 
 
+def sharded_sample(
+    normal: Any, key: jax.Array, axis_name: str, axis: int = 0
+) -> jax.Array:
+    """A sample of the Gaussian ``normal`` (Brax's ``_NormalDistribution``) whose
+    ``axis`` is this device's part of a global one ``axis_size(axis_name)`` times as
+    long: the noise is drawn for the global shape and sliced (`own_slice`), so it
+    equals the unsharded draw."""
+    shape = list(normal.loc.shape)
+    shape[axis] *= jax.lax.axis_size(axis_name)
+    noise = own_slice(jax.random.normal(key, tuple(shape)), axis_name, axis)
+    return noise * normal.scale + normal.loc  # as _NormalDistribution.sample
+
+
 def _sharded_entropy(
     dist: Any, logits: jax.Array, rng: jax.Array, env_axis: str
 ) -> jax.Array:
     """Brax's ``NormalTanhDistribution.entropy`` (Gaussian entropy plus the tanh
     log-Jacobian at one sample) on logits [T, b, 2A] that are this device's columns
-    of a global [T, b * devices, 2A]: the sample's noise is drawn for the global shape
-    and sliced, so it equals the unsharded loss's draw."""
+    of a global [T, b * devices, 2A], with the global draw (`sharded_sample`)."""
     normal = dist.create_dist(logits)
-    shape = list(normal.loc.shape)
-    shape[1] *= jax.lax.axis_size(env_axis)
-    noise = own_slice(jax.random.normal(rng, tuple(shape)), env_axis, axis=1)
-    sample = noise * normal.scale + normal.loc  # as _NormalDistribution.sample
+    sample = sharded_sample(normal, rng, env_axis, axis=1)
     entropy = normal.entropy() + dist._postprocessor.forward_log_det_jacobian(sample)
     return jnp.sum(entropy, axis=-1)

@@ -32,7 +32,7 @@ from brax.training.agents.ppo import networks as ppo_networks
 from flax import linen
 
 from fars_jax.ppo.config import PPOConfig, PPOHyper
-from fars_jax.ppo.loss import own_slice, policy_kl, ppo_loss
+from fars_jax.ppo.loss import own_slice, policy_kl, ppo_loss, sharded_sample
 
 _ACTIVATION = {
     "elu": linen.elu,
@@ -257,10 +257,7 @@ class Trainer:
             state.normalizer, state.params.policy, obs
         )
         dist = self.networks.parametric_action_distribution
-        normal = dist.create_dist(logits)
-        shape = (self.config.num_envs,) + normal.loc.shape[1:]
-        noise = self._own(jax.random.normal(key, shape))
-        raw = noise * normal.scale + normal.loc  # as _NormalDistribution.sample
+        raw = sharded_sample(dist.create_dist(logits), key, self.env_axis)
         extras = {
             "log_prob": dist.log_prob(logits, raw),
             "raw_action": raw,
