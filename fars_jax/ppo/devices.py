@@ -45,9 +45,10 @@ def resolve_devices(request: str | int | None) -> int:
     return n
 
 
-def runs_mesh(num_devices: int) -> Mesh:
-    """A one-axis mesh (``"runs"``) over the first ``num_devices`` local devices."""
-    return Mesh(np.asarray(jax.local_devices()[:num_devices]), (AXIS,))
+def runs_mesh(num_devices: int, axis: str = AXIS) -> Mesh:
+    """A one-axis mesh (``axis``, default ``"runs"``) over the first ``num_devices``
+    local devices."""
+    return Mesh(np.asarray(jax.local_devices()[:num_devices]), (axis,))
 
 
 def padded(num_runs: int, num_devices: int) -> int:
@@ -77,15 +78,34 @@ def shard_runs(tree: Any, mesh: Mesh) -> Any:
     return jax.device_put(tree, NamedSharding(mesh, P(AXIS)))
 
 
+def spread_runs(tree: Any, num_devices: int) -> tuple[Any, Mesh]:
+    """Leaves (R, ...) padded to a multiple of ``num_devices`` (`pad_runs`) and split
+    over that many local devices; returns (the placed tree, its mesh)."""
+    mesh = runs_mesh(num_devices)
+    num = padded(jax.tree.leaves(tree)[0].shape[0], num_devices)
+    return shard_runs(pad_runs(tree, num), mesh), mesh
+
+
+def over_runs(fn: Callable, mesh: Mesh, in_specs: Any = None) -> Callable:
+    """``shard_map(fn)`` with the run axis split (``in_specs``: the arguments', default
+    every one split) and every output split on it: each device runs ``fn`` on its own
+    runs, no collective."""
+    split = P(AXIS)
+    return jax.shard_map(
+        fn,
+        mesh=mesh,
+        in_specs=split if in_specs is None else in_specs,
+        out_specs=split,
+        check_vma=False,
+    )
+
+
 def sharded_chunk(chunk: Callable, mesh: Mesh) -> Callable:
     """``jit(shard_map(vmap(chunk)))``: each device runs ``chunk`` on its own runs;
     ``(states, num_iterations) -> (states, metrics)``, num_iterations static."""
 
     @functools.partial(jax.jit, static_argnums=1)
     def run(states, num_iterations):
-        body = jax.vmap(lambda s: chunk(s, num_iterations))
-        return jax.shard_map(
-            body, mesh=mesh, in_specs=P(AXIS), out_specs=P(AXIS), check_vma=False
-        )(states)
+        return over_runs(jax.vmap(lambda s: chunk(s, num_iterations)), mesh)(states)
 
     return run

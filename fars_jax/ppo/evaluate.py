@@ -143,19 +143,8 @@ def evaluate_runs(
 
         from fars_jax.ppo import devices as dev
 
-        mesh = dev.runs_mesh(devices)
-        states = dev.shard_runs(
-            dev.pad_runs(states, dev.padded(num_runs, devices)), mesh
-        )
-        fn = jax.jit(
-            jax.shard_map(
-                per_runs,
-                mesh=mesh,
-                in_specs=(P(dev.AXIS), P()),
-                out_specs=P(dev.AXIS),
-                check_vma=False,
-            )
-        )
+        states, mesh = dev.spread_runs(states, devices)
+        fn = jax.jit(dev.over_runs(per_runs, mesh, in_specs=(P(dev.AXIS), P())))
     else:
         fn = jax.jit(per_runs)
     keys = jax.random.split(jax.random.PRNGKey(seed), episodes)

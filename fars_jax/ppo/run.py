@@ -465,12 +465,13 @@ def train_folder(
         RunFailedError: a non-finite loss or parameter (last good checkpoint kept).
     """
     cfg = spec.train
-    if shard == "envs":
-        from fars_jax.ppo import shard_envs
+    from fars_jax.ppo import shard_envs
 
+    if shard not in shard_envs.SHARD_MODES:
+        modes = shard_envs.SHARD_MODES
+        raise ValueError(f"shard must be one of {modes}, got {shard!r}")
+    if shard == "envs":
         shard_envs.check_env_shards(cfg, devices)
-    elif shard != "runs":
-        raise ValueError(f"shard must be 'runs' or 'envs', got {shard!r}")
     num_runs = len(spec.runs)
     share = Share.here(num_runs)  # jax.distributed: this process's runs; else all
     progress = progress and share.leader
@@ -508,10 +509,7 @@ def train_folder(
     elif devices > 1:  # pad to whole devices and shard; the padding never leaves here
         from fars_jax.ppo import devices as dev
 
-        mesh = dev.runs_mesh(devices)
-        states = dev.shard_runs(
-            dev.pad_runs(states, dev.padded(own_runs, devices)), mesh
-        )
+        states, mesh = dev.spread_runs(states, devices)
         run_chunk = dev.sharded_chunk(trainer.chunk, mesh)
 
         def saved(x):
@@ -524,12 +522,13 @@ def train_folder(
 
     setup_s = time.perf_counter() - t_start - checkpoint_s
     log = _Nowhere()
-    if share.leader:
+    if share.leader:  # the only process that writes the folder
         log = MetricsLog(run_dir, spec, start)  # may refuse a damaged log: first
-    config = {**spec.to_dict(), "shard": shard}  # this segment's placement
-    if share.leader and resume and "branched_from" in read_json(run_dir / CONFIG_FILE):
-        config["branched_from"] = read_json(run_dir / CONFIG_FILE)["branched_from"]
-    if share.leader:
+        config = {**spec.to_dict(), "shard": shard}  # this segment's placement
+        if resume:
+            old = read_json(run_dir / CONFIG_FILE)
+            if "branched_from" in old:
+                config["branched_from"] = old["branched_from"]
         (run_dir / CONFIG_FILE).write_text(json.dumps(config, indent=2) + "\n")
 
     steps_per_iter = num_runs * cfg.env_steps_per_iteration

@@ -28,11 +28,11 @@ from collections.abc import Callable
 from typing import Any
 
 import jax
-import numpy as np
 from jax.sharding import Mesh, NamedSharding
 from jax.sharding import PartitionSpec as P
 
 from fars_jax.ppo.config import PPOConfig
+from fars_jax.ppo.devices import runs_mesh
 from fars_jax.ppo.train import RunState, Trainer
 
 AXIS = "envs"
@@ -89,7 +89,7 @@ def env_shards_for(config: PPOConfig, num_devices: int) -> PPOConfig:
 
 def envs_mesh(num_devices: int) -> Mesh:
     """A one-axis mesh (``"envs"``) over the first ``num_devices`` local devices."""
-    return Mesh(np.asarray(jax.local_devices()[:num_devices]), (AXIS,))
+    return runs_mesh(num_devices, AXIS)
 
 
 def state_specs(states: RunState) -> RunState:
