@@ -30,7 +30,9 @@ def _train_parser() -> argparse.ArgumentParser:
     from fars_jax.env.racing import ENV_CHOICES, ENV_PRESETS
     from fars_jax.options import describe_choices
     from fars_jax.ppo.config import PPO_CHOICES, PRESETS
+    from fars_jax.ppo.distributed import ENV_HELP
     from fars_jax.ppo.run import sweepable_fields
+    from fars_jax.ppo.shard_envs import SHARD_MODES
 
     p = argparse.ArgumentParser(
         prog="fars-train",
@@ -145,8 +147,8 @@ def _train_parser() -> argparse.ArgumentParser:
     )
     p.add_argument(
         "--shard",
-        choices=("runs", "envs"),
-        default="runs",
+        choices=SHARD_MODES,
+        default=SHARD_MODES[0],
         help="what --devices splits: the runs (each device trains its own, no "
         "communication) or every run's envs (one large run over N devices, gradients "
         "and statistics averaged across them each SGD step; a new folder gets "
@@ -164,16 +166,10 @@ def _train_parser() -> argparse.ArgumentParser:
         help="one job over several processes/hosts (jax.distributed): each trains "
         "its share of the runs on its --devices, process 0 alone writes --out (the "
         "others need no access to it); start the same command on every process with "
-        + _distributed_help()
+        + ENV_HELP
         + " (docs/distributed.md)",
     )
     return p
-
-
-def _distributed_help() -> str:
-    from fars_jax.ppo.distributed import ENV_HELP
-
-    return ENV_HELP
 
 
 def _start_distributed(prog: str) -> bool:
