@@ -17,7 +17,11 @@
 # ablate:NAME is the protocol on ABLATE_SCENARIO (default hard) with one change, into
 # $WORK/ablations/NAME (vd_potential: --env vd_mode=potential; vd_closing: --env
 # vd_speed=closing; norm_fixed: --set obs_norm_iterations=100; no_norm: --set
-# normalize_observations=false; kl_stop: --set kl_stop=0.012).
+# normalize_observations=false; kl_stop: --set kl_stop=0.012; mjx_contacts: --env
+# contacts=mjx, the same-seed A/B of the two contact paths when PROTO_ARGS picks analytic).
+# extend:NAME:ITERS continues every run of the scenario's protocol folder to ITERS
+# iterations (fars-train --from) into $WORK/extended/NAME, then evaluates it and draws
+# its figures (the iteration budget a bar needs).
 # video:NAME renders the scenario's best run's first evaluation episode as a GIF
 # (fars-eval --video 1 --camera chase; video_NAME.gif, the README's).
 # sweepbench trains the 15-run protocol program and a 16-run sweep program
@@ -77,7 +81,7 @@ PY
     tar -C "$WORK/results/easy" -czf "$OUT/easy_checkpoint.tgz" config.json "checkpoints/$(basename "$ck")"
   for f in "$WORK"/screens/*/selection.json; do
     [ -f "$f" ] && cp "$f" "$OUT/selection_$(basename "$(dirname "$f")").json"; done
-  dirs=""; for d in results ablations screens sweepbench; do [ -d "$WORK/$d" ] && dirs="$dirs $d"; done
+  dirs=""; for d in results extended ablations screens sweepbench; do [ -d "$WORK/$d" ] && dirs="$dirs $d"; done
   # shellcheck disable=SC2086  # $dirs is a list of folder names without spaces
   [ -n "$dirs" ] && tar -C "$WORK" --exclude=checkpoints --exclude='events.*' \
     --exclude=tb -czf "$OUT/results.tgz.part" $dirs && \
@@ -116,10 +120,12 @@ for step in ${STEPS:-easy probe:easy hard probe:hard medium probe:medium bench:s
         norm_fixed) change="--set obs_norm_iterations=100" ;;
         no_norm) change="--set normalize_observations=false" ;;
         kl_stop) change="--set kl_stop=0.012" ;;
-        *) echo "unknown ablation '\$name'; valid: vd_potential vd_closing norm_fixed no_norm kl_stop"; continue ;;
+        mjx_contacts) change="--env contacts=mjx" ;;
+        *) echo "unknown ablation '\$name'; valid: vd_potential vd_closing norm_fixed no_norm kl_stop mjx_contacts"; continue ;;
       esac
+      # the change after PROTO_ARGS: a later --env of the same field wins
       python3 -m experiments.paper --results "$WORK/ablations/\$name" \
-        --scenarios ${ABLATE_SCENARIO:-hard} \$change ${PROTO_ARGS:-} 2>&1 \
+        --scenarios ${ABLATE_SCENARIO:-hard} ${PROTO_ARGS:-} \$change 2>&1 \
         | grep --line-buffered -v -E "warp|^\s*\$"
       echo "ablation \$name exit \${PIPESTATUS[0]} after \$(( \$(date +%s) - t0 ))s" ;;
     screen:*)
@@ -159,6 +165,21 @@ for step in ${STEPS:-easy probe:easy hard probe:hard medium probe:medium bench:s
         "$WORK/results/\$sc" --video 1 --camera chase --run \$best --out "$WORK/video_\$sc.gif" \
         >> "$WORK/video.log" 2>&1
       echo "video \$sc run \$best exit \$? after \$(( \$(date +%s) - t0 ))s" ;;
+    extend:*)
+      spec=\${step#extend:}; sc=\${spec%%:*}; its=\${spec#*:}
+      dst="$WORK/extended/\$sc"
+      [ -f "\$dst/eval.json" ] && continue
+      if [ ! -f "\$dst/train.done" ]; then
+        # an interrupted branch (checkpoints, no train.done) is resumed, else branched
+        if [ -d "\$dst/checkpoints" ]; then from="--resume"
+        else from="--from $WORK/results/\$sc"; fi
+        python3 -m fars_jax.ppo.cli \$from --iterations \$its --out "\$dst" \
+          --no-progress 2>&1 | grep --line-buffered -v -E "warp|^\s*\$" | tail -3
+        [ \${PIPESTATUS[0]} -eq 0 ] && echo "fars-train --from results/\$sc --iterations \$its" > "\$dst/train.done"
+      fi
+      python3 -m experiments.paper --results "$WORK/extended" --scenarios \$sc \
+        --stages eval,figures 2>&1 | grep --line-buffered -v -E "warp|^\s*\$"
+      echo "extend \$sc to \$its exit \${PIPESTATUS[0]} after \$(( \$(date +%s) - t0 ))s" ;;
     probe:*)
       sc=\${step#probe:}
       [ -f "$WORK/probe_\$sc.txt" ] && continue
