@@ -93,6 +93,8 @@ class Protocol:
     """``fars-train --env FIELD=VALUE`` items (an ablation of the environment)."""
     devices: str | None = None
     """``fars-train --devices`` (spread the runs over local devices)."""
+    shard: str | None = None
+    """``fars-train --shard`` (what --devices splits: runs, or every run's envs)."""
     sweeps: tuple[str, ...] = ()
     """``fars-train --sweep FIELD=V1,V2`` items (variants; figures group by them)."""
 
@@ -125,6 +127,8 @@ class Protocol:
             argv += ["--num-envs", str(self.num_envs)]
         if self.devices is not None:
             argv += ["--devices", self.devices]
+        if self.shard is not None:
+            argv += ["--shard", self.shard]
         if resume:
             return [*argv, "--resume"]
         for item in self.overrides:
@@ -302,6 +306,13 @@ def build_parser() -> argparse.ArgumentParser:
         "local devices",
     )
     parser.add_argument(
+        "--shard",
+        default=None,
+        metavar="runs|envs",
+        help="passed to fars-train --shard: what --devices splits (default: "
+        "fars-train's, the runs)",
+    )
+    parser.add_argument(
         "--env-preset",
         default=None,
         help="a named set of --env overrides applied first (fars-train "
@@ -336,6 +347,13 @@ def parse_args(argv: Sequence[str] | None = None) -> Protocol:
 
             ns.env_overrides = env_preset_items(ns.env_preset) + ns.env_overrides
             parse_env_overrides(ns.env_overrides)
+        if ns.shard is not None:
+            from fars_jax.ppo.shard_envs import SHARD_MODES
+
+            if ns.shard not in SHARD_MODES:
+                raise ValueError(
+                    f"--shard {ns.shard!r}: valid: {', '.join(SHARD_MODES)}"
+                )
     except ValueError as err:
         parser.error(str(err))
     return Protocol(
@@ -351,6 +369,7 @@ def parse_args(argv: Sequence[str] | None = None) -> Protocol:
         overrides=tuple(ns.overrides),
         env_overrides=tuple(ns.env_overrides),
         devices=ns.devices,
+        shard=ns.shard,
         sweeps=tuple(ns.sweeps),
     )
 

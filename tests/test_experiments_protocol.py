@@ -432,3 +432,14 @@ def test_devices_and_env_preset_reach_fars_train():
     assert envs[0] == "miss_ends_episode=0.0" and envs[-1] == "vd=2"
     assert "--devices" in p.train_argv("easy", resume=True)
     assert p.eval_argv("easy")[-2:] == ["--devices", "2"]
+    assert "--shard" not in argv  # fars-train's default unless asked
+
+
+def test_shard_reaches_fars_train_and_bad_value_exits_2(capsys):
+    p = paper.parse_args(["--devices", "2", "--shard", "envs"])
+    for argv in (p.train_argv("easy"), p.train_argv("easy", resume=True)):
+        assert argv[argv.index("--shard") + 1] == "envs"
+    with pytest.raises(SystemExit) as err:
+        paper.parse_args(["--shard", "hosts"])
+    assert err.value.code == 2
+    assert "--shard 'hosts': valid: runs, envs" in capsys.readouterr().err
