@@ -294,3 +294,33 @@ def test_process_0_decides_for_every_process(job, tmp_path):
     assert (lead, follow) == (2, 2), err0 + err1
     assert _error_lines(err0) == _error_lines(err1)
     assert "does not match" in _error_lines(err0)[0]
+
+
+EVAL = "from fars_jax.ppo.cli import eval_main; eval_main()"
+
+
+def test_two_processes_evaluate_like_one(tmp_path):
+    """fars-eval --distributed: process 0 reads the folder (3 runs, padded to 2 a
+    process) and writes the one result, equal run for run to one process's; the
+    follower reads and writes nothing; process 0's refusal ends both with exit 2."""
+    folder = tmp_path / "racing"
+    train_folder(SPEC, folder, progress=False)  # the racing env of SPEC's scenario
+    args = ["--episodes", "6", "--batch-size", "6"]
+    from fars_jax.ppo.cli import eval_main
+
+    eval_main([str(folder), *args, "--out", str(tmp_path / "one.json")])
+    two = tmp_path / "two.json"
+    command = [sys.executable, "-c", EVAL, str(folder), *args, "--distributed"]
+    (lead, _, err0), (follow, _, err1) = _two_processes([*command, "--out", str(two)])
+    assert (lead, follow) == (0, 0), err0[-3000:] + err1[-3000:]
+    one, two_result = (json.loads(p.read_text()) for p in (tmp_path / "one.json", two))
+    assert len(two_result["runs"]) == 3
+    for a, b in zip(one["runs"], two_result["runs"], strict=True):
+        assert a == b  # the same episodes: counts, rates and per-gate success
+    assert "2 process(es)" in err0 and "wrote" not in err1
+
+    # --out exists: process 0 refuses before scoring, process 1 ends with it
+    (lead, _, err0), (follow, _, err1) = _two_processes([*command, "--out", str(two)])
+    assert (lead, follow) == (2, 2), err0 + err1
+    assert "exists (an earlier evaluation)" in _error_lines(err0)[0]
+    assert "process 0 stopped" in _error_lines(err1)[0]

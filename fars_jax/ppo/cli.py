@@ -642,12 +642,24 @@ def eval_main(argv: Sequence[str] | None = None) -> None:
         metavar="all|N",
         help="spread the runs over N local devices (all: every one; default 1)",
     )
+    from fars_jax.ppo.distributed import ENV_HELP
+
+    p.add_argument(
+        "--distributed",
+        action="store_true",
+        help="one evaluation over several processes/hosts (jax.distributed, as "
+        "fars-train --distributed): process 0 reads DIR and writes the result, each "
+        "process scores its share of the runs on its --devices; start the same "
+        "command on every process with " + ENV_HELP,
+    )
     args = p.parse_args(argv)
     if args.episodes < 1:
         p.error(f"--episodes must be >= 1, got {args.episodes}")
     if args.batch_size is not None and args.batch_size < 1:
         p.error(f"--batch-size must be >= 1, got {args.batch_size}")
     if args.video is not None:
+        if args.distributed:
+            p.error("--video renders on one process; run it without --distributed")
         from fars_jax.render import eval_video
 
         try:
@@ -661,55 +673,108 @@ def eval_main(argv: Sequence[str] | None = None) -> None:
         return
     if args.run is not None:
         p.error("--run selects the run of a --video; fars-eval scores every run")
+    if not args.distributed:
+        _score(args)
+        return
+    from fars_jax.ppo.distributed import fail_fast
+
+    with fail_fast():
+        _start_distributed("fars-eval")  # before anything asks JAX for a device
+        _score(args)
+
+
+def _eval_inputs(args: argparse.Namespace):
+    """(spec, trainer, states, iteration) of the folder to score. Under
+    --distributed process 0 alone reads it and tells the others the spec (or the
+    error every process then exits 2 with); theirs ``states`` is None."""
+    from fars_jax.ppo.checkpoint import CheckpointError
+    from fars_jax.ppo.distributed import is_leader, publish, receive
+    from fars_jax.ppo.run import SweepSpec, build, load_run
+
+    if not is_leader():
+        message = receive("eval")
+        if "error" in message:
+            _fail(f"process 0 stopped: {message['error']}")
+        spec = SweepSpec.from_dict(message["spec"])
+        return spec, build(spec)[0], None, message["iteration"]
+    out = args.out or args.dir / "eval.json"
+    try:
+        if out.exists() and not args.force:
+            raise ValueError(
+                f"{out} exists (an earlier evaluation); pass --force to replace it or "
+                "--out another file"
+            )
+        loaded = load_run(args.dir, iteration=args.iteration)
+    except (CheckpointError, ValueError) as err:
+        publish("eval", {"error": str(err)})  # a no-op on one process
+        _fail(str(err))
+    publish("eval", {"spec": loaded.spec.to_dict(), "iteration": loaded.iteration})
+    return loaded.spec, loaded.trainer, loaded.states, loaded.iteration
+
+
+def _score(args: argparse.Namespace) -> None:
+    """Evaluate every run of ``args.dir`` (this process's share under
+    --distributed, gathered on process 0) and write eval.json on process 0."""
+    import jax
+
     from fars_jax.ppo.devices import resolve_devices
 
     try:
         devices = resolve_devices(args.devices)
     except ValueError as err:
         _fail(str(err))
-    out = args.out or args.dir / "eval.json"
-    if out.exists() and not args.force:
-        _fail(
-            f"{out} exists (an earlier evaluation); pass --force to replace it or "
-            "--out another file"
-        )
+    from fars_jax.env import SCENARIOS
+    from fars_jax.ppo.distributed import Share
+    from fars_jax.ppo.evaluate import (
+        EpisodeOutcomes,
+        evaluate_runs,
+        format_table,
+        summarize,
+    )
+    from fars_jax.ppo.run import build
 
-    from fars_jax.ppo.checkpoint import CheckpointError
-    from fars_jax.ppo.evaluate import evaluate_runs, format_table, summarize
-    from fars_jax.ppo.run import load_run
-
-    try:
-        loaded = load_run(args.dir, iteration=args.iteration)
-    except CheckpointError as err:
-        _fail(str(err))
-    env = loaded.trainer.env
+    spec, trainer, states, iteration = _eval_inputs(args)
+    share = Share.here(len(spec.runs))
+    if share.processes > 1:  # process 0's checkpoint, this process's runs of it
+        like = None
+        if not share.leader:
+            like = jax.eval_shape(trainer.init_runs, *build(spec)[1])
+        states = share.local(share.from_leader(states, like))
     t0 = time.perf_counter()
     outcomes = evaluate_runs(
-        loaded.trainer,
-        loaded.states,
+        trainer,
+        states,
         args.episodes,
         seed=args.seed,
         batch_size=args.batch_size,
-        progress=True,
+        progress=share.leader,
         devices=devices,
     )
+    fields = [f.name for f in dataclasses.fields(EpisodeOutcomes)]
+    gathered = share.gather([getattr(outcomes, name) for name in fields])
+    outcomes = EpisodeOutcomes(**dict(zip(fields, gathered, strict=True)))
     wall = time.perf_counter() - t0
-    from fars_jax.env import SCENARIOS
-
-    num_gates = SCENARIOS[loaded.spec.scenario].num_gates
+    if not share.leader:
+        return
     result = {
-        "scenario": loaded.spec.scenario,
+        "scenario": spec.scenario,
         "episodes": args.episodes,
-        "iteration": loaded.iteration,
+        "iteration": iteration,
         "seed": args.seed,
-        **summarize(outcomes, loaded.spec.runs, num_gates, float(env.dt)),
+        **summarize(
+            outcomes,
+            spec.runs,
+            SCENARIOS[spec.scenario].num_gates,
+            float(trainer.env.dt),
+        ),
         "wall_s": wall,
     }
+    out = args.out or args.dir / "eval.json"
     out.write_text(json.dumps(result, indent=2) + "\n")
     print(format_table(result))
     print(
-        f"wrote {out} ({args.episodes} episodes x {len(loaded.spec.runs)} runs "
-        f"in {wall:.1f}s)",
+        f"wrote {out} ({args.episodes} episodes x {len(spec.runs)} runs "
+        f"in {wall:.1f}s, {share.processes} process(es))",
         file=sys.stderr,
     )
 
