@@ -18,7 +18,9 @@
 # $WORK/ablations/NAME (vd_potential: --env vd_mode=potential; vd_closing: --env
 # vd_speed=closing; norm_fixed: --set obs_norm_iterations=100; no_norm: --set
 # normalize_observations=false; kl_stop: --set kl_stop=0.012; mjx_contacts: --env
-# contacts=mjx, the same-seed A/B of the two contact paths when PROTO_ARGS picks analytic).
+# contacts=mjx, the same-seed A/B of the two contact paths when PROTO_ARGS picks analytic;
+# monotone: the fuzzy formulations with the monotone rule table, --rewards mamdani,sugeno
+# --sweep rules=monotone, beside the protocol's paper table on the same seeds).
 # extend:NAME:ITERS continues every run of the scenario's protocol folder to ITERS
 # iterations (fars-train --from) into $WORK/extended/NAME, then evaluates it and draws
 # its figures (the iteration budget a bar needs).
@@ -39,7 +41,8 @@
 # (policies_<scenario>.tgz with its config.json and eval.json: the C replay and videos).
 # A machine is released after ~30 s idle: chain the calls at once.
 # Usage (repo root): OUT=dir WAIT_S=540 bash experiments/gpu_background.sh start|collect
-# Knobs: WORK (default /tmp/fars), STEPS, BENCH_ARGS, ABLATE_SCENARIO (default hard),
+# Knobs: WORK (default /tmp/fars), STEPS, BENCH_ARGS, ABLATE_SCENARIO (default hard;
+# AB_SCENARIO, default easy, for mjx_contacts),
 # PROTO_ARGS (extra flags, e.g. for a CPU dry run), PACK_S (default 60).
 set -u
 mode=${1:?usage: gpu_background.sh start|collect}
@@ -121,11 +124,13 @@ for step in ${STEPS:-easy probe:easy hard probe:hard medium probe:medium bench:s
         no_norm) change="--set normalize_observations=false" ;;
         kl_stop) change="--set kl_stop=0.012" ;;
         mjx_contacts) change="--env contacts=mjx" ;;
-        *) echo "unknown ablation '\$name'; valid: vd_potential vd_closing norm_fixed no_norm kl_stop mjx_contacts"; continue ;;
+        monotone) change="--rewards mamdani,sugeno --sweep rules=monotone" ;;
+        *) echo "unknown ablation '\$name'; valid: vd_potential vd_closing norm_fixed no_norm kl_stop mjx_contacts monotone"; continue ;;
       esac
       # the change after PROTO_ARGS: a later --env of the same field wins
+      sc=${ABLATE_SCENARIO:-hard}; [ \$name = mjx_contacts ] && sc=${AB_SCENARIO:-easy}
       python3 -m experiments.paper --results "$WORK/ablations/\$name" \
-        --scenarios ${ABLATE_SCENARIO:-hard} ${PROTO_ARGS:-} \$change 2>&1 \
+        --scenarios \$sc ${PROTO_ARGS:-} \$change 2>&1 \
         | grep --line-buffered -v -E "warp|^\s*\$"
       echo "ablation \$name exit \${PIPESTATUS[0]} after \$(( \$(date +%s) - t0 ))s" ;;
     screen:*)
