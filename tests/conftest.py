@@ -12,6 +12,7 @@ import tempfile
 os.environ.setdefault("JAX_PLATFORMS", "cpu")
 
 import jax  # noqa: E402
+import pytest  # noqa: E402
 
 _CACHE = os.environ.get("FARS_TEST_JAX_CACHE") or tempfile.mkdtemp(
     prefix="fars-jax-cache-"
@@ -19,6 +20,43 @@ _CACHE = os.environ.get("FARS_TEST_JAX_CACHE") or tempfile.mkdtemp(
 jax.config.update("jax_compilation_cache_dir", _CACHE)
 jax.config.update("jax_persistent_cache_min_compile_time_secs", 1.0)
 jax.config.update("jax_persistent_cache_min_entry_size_bytes", 0)
+# ... and the same cache for every subprocess a test starts (fars-train/-eval, forced
+# devices, jax.distributed). PYTHONHASHSEED fixed there: fars_jax's trainer iterates
+# a set of metric names while tracing, so a random hash seed reorders the program and
+# misses the cache between processes. (This process's seed is whatever pytest got.)
+os.environ.setdefault("JAX_COMPILATION_CACHE_DIR", _CACHE)
+os.environ.setdefault("JAX_PERSISTENT_CACHE_MIN_COMPILE_TIME_SECS", "1")
+os.environ.setdefault("JAX_PERSISTENT_CACHE_MIN_ENTRY_SIZE_BYTES", "0")
+os.environ.setdefault("PYTHONHASHSEED", "0")
+
+# The tiny fars-train run of test_ppo_cli and test_export (racing env, 2 formulations
+# x 2 seeds, 8 envs x 8 steps, 2 iterations, a checkpoint each).
+TINY = [
+    "--scenario", "easy", "--rewards", "mamdani,nonfuzzy", "--seeds", "3,4",
+    "--num-envs", "8", "--horizon", "8", "--iterations", "2", "--chunk", "1",
+    "--checkpoint-every", "1", "--preset", "cpu", "--no-progress",
+]  # fmt: skip
+
+
+@pytest.fixture(scope="session")
+def tiny_trained_once(tmp_path_factory):
+    """fars-train TINY, trained once per session; a module takes its own copy
+    (`copy_of_tiny_run`), so what one module writes into it no other module sees."""
+    from fars_jax.ppo.cli import train_main
+
+    out = tmp_path_factory.mktemp("tiny") / "run"
+    train_main([*TINY, "--out", str(out)])
+    return out
+
+
+def copy_of_tiny_run(tiny_trained_once, tmp_path_factory, name: str):
+    """A fresh copy of the session's TINY folder (config, metrics, checkpoints, tb,
+    timings: the files fars-train wrote) at ``tmp/name/run``."""
+    import shutil
+
+    out = tmp_path_factory.mktemp(name) / "run"
+    shutil.copytree(tiny_trained_once, out)
+    return out
 
 
 def run_on_forced_devices(script: str, *args: str, devices: int, timeout: int = 600):

@@ -11,6 +11,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
+from conftest import copy_of_tiny_run
 
 from fars_jax.env.racing import OBS_LAYOUT
 from fars_jax.export import (
@@ -22,26 +23,20 @@ from fars_jax.export import (
     read_metadata,
 )
 from fars_jax.ppo.checkpoint import select_run
-from fars_jax.ppo.cli import eval_main, train_main
+from fars_jax.ppo.cli import eval_main
 from fars_jax.ppo.evaluate import evaluate_runs
 from fars_jax.ppo.run import load_run
 from fars_jax.replay import main as replay_main
 from fars_jax.replay import replay
 
-# test_ppo_cli's TINY exactly: the session's compilation cache then serves its programs
-TINY = [
-    "--scenario", "easy", "--rewards", "mamdani,nonfuzzy", "--seeds", "3,4",
-    "--num-envs", "8", "--horizon", "8", "--iterations", "2", "--chunk", "1",
-    "--checkpoint-every", "1", "--preset", "cpu", "--no-progress",
-]  # fmt: skip
 EPISODES, SEED = 4, 7
 
 
 @pytest.fixture(scope="module")
-def trained(tmp_path_factory):
-    out = tmp_path_factory.mktemp("export") / "run"
-    train_main([*TINY, "--out", str(out)])
-    return out
+def trained(tiny_trained_once, tmp_path_factory):
+    """``fars-train TINY``'s folder (conftest; test_ppo_cli's run: trained once a
+    session, this module's copy)."""
+    return copy_of_tiny_run(tiny_trained_once, tmp_path_factory, "export")
 
 
 @pytest.fixture(scope="module")

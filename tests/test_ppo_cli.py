@@ -6,37 +6,15 @@ import json
 
 import numpy as np
 import pytest
+from conftest import TINY, copy_of_tiny_run
 
 from fars_jax.ppo.cli import eval_main, train_main
 
-TINY = [
-    "--scenario",
-    "easy",
-    "--rewards",
-    "mamdani,nonfuzzy",
-    "--seeds",
-    "3,4",
-    "--num-envs",
-    "8",
-    "--horizon",
-    "8",
-    "--iterations",
-    "2",
-    "--chunk",
-    "1",
-    "--checkpoint-every",
-    "1",
-    "--preset",
-    "cpu",
-    "--no-progress",
-]
-
 
 @pytest.fixture(scope="module")
-def trained(tmp_path_factory):
-    out = tmp_path_factory.mktemp("cli") / "run"
-    train_main([*TINY, "--out", str(out)])
-    return out
+def trained(tiny_trained_once, tmp_path_factory):
+    """``fars-train TINY``'s folder (trained once a session; this module's copy)."""
+    return copy_of_tiny_run(tiny_trained_once, tmp_path_factory, "cli")
 
 
 def test_train_writes_every_artifact(trained):
