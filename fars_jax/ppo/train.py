@@ -288,7 +288,10 @@ class Trainer:
             ep_len = ep_len + 1.0
             metrics = nxt.metrics
             # Per-step means of reward terms; episode-end sums of everything else.
-            per_step = {k_ for k_ in metrics if k_.startswith(REWARD_PREFIX)}
+            # a tuple in the metrics' order, not a set: a set's order follows the
+            # string hash seed, which would reorder the traced ops per process (a
+            # different program, a compilation-cache miss)
+            per_step = tuple(k_ for k_ in metrics if k_.startswith(REWARD_PREFIX))
             stats = {k_: jnp.mean(metrics[k_]) for k_ in per_step}
             ends = {
                 k_: jnp.sum(done * v) for k_, v in metrics.items() if k_ not in per_step
