@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import copy
 import dataclasses
-from collections.abc import Sequence
+from collections.abc import Mapping, Sequence
 from typing import Any
 
 import jax
@@ -228,6 +228,50 @@ def make_config(**overrides: Any) -> EnvConfig:
     if d_kw:
         cfg = dataclasses.replace(cfg, drone=dataclasses.replace(cfg.drone, **d_kw))
     return cfg
+
+
+def resolved_env_items(overrides: Mapping[str, Any]) -> dict[str, Any]:
+    """Every flat field `make_config` takes (EnvConfig's own, the reward weights, the
+    drone's numbers) -> its value under ``overrides`` and today's defaults: what a
+    run folder records, so that a later change of a default does not change what
+    the folder means (`pinned_overrides`)."""
+    cfg = make_config(**overrides)
+    out: dict[str, Any] = {
+        f.name: getattr(cfg, f.name)
+        for f in dataclasses.fields(EnvConfig)
+        if f.name not in ("weights", "drone")
+    }
+    out.update(
+        {
+            f.name: getattr(cfg.weights, f.name)
+            for f in dataclasses.fields(RewardWeights)
+        }
+    )
+    out.update(
+        {
+            f.name: getattr(cfg.drone, f.name)
+            for f in dataclasses.fields(quadrotor.DroneParams)
+            if _is_number(getattr(cfg.drone, f.name))
+        }
+    )
+    return {k: float(v) if _is_number(v) else v for k, v in out.items()}
+
+
+def pinned_overrides(
+    recorded: Mapping[str, Any], overrides: Mapping[str, Any]
+) -> dict[str, Any]:
+    """``overrides`` plus every value of ``recorded`` (`resolved_env_items` when the
+    folder was written) that today's defaults no longer give: the overrides under
+    which the folder's env is the one it was trained with.
+
+    Raises:
+        ValueError: ``recorded`` names a field this version no longer has.
+    """
+    now = resolved_env_items(overrides)
+    drift = {k: v for k, v in recorded.items() if k not in now or now[k] != v}
+    pinned = {**drift, **overrides}
+    make_config(**pinned)  # an unknown (removed) field: ValueError naming it
+    return pinned
 
 
 ENV_PRESETS: dict[str, dict[str, Any]] = {

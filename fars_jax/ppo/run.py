@@ -85,6 +85,8 @@ class SweepSpec:
         return out
 
     def to_dict(self) -> dict[str, Any]:
+        from fars_jax.env.racing import resolved_env_items
+
         return {
             "scenario": self.scenario,
             "rewards": list(self.rewards),
@@ -92,19 +94,30 @@ class SweepSpec:
             "runs": self.runs,
             "train": self.train.to_dict(),
             "env": dict(self.env_overrides),
+            # every env field's value, so a later change of a default cannot change
+            # what this folder means (from_dict pins the ones that changed)
+            "env_resolved": resolved_env_items(self.env_overrides),
             "sweep": {k: list(v) for k, v in self.sweep.items()},
             "fuzzy_spec": self.fuzzy_spec,
         }
 
     @classmethod
     def from_dict(cls, data: dict[str, Any]) -> SweepSpec:
+        """The spec of a config.json. Where it records ``env_resolved``, an env
+        field whose default has changed since keeps the recorded value (it joins
+        the overrides); older folders mean today's defaults plus their ``env``."""
+        from fars_jax.env.racing import pinned_overrides
+
         try:
+            env = dict(data.get("env", {}))
+            if "env_resolved" in data:
+                env = pinned_overrides(data["env_resolved"], env)
             return cls(
                 scenario=data["scenario"],
                 rewards=tuple(data["rewards"]),
                 seeds=tuple(int(s) for s in data["seeds"]),
                 train=PPOConfig.from_dict(data["train"]),
-                env_overrides=dict(data.get("env", {})),
+                env_overrides=env,
                 sweep={k: tuple(v) for k, v in data.get("sweep", {}).items()},
                 fuzzy_spec=data.get("fuzzy_spec"),
             )

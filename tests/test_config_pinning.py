@@ -1,0 +1,68 @@
+"""A run folder keeps meaning what it was trained with when a default changes:
+config.json records every env field's value (``env_resolved``) and loading it pins
+the ones whose default has moved; folders written before the record are read as
+before (today's defaults plus their ``env``)."""
+
+from __future__ import annotations
+
+import json
+
+import pytest
+
+from fars_jax.env.racing import make_config, pinned_overrides, resolved_env_items
+from fars_jax.ppo.checkpoint import CheckpointError
+from fars_jax.ppo.config import PPOConfig
+from fars_jax.ppo.run import SweepSpec
+
+SPEC = SweepSpec(
+    "hard", ("mamdani",), (5,), PPOConfig(num_envs=8), {"contacts": "analytic"}
+)
+
+
+def _written(spec: SweepSpec) -> dict:
+    return json.loads(json.dumps(spec.to_dict()))  # as config.json holds it
+
+
+def test_config_records_every_env_field_and_round_trips():
+    data = _written(SPEC)
+    resolved = data["env_resolved"]
+    assert resolved["contacts"] == "analytic"
+    cfg = make_config()
+    assert resolved["vd_progress"] == cfg.weights.vd_progress
+    assert resolved["entry_offset"] == cfg.entry_offset
+    assert resolved["mass"] == cfg.drone.mass
+    assert SweepSpec.from_dict(data) == SPEC  # no default moved: nothing pinned
+
+
+def test_a_changed_default_is_pinned_to_the_recorded_value():
+    data = _written(SPEC)
+    # as if the folder had been written when these were the defaults
+    data["env_resolved"].update(vd_progress=2.0, miss_ends_episode=1.0)
+    loaded = SweepSpec.from_dict(data)
+    assert loaded.env_overrides == {
+        "contacts": "analytic",
+        "vd_progress": 2.0,
+        "miss_ends_episode": 1.0,
+    }
+    cfg = make_config(**loaded.env_overrides)
+    assert cfg.weights.vd_progress == 2.0 and cfg.miss_ends_episode == 1.0
+    # written again, it records the same values
+    assert _written(loaded)["env_resolved"] == data["env_resolved"]
+
+
+def test_a_folder_without_the_record_reads_as_before():
+    data = _written(SPEC)
+    del data["env_resolved"]
+    assert SweepSpec.from_dict(data).env_overrides == {"contacts": "analytic"}
+
+
+def test_a_recorded_field_this_version_lacks_is_a_clear_error():
+    data = _written(SPEC)
+    data["env_resolved"]["rotor_count"] = 4.0
+    with pytest.raises(CheckpointError, match="rotor_count"):
+        SweepSpec.from_dict(data)
+
+
+def test_explicit_overrides_win_over_the_record():
+    recorded = resolved_env_items({"vd_progress": 2.0})
+    assert pinned_overrides(recorded, {"vd_progress": 8.0}) == {"vd_progress": 8.0}
