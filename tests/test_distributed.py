@@ -22,6 +22,7 @@ from pathlib import Path
 import jax
 import numpy as np
 import pytest
+from conftest import copy_of_tiny_run
 
 from fars_jax.ppo.config import PPOConfig
 from fars_jax.ppo.probe import TargetProbe
@@ -299,12 +300,13 @@ def test_process_0_decides_for_every_process(job, tmp_path):
 EVAL = "from fars_jax.ppo.cli import eval_main; eval_main()"
 
 
-def test_two_processes_evaluate_like_one(tmp_path):
-    """fars-eval --distributed: process 0 reads the folder (3 runs, padded to 2 a
-    process) and writes the one result, equal run for run to one process's; the
-    follower reads and writes nothing; process 0's refusal ends both with exit 2."""
-    folder = tmp_path / "racing"
-    train_folder(SPEC, folder, progress=False)  # the racing env of SPEC's scenario
+def test_two_processes_evaluate_like_one(tiny_trained_once, tmp_path_factory):
+    """fars-eval --distributed: process 0 reads the folder (fars-train TINY's 4 runs
+    of the racing env, 2 a process) and writes the one result, equal run for run to
+    one process's; the follower reads and writes nothing; process 0's refusal ends
+    both with exit 2."""
+    folder = copy_of_tiny_run(tiny_trained_once, tmp_path_factory, "dist-eval")
+    tmp_path = folder.parent
     args = ["--episodes", "6", "--batch-size", "6"]
     from fars_jax.ppo.cli import eval_main
 
@@ -314,7 +316,7 @@ def test_two_processes_evaluate_like_one(tmp_path):
     (lead, _, err0), (follow, _, err1) = _two_processes([*command, "--out", str(two)])
     assert (lead, follow) == (0, 0), err0[-3000:] + err1[-3000:]
     one, two_result = (json.loads(p.read_text()) for p in (tmp_path / "one.json", two))
-    assert len(two_result["runs"]) == 3
+    assert len(two_result["runs"]) == 4
     for a, b in zip(one["runs"], two_result["runs"], strict=True):
         assert a == b  # the same episodes: counts, rates and per-gate success
     assert "2 process(es)" in err0 and "wrote" not in err1
