@@ -4,16 +4,18 @@ One ``fars-train --sweep`` of the variants (one compiled program), a ``fars-eval
 every run, then a ranking of the variants by (the worst seed's final-gate success,
 then the mean over seeds), so a GPU job can choose a setting and go on to use it
 without a person reading the results in between. Writes, under ``--out``:
-``train/`` (the run folder, with ``eval.json``), ``selection.json`` (the ranking and
-the chosen variant's full env overrides) and ``selected_args.txt`` (those overrides
-as ``--env FIELD=VALUE`` flags for ``experiments.paper`` or ``fars-train``).
+``train/`` (the run folder, with ``eval.json``), ``selection.json`` (the ranking, the
+chosen variant's full env overrides and its flags) and ``selected_args.txt`` (the
+flags that train the choice, for ``experiments.paper`` or ``fars-train``).
 
     python -m experiments.screen --scenario hard --rewards mamdani,sugeno \\
         --seeds 5,8 --iterations 200 --sweep vd=0,1,5 --sweep vd_progress=0,4 \\
         --env miss_ends_episode=0 --exclude vd=0.0,vd_progress=0.0 --out screens/pay
 
-Only env fields (`fars_jax.env.params.SWEEPABLE_FIELDS` without the fuzzy ones) can
-be chosen this way: the choice is passed on as ``--env``.
+Any sweepable field can be chosen: the folder's env overrides and a chosen env field or
+reward weight are passed on as ``--env FIELD=VALUE``, a PPO scalar as ``--set``, and a
+fuzzy field (``rules``, ``mf.*``), which only a sweep can set, as a one-value
+``--sweep FIELD=VALUE`` (its runs are then labelled with it).
 """
 
 from __future__ import annotations
@@ -57,15 +59,38 @@ def rank_variants(
     return out
 
 
-def chosen_overrides(spec: Any, label: str) -> dict[str, Any]:
-    """The folder's env overrides with the chosen variant's swept values on top
-    (``spec``: the folder's `SweepSpec`, whose ``variants`` are the sweep's)."""
+def chosen_values(spec: Any, label: str) -> dict[str, Any]:
+    """The swept values of the variant labelled ``label`` (``spec``: the folder's
+    `SweepSpec`, whose ``variants`` are the sweep's)."""
     from fars_jax.ppo.run import variant_label
 
     for values in spec.variants:
         if variant_label(values) == label:
-            return {**spec.env_overrides, **values}
+            return values
     raise ValueError(f"no variant {label!r} in the sweep")
+
+
+def is_fuzzy_field(name: str) -> bool:
+    """A field only ``--sweep`` can set (a rule table, a membership parameter)."""
+    return name == "rules" or name.startswith("mf.")
+
+
+def choice_flags(env_overrides: dict[str, Any], values: dict[str, Any]) -> list[str]:
+    """The command-line flags that train the chosen variant: the folder's env
+    overrides and ``values`` (the swept ones), each with the flag that sets it."""
+    from fars_jax.ppo.config import HYPER_FIELDS
+
+    flags = [f"--env {k}={v}" for k, v in env_overrides.items() if k not in values]
+    for k, v in values.items():
+        kind = (
+            "--set"
+            if k in HYPER_FIELDS
+            else "--sweep"
+            if is_fuzzy_field(k)
+            else "--env"
+        )
+        flags.append(f"{kind} {k}={v}")
+    return flags
 
 
 def main(argv: Sequence[str] | None = None) -> None:
@@ -99,10 +124,25 @@ def main(argv: Sequence[str] | None = None) -> None:
     result = json.loads((run_dir / "eval.json").read_text())
     ranking = rank_variants(result, args.exclude)
     best = next(r for r in ranking if not r["excluded"])
-    env = chosen_overrides(spec, best["variant_label"])
-    selection = {"ranking": ranking, "chosen": best["variant_label"], "env": env}
+    values = chosen_values(spec, best["variant_label"])
+    from fars_jax.ppo.config import HYPER_FIELDS
+
+    env = {
+        **spec.env_overrides,
+        **{
+            k: v
+            for k, v in values.items()
+            if k not in HYPER_FIELDS and not is_fuzzy_field(k)
+        },
+    }
+    flags = " ".join(choice_flags(spec.env_overrides, values))
+    selection = {
+        "ranking": ranking,
+        "chosen": best["variant_label"],
+        "env": env,
+        "flags": flags,
+    }
     (args.out / "selection.json").write_text(json.dumps(selection, indent=2) + "\n")
-    flags = " ".join(f"--env {k}={v}" for k, v in env.items())
     (args.out / "selected_args.txt").write_text(flags + "\n")
     for r in ranking:
         mark = "*" if r is best else ("x" if r["excluded"] else " ")
