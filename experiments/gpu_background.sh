@@ -35,7 +35,7 @@
 # Hard, seeds 5,8, vd 0/1/5 x vd_progress 0/4, the gate-only control excluded;
 # SCREEN_ITERS iterations, default 200; PAY_SWEEP replaces the payment sweep;
 # SCREEN_BASE: --env flags of the first screen when no earlier one chose); a scenario step then runs the protocol with
-# the last screen's choice appended as --env flags. Done steps are skipped when the
+# the last screen's choice appended (its flags). Done steps are skipped when the
 # job is started again on the same machine.
 # collect also brings back each evaluated scenario's policies as fars-export .npz
 # (policies_<scenario>.tgz with its config.json and eval.json: the C replay and videos).
