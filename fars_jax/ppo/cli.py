@@ -686,7 +686,10 @@ def eval_main(argv: Sequence[str] | None = None) -> None:
 def _eval_inputs(args: argparse.Namespace):
     """(spec, trainer, states, iteration) of the folder to score. Under
     --distributed process 0 alone reads it and tells the others the spec (or the
-    error every process then exits 2 with); theirs ``states`` is None."""
+    error every process then exits 2 with); theirs ``states`` is the run states'
+    shape (``jax.eval_shape``), to be filled from process 0's."""
+    import jax
+
     from fars_jax.ppo.checkpoint import CheckpointError
     from fars_jax.ppo.distributed import is_leader, publish, receive
     from fars_jax.ppo.run import SweepSpec, build, load_run
@@ -696,7 +699,9 @@ def _eval_inputs(args: argparse.Namespace):
         if "error" in message:
             _fail(f"process 0 stopped: {message['error']}")
         spec = SweepSpec.from_dict(message["spec"])
-        return spec, build(spec)[0], None, message["iteration"]
+        trainer, inputs = build(spec)
+        like = jax.eval_shape(trainer.init_runs, *inputs)
+        return spec, trainer, like, message["iteration"]
     out = args.out or args.dir / "eval.json"
     try:
         if out.exists() and not args.force:
@@ -715,7 +720,6 @@ def _eval_inputs(args: argparse.Namespace):
 def _score(args: argparse.Namespace) -> None:
     """Evaluate every run of ``args.dir`` (this process's share under
     --distributed, gathered on process 0) and write eval.json on process 0."""
-    import jax
 
     from fars_jax.ppo.devices import resolve_devices
 
@@ -731,15 +735,12 @@ def _score(args: argparse.Namespace) -> None:
         format_table,
         summarize,
     )
-    from fars_jax.ppo.run import build
 
     spec, trainer, states, iteration = _eval_inputs(args)
     share = Share.here(len(spec.runs))
     if share.processes > 1:  # process 0's checkpoint, this process's runs of it
-        like = None
-        if not share.leader:
-            like = jax.eval_shape(trainer.init_runs, *build(spec)[1])
-        states = share.local(share.from_leader(states, like))
+        leader_states = states if share.leader else None
+        states = share.local(share.from_leader(leader_states, like=states))
     t0 = time.perf_counter()
     outcomes = evaluate_runs(
         trainer,
