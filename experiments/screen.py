@@ -75,22 +75,21 @@ def is_fuzzy_field(name: str) -> bool:
     return name == "rules" or name.startswith("mf.")
 
 
+def flag_for(name: str) -> str:
+    """The option that sets a swept field outside a sweep: ``--set`` for a PPO
+    scalar, ``--sweep`` (one value) for a fuzzy field, ``--env`` for the rest."""
+    from fars_jax.ppo.config import HYPER_FIELDS
+
+    if name in HYPER_FIELDS:
+        return "--set"
+    return "--sweep" if is_fuzzy_field(name) else "--env"
+
+
 def choice_flags(env_overrides: dict[str, Any], values: dict[str, Any]) -> list[str]:
     """The command-line flags that train the chosen variant: the folder's env
     overrides and ``values`` (the swept ones), each with the flag that sets it."""
-    from fars_jax.ppo.config import HYPER_FIELDS
-
     flags = [f"--env {k}={v}" for k, v in env_overrides.items() if k not in values]
-    for k, v in values.items():
-        kind = (
-            "--set"
-            if k in HYPER_FIELDS
-            else "--sweep"
-            if is_fuzzy_field(k)
-            else "--env"
-        )
-        flags.append(f"{kind} {k}={v}")
-    return flags
+    return flags + [f"{flag_for(k)} {k}={v}" for k, v in values.items()]
 
 
 def main(argv: Sequence[str] | None = None) -> None:
@@ -125,15 +124,9 @@ def main(argv: Sequence[str] | None = None) -> None:
     ranking = rank_variants(result, args.exclude)
     best = next(r for r in ranking if not r["excluded"])
     values = chosen_values(spec, best["variant_label"])
-    from fars_jax.ppo.config import HYPER_FIELDS
-
     env = {
         **spec.env_overrides,
-        **{
-            k: v
-            for k, v in values.items()
-            if k not in HYPER_FIELDS and not is_fuzzy_field(k)
-        },
+        **{k: v for k, v in values.items() if flag_for(k) == "--env"},
     }
     flags = " ".join(choice_flags(spec.env_overrides, values))
     selection = {
