@@ -683,6 +683,11 @@ def eval_main(argv: Sequence[str] | None = None) -> None:
         _score(args)
 
 
+def _eval_out(args: argparse.Namespace) -> Path:
+    """Where fars-eval writes its scores: --out, else DIR/eval.json."""
+    return args.out or args.dir / "eval.json"
+
+
 def _eval_inputs(args: argparse.Namespace):
     """(spec, trainer, states, iteration) of the folder to score. Under
     --distributed process 0 alone reads it and tells the others the spec (or the
@@ -702,7 +707,7 @@ def _eval_inputs(args: argparse.Namespace):
         trainer, inputs = build(spec)
         like = jax.eval_shape(trainer.init_runs, *inputs)
         return spec, trainer, like, message["iteration"]
-    out = args.out or args.dir / "eval.json"
+    out = _eval_out(args)
     try:
         if out.exists() and not args.force:
             raise ValueError(
@@ -720,7 +725,6 @@ def _eval_inputs(args: argparse.Namespace):
 def _score(args: argparse.Namespace) -> None:
     """Evaluate every run of ``args.dir`` (this process's share under
     --distributed, gathered on process 0) and write eval.json on process 0."""
-
     from fars_jax.ppo.devices import resolve_devices
 
     try:
@@ -770,7 +774,7 @@ def _score(args: argparse.Namespace) -> None:
         ),
         "wall_s": wall,
     }
-    out = args.out or args.dir / "eval.json"
+    out = _eval_out(args)
     out.write_text(json.dumps(result, indent=2) + "\n")
     print(format_table(result))
     print(
