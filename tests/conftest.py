@@ -21,9 +21,9 @@ jax.config.update("jax_compilation_cache_dir", _CACHE)
 jax.config.update("jax_persistent_cache_min_compile_time_secs", 1.0)
 jax.config.update("jax_persistent_cache_min_entry_size_bytes", 0)
 # ... and the same cache for every subprocess a test starts (fars-train/-eval, forced
-# devices, jax.distributed). PYTHONHASHSEED fixed there: fars_jax's trainer iterates
-# a set of metric names while tracing, so a random hash seed reorders the program and
-# misses the cache between processes. (This process's seed is whatever pytest got.)
+# devices, jax.distributed). PYTHONHASHSEED fixed there, so that any set iterated
+# while tracing (the trainer's metric names were one, now a tuple) orders the program
+# alike in every subprocess. (This process's seed is whatever pytest got.)
 os.environ.setdefault("JAX_COMPILATION_CACHE_DIR", _CACHE)
 os.environ.setdefault("JAX_PERSISTENT_CACHE_MIN_COMPILE_TIME_SECS", "1")
 os.environ.setdefault("JAX_PERSISTENT_CACHE_MIN_ENTRY_SIZE_BYTES", "0")
