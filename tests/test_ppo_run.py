@@ -254,3 +254,55 @@ def test_kl_probe_cli_bad_input(tmp_path, capsys):
     with pytest.raises(SystemExit) as err:
         main([str(tmp_path), "--runs", "1,x"])
     assert err.value.code == 2 and "--runs" in capsys.readouterr().err
+
+
+class _SlowLog:
+    """A log whose writes take a while and can fail (InBackground's contract)."""
+
+    def __init__(self, fail_at: int | None = None):
+        self.rows: list[int] = []
+        self.closed = False
+        self.fail_at = fail_at
+
+    def write(self, first_iteration, metrics, steps_per_s):
+        import time
+
+        time.sleep(0.02)
+        if first_iteration == self.fail_at:
+            raise OSError("disk full")
+        self.rows.append(first_iteration)
+
+    def close(self):
+        self.closed = True
+
+
+def test_background_log_keeps_order_and_waits():
+    from fars_jax.ppo.run import InBackground
+
+    inner = _SlowLog()
+    log = InBackground(inner)
+    for it in range(5):
+        log.write(it, {}, 1.0)
+    log.flush()  # what train_folder does before a checkpoint
+    assert inner.rows == [0, 1, 2, 3, 4]
+    log.close()
+    assert inner.closed
+
+
+def test_background_log_raises_a_failed_write():
+    from fars_jax.ppo.run import InBackground
+
+    inner = _SlowLog(fail_at=1)
+    log = InBackground(inner)
+    log.write(0, {}, 1.0)
+    log.write(1, {}, 1.0)
+    with pytest.raises(OSError, match="disk full"):
+        log.write(2, {}, 1.0)  # the failure surfaces at the next call
+    log.close()  # nothing pending any more; the inner log is still closed
+    assert inner.closed and inner.rows == [0]
+    inner2 = _SlowLog(fail_at=0)
+    log2 = InBackground(inner2)
+    log2.write(0, {}, 1.0)
+    with pytest.raises(OSError, match="disk full"):
+        log2.close()
+    assert inner2.closed

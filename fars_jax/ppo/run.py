@@ -13,6 +13,7 @@ import signal
 import sys
 import time
 from collections.abc import Callable, Sequence
+from concurrent.futures import Future, ThreadPoolExecutor
 from pathlib import Path
 from typing import Any
 
@@ -413,6 +414,39 @@ class MetricsLog:
             self._tb.close()
 
 
+class InBackground:
+    """A log whose writes run in order on one worker thread.
+
+    TensorBoard costs ~60 us a scalar, about 0.3 s for a 15-run chunk of 10
+    iterations (14 s of a 204 s Hard protocol run, H100): written on the loop's
+    thread it idles the device. Here it overlaps the next chunk, which the loop has
+    already dispatched and waits for with the GIL released. At most one write is
+    pending; a failed write raises at the next ``write``, ``flush`` or ``close``.
+    """
+
+    def __init__(self, log: Any) -> None:
+        self._log = log
+        self._pool = ThreadPoolExecutor(1, thread_name_prefix="metrics-log")
+        self._pending: Future | None = None
+
+    def write(self, *args) -> None:
+        self.flush()
+        self._pending = self._pool.submit(self._log.write, *args)
+
+    def flush(self) -> None:
+        """Waits for the pending write (re-raising its error)."""
+        pending, self._pending = self._pending, None
+        if pending is not None:
+            pending.result()
+
+    def close(self) -> None:
+        try:
+            self.flush()
+        finally:
+            self._pool.shutdown(wait=True)
+            self._log.close()
+
+
 def _variant_tag(run: dict[str, Any]) -> str:
     return f"v{run['variant']}/" if "variant" in run else ""
 
@@ -425,6 +459,9 @@ class _Nowhere:
         pass
 
     def write(self, *args) -> None:
+        pass
+
+    def flush(self) -> None:
         pass
 
     def close(self) -> None:
@@ -536,7 +573,7 @@ def train_folder(
     setup_s = time.perf_counter() - t_start - checkpoint_s
     log = _Nowhere()
     if share.leader:  # the only process that writes the folder
-        log = MetricsLog(run_dir, spec, start)  # may refuse a damaged log: first
+        log = InBackground(MetricsLog(run_dir, spec, start))  # may refuse: first
         config = {**spec.to_dict(), "shard": shard}  # this segment's placement
         if resume:
             old = read_json(run_dir / CONFIG_FILE)
@@ -605,6 +642,9 @@ def train_folder(
                 stop = share.any(interrupt.requested)  # a Ctrl-C on any process
                 if due or stop:
                     t0 = time.perf_counter()
+                    log.flush()  # a checkpoint never gets ahead of metrics.jsonl
+                    log_s += time.perf_counter() - t0
+                    t0 = time.perf_counter()
                     ckpts.save(it, share.gather(saved(states)), _meta(spec, it))
                     checkpoint_s += time.perf_counter() - t0
                     last_saved = it
@@ -613,8 +653,12 @@ def train_folder(
     finally:
         if bar is not None:
             bar.close()
-        log.close()
-        ckpts.close()
+        t0 = time.perf_counter()
+        try:
+            log.close()  # waits for the last write; raises a failed one
+        finally:
+            log_s += time.perf_counter() - t0
+            ckpts.close()
         # Also after Ctrl-C or a failure: the figures of the part that ran are kept
         # (a resumed run overwrites them with its own segment's).
         timings = {
@@ -624,7 +668,8 @@ def train_folder(
             "compile_s": compile_s,
             "train_s": train_s,
             # where the rest of wall_s goes: building (or restoring) the run states,
-            # checkpoint writes, metrics.jsonl and TensorBoard writes
+            # checkpoint writes, and the loop's waits on the metrics.jsonl and
+            # TensorBoard writes (InBackground: they overlap the next chunk)
             "setup_s": setup_s,
             "checkpoint_s": checkpoint_s,
             "log_s": log_s,
