@@ -8,6 +8,9 @@ BIN := $(VENV)/bin
 GPU_EXTRA := $(shell command -v nvidia-smi >/dev/null 2>&1 && echo ",cuda")
 OUT ?= runs/quickstart-$(shell date +%Y%m%d-%H%M%S)
 TRAIN_ARGS ?=
+# pytest-xdist workers; each test module runs whole on one (its module fixtures
+# once). The suite is XLA-compile bound: 2 workers on 2 cores, 14 min against 18.5.
+TEST_WORKERS ?= 2
 
 .PHONY: train test lint install clean
 
@@ -32,7 +35,7 @@ train: $(VENV)/.installed
 test: $(VENV)/.installed $(VENV)/.render
 	$(BIN)/ruff check fars_jax tests experiments
 	cd tests && MUJOCO_GL=$$(cat ../$(VENV)/.render) JAX_PLATFORMS=cpu \
-		../$(BIN)/python -m pytest -q -p no:cacheprovider .
+		../$(BIN)/python -m pytest -q -p no:cacheprovider -n $(TEST_WORKERS) --dist loadfile .
 
 clean:
 	rm -rf $(VENV) build *.egg-info

@@ -1,7 +1,8 @@
 """Suite-wide settings: CPU only, and a persistent compilation cache for the session.
 
 MJX programs take tens of seconds to compile on CPU; several tests build the same
-programs (same model, same sizes), so a cache shared by the whole run saves minutes.
+programs (same model, same sizes), so a cache shared by the whole run (every
+pytest-xdist worker and every subprocess) saves minutes.
 """
 
 from __future__ import annotations
@@ -25,6 +26,8 @@ jax.config.update("jax_persistent_cache_min_entry_size_bytes", 0)
 # while tracing (the trainer's metric names were one, now a tuple) orders the program
 # alike in every subprocess. (This process's seed is whatever pytest got.)
 os.environ.setdefault("JAX_COMPILATION_CACHE_DIR", _CACHE)
+# pytest-xdist's workers start from the controller's environment: one cache for all
+os.environ.setdefault("FARS_TEST_JAX_CACHE", _CACHE)
 os.environ.setdefault("JAX_PERSISTENT_CACHE_MIN_COMPILE_TIME_SECS", "1")
 os.environ.setdefault("JAX_PERSISTENT_CACHE_MIN_ENTRY_SIZE_BYTES", "0")
 os.environ.setdefault("PYTHONHASHSEED", "0")
