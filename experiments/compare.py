@@ -6,10 +6,11 @@ The protocol (``python -m experiments.paper``) trains each scenario's runs as on
 vmapped program into one folder. Runs made one at a time (``fars-train`` per
 formulation or seed, on different days or machines) land in folders of their own; this
 command pools them: per scenario (read from each folder's ``config.json``) it draws the
-training curves and, where the folders hold an ``eval.json``, the per-gate success, and
-writes the results table beside the paper's numbers (``DIR/table.md``,
-``DIR/table.json``) and each evaluated run's outcome (``DIR/runs.md``,
-``DIR/runs.json``), with the same functions and colours as the protocol's figures.
+training curves and, where the folders hold an ``eval.json``, the per-gate success and
+the paper's claim per run (``DIR/speed_and_spread.png``), and writes the results table
+beside the paper's numbers (``DIR/table.md``, ``DIR/table.json``) and each evaluated
+run's outcome (``DIR/runs.md``, ``DIR/runs.json``), with the same functions and colours
+as the protocol's figures.
 
 Folders may hold several runs each (a vmapped sweep). The same (scenario, formulation,
 seed) in two folders is an error: the pooled statistics would count it twice. Eval
@@ -29,6 +30,7 @@ from pathlib import Path
 from typing import Any
 
 from experiments import figures as fg
+from experiments import run_outcomes
 from experiments.paper import write_run_outcomes, write_table
 from experiments.paper_numbers import SCENARIOS
 
@@ -91,10 +93,11 @@ def write_outputs(
     out: Path,
     dpi: int = 150,
 ) -> list[Path]:
-    """Draws ``training_curves_<scenario>.png``, ``per_gate_<scenario>.png`` (where
-    evaluated) and writes ``table.md`` / ``table.json`` and, where evaluated, what
-    each run did (``runs.md`` / ``runs.json``, :mod:`experiments.run_outcomes`) into
-    ``out``; returns the paths written."""
+    """Draws ``training_curves_<scenario>.png`` and, where evaluated,
+    ``per_gate_<scenario>.png`` and ``speed_and_spread.png``; writes ``table.md`` /
+    ``table.json`` and, where evaluated, what each run did (``runs.md`` /
+    ``runs.json``, :mod:`experiments.run_outcomes`) into ``out``; returns the paths
+    written."""
     out.mkdir(parents=True, exist_ok=True)
     written = []
     for scenario in fg.ordered([*metrics_by, *eval_by], SCENARIOS):
@@ -109,7 +112,10 @@ def write_outputs(
     write_table(out, eval_by, metrics_by)
     written += [out / "table.md", out / "table.json"]
     if eval_by:
-        write_run_outcomes(out, eval_by, metrics_by)
+        rows = run_outcomes.run_rows(eval_by, metrics_by)
+        fig = fg.speed_and_spread(rows, fg.iteration_budgets(metrics_by))
+        written.append(fg.save_figure(fig, out / "speed_and_spread.png", dpi))
+        write_run_outcomes(out, rows)
         written += [out / "runs.md", out / "runs.json"]
     return written
 

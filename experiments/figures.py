@@ -380,6 +380,84 @@ def per_gate_success(eval_by_scenario: Mapping[str, Mapping[str, Any]]) -> Figur
     return fig
 
 
+def iteration_budgets(
+    metrics_by_scenario: Mapping[str, Sequence[Mapping[str, Any]]],
+) -> dict[str, int]:
+    """Scenario -> the last iteration in its metrics rows (the training budget)."""
+    return {
+        scenario: max(int(row["iteration"]) for row in rows)
+        for scenario, rows in metrics_by_scenario.items()
+        if rows
+    }
+
+
+def speed_and_spread(
+    rows: Sequence[Mapping[str, Any]],
+    budgets: Mapping[str, int] | None = None,
+) -> Figure:
+    """The paper's claim (fuzzy learns faster, varies less), one run per dot.
+
+    One row of two panels per scenario. Left: the training iteration at which half
+    the episodes first finish (``half_finish_iteration``), one dot per seed and
+    formulation (gid ``half:<f>``); a run that never gets there is an open marker at
+    its scenario's budget (gid ``never:<f>``), over a dashed line at the budget.
+    Right: the evaluation's final-gate success of each seed (gid ``seeds:<f>``) and
+    the mean over seeds as a bar (gid ``mean:<f>``).
+
+    Args:
+        rows: `experiments.run_outcomes.run_rows` (keys ``scenario``, ``reward``,
+            ``half_finish_iteration``, ``final_gate_success``).
+        budgets: scenario -> training iterations (the "never" line,
+            :func:`iteration_budgets`); default the latest half-finish iteration of
+            the scenario's rows, else 0.
+    """
+    scenarios = ordered({r["scenario"] for r in rows}, SCENARIOS)
+    fig = Figure(figsize=(9.0, 2.9 * max(len(scenarios), 1)), layout="constrained")
+    axes = fig.subplots(max(len(scenarios), 1), 2, squeeze=False)
+    for i, scenario in enumerate(scenarios):
+        mine = [r for r in rows if r["scenario"] == scenario]
+        formulations = ordered((r["reward"] for r in mine), FORMULATIONS)
+        reached = [r["half_finish_iteration"] for r in mine]
+        budget = (budgets or {}).get(scenario) or max(
+            (x for x in reached if x is not None), default=0
+        )
+        left, right = axes[i]
+        for k, f in enumerate(formulations):
+            color = color_of(f, formulations)
+            runs = [r for r in mine if r["reward"] == f]
+            y = k + np.linspace(-0.15, 0.15, len(runs)) if len(runs) > 1 else [k]
+            half = [r["half_finish_iteration"] for r in runs]
+            hit = list(zip(half, y, strict=True))
+            got = [(x, yy) for x, yy in hit if x is not None]
+            never = [yy for x, yy in hit if x is None]
+            if got:
+                xs, ys = zip(*got, strict=True)
+                left.plot(xs, ys, "o", color=color, gid=f"half:{f}")
+            if never:
+                left.plot(
+                    [budget] * len(never), never, "o", mfc="none", color=color,
+                    gid=f"never:{f}",
+                )  # fmt: skip
+            success = [100.0 * r["final_gate_success"] for r in runs]
+            right.barh(
+                k, float(np.mean(success)), color=color, alpha=0.35, gid=f"mean:{f}"
+            )
+            right.plot(success, y, "o", color=color, gid=f"seeds:{f}")
+        for ax in (left, right):
+            ax.set_yticks(range(len(formulations)), formulations)
+            ax.grid(alpha=0.3, axis="x")
+            ax.invert_yaxis()
+        if budget:
+            left.axvline(budget, ls="--", color="grey", lw=1)
+            left.set_xlim(0, 1.05 * budget)
+        left.set_title(f"{scenario}: half the training episodes finish")
+        left.set_xlabel("iteration (open marker at the dashed budget: never)")
+        right.set_title(f"{scenario}: final-gate success (bar: mean)")
+        right.set_xlabel("% of evaluation episodes")
+        right.set_xlim(0, 100)
+    return fig
+
+
 def _gate_endpoints(
     center: np.ndarray, yaw: float, radius: float
 ) -> tuple[np.ndarray, np.ndarray]:

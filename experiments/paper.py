@@ -7,12 +7,14 @@
 
 For each scenario, ONE ``fars-train`` call trains every (formulation, seed) pair as one
 vmapped program into ``RESULTS/<scenario>``, then ``fars-eval RESULTS/<scenario>
---episodes E`` evaluates each run; the figures stage then draws, for every scenario
-that has artifacts, the training curves, the per-gate success and the trajectories of
-the best run, and writes the table (``RESULTS/table.md``, ``RESULTS/table.json``) and
-what each run did (``RESULTS/runs.md``, ``RESULTS/runs.json``: evaluation, training
-milestones and an outcome label, races / parked / crashes / partial,
-:mod:`experiments.run_outcomes`).
+--episodes E`` evaluates each run; the figures stage then draws, for every scenario that
+has artifacts, the training curves, the per-gate success and the trajectories of the
+best run, then for all evaluated runs the paper's claim per run
+(``figures/speed_and_spread.png``: the iteration at which half the training episodes
+finish and the final-gate success, one dot per seed), and writes the table
+(``RESULTS/table.md``, ``RESULTS/table.json``) and what each run did
+(``RESULTS/runs.md``, ``RESULTS/runs.json``: evaluation, training milestones and an
+outcome label, races / parked / crashes / partial, :mod:`experiments.run_outcomes`).
 
 Work whose output exists is skipped, so an interrupted study is continued by running the
 same command again:
@@ -462,19 +464,15 @@ def write_table(
     return table
 
 
-def write_run_outcomes(
-    out: Path,
-    eval_by: Mapping[str, Mapping[str, Any]],
-    metrics_by: Mapping[str, Sequence[Mapping[str, Any]]],
-) -> str:
-    """Writes what each run did (:mod:`experiments.run_outcomes`): ``out/runs.md`` and
-    ``out/runs.json``; returns a one-line count of the outcomes per scenario."""
+def write_run_outcomes(out: Path, rows: Sequence[Mapping[str, Any]]) -> str:
+    """Writes what each run did (``rows``: `experiments.run_outcomes.run_rows`) to
+    ``out/runs.md`` and ``out/runs.json``; returns a one-line count of the outcomes
+    per scenario."""
     from experiments import run_outcomes as ro
 
-    rows = ro.run_rows(eval_by, metrics_by)
     out.mkdir(parents=True, exist_ok=True)
     (out / "runs.md").write_text(ro.outcomes_table(rows))
-    write_json(out / "runs.json", {"runs": rows, "outcomes": list(ro.OUTCOMES)})
+    write_json(out / "runs.json", {"runs": list(rows), "outcomes": list(ro.OUTCOMES)})
     return "; ".join(
         f"{scenario} {reward} " + ", ".join(f"{n} {o}" for o, n in counts.items() if n)
         for scenario, per in ro.outcome_counts(rows).items()
@@ -711,7 +709,14 @@ def stage_figures(
     table = write_table(p.results, eval_by, metrics_by)
     log(f"figures: table {p.results / 'table.md'}\n{table}")
     if eval_by:
-        counts = write_run_outcomes(p.results, eval_by, metrics_by)
+        from experiments import run_outcomes as ro
+
+        rows = ro.run_rows(eval_by, metrics_by)
+        save(
+            fg.speed_and_spread(rows, fg.iteration_budgets(metrics_by)),
+            "speed_and_spread.png",
+        )
+        counts = write_run_outcomes(p.results, rows)
         log(f"figures: runs {p.results / 'runs.md'}: {counts}")
     return failed
 

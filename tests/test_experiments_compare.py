@@ -43,6 +43,7 @@ def test_pools_runs_by_scenario_into_figures_and_table(tmp_path, capsys):
         "training_curves_easy.png",
         "training_curves_hard.png",
         "per_gate_easy.png",
+        "speed_and_spread.png",
         "table.md",
     ):
         assert (out / name).stat().st_size > 0, name

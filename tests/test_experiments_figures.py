@@ -446,3 +446,48 @@ def test_sweep_variants_become_their_own_groups(tmp_path):
     assert names == {"mamdani [vd=2.0]", "mamdani [vd=5.0]"}
     colors = {fg.color_of(n, sorted(names)) for n in names}
     assert len(colors) == 2
+
+
+def _run_row(scenario, reward, seed, half, success):
+    return {
+        "scenario": scenario,
+        "reward": reward,
+        "seed": seed,
+        "half_finish_iteration": half,
+        "final_gate_success": success,
+    }
+
+
+def test_speed_and_spread_one_dot_per_run_never_at_the_budget():
+    rows = [
+        _run_row("hard", "nonfuzzy", 5, 120, 0.9),
+        _run_row("hard", "nonfuzzy", 8, 240, 0.8),
+        _run_row("hard", "mamdani", 5, None, 0.5),
+        _run_row("hard", "mamdani", 8, 300, 0.7),
+        _run_row("easy", "sugeno", 5, 50, 1.0),
+    ]
+    fig = fg.speed_and_spread(rows, {"hard": 400, "easy": 200})
+    axes = fig.axes
+    assert len(axes) == 4  # easy row, hard row (the paper's order), two panels each
+    assert axes[0].get_title().startswith("easy:")
+    left, right = axes[2], axes[3]
+    (half,) = by_gid(left, "half:nonfuzzy")
+    assert sorted(half.get_xdata()) == [120, 240]
+    (never,) = by_gid(left, "never:mamdani")
+    assert list(never.get_xdata()) == [400]  # the run that never got there
+    (reached,) = by_gid(left, "half:mamdani")
+    assert list(reached.get_xdata()) == [300]
+    (seeds,) = by_gid(right, "seeds:mamdani")
+    assert sorted(seeds.get_xdata()) == pytest.approx([50.0, 70.0])
+    (bar,) = [b for b in right.patches if b.get_gid() == "mean:mamdani"]
+    assert bar.get_width() == pytest.approx(60.0)  # the mean over seeds, in %
+    assert not by_gid(left, "never:nonfuzzy")
+    # without budgets the line sits at the latest iteration any run reached
+    fig = fg.speed_and_spread(rows[:4])
+    (never,) = by_gid(fig.axes[0], "never:mamdani")
+    assert list(never.get_xdata()) == [300]
+
+
+def test_iteration_budgets_is_the_last_logged_iteration():
+    metrics = {"easy": [{"iteration": 3}, {"iteration": 7}], "hard": []}
+    assert fg.iteration_budgets(metrics) == {"easy": 7}

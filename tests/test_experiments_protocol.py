@@ -200,6 +200,7 @@ def test_protocol_runs_every_stage_then_skips_everything(tmp_path, capsys):
     )
     assert all(r["outcome"] in ("races", "parked", "crashes", "partial") for r in runs)
     assert "| easy | mamdani | 5 |" in (tmp_path / "runs.md").read_text()
+    assert (tmp_path / "figures" / "speed_and_spread.png").stat().st_size > 0
     timings = json.loads((tmp_path / "timings.json").read_text())
     assert set(timings) == {"easy", "medium"}
     assert set(timings["easy"]) == {
