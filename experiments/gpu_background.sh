@@ -20,7 +20,8 @@
 # normalize_observations=false; kl_stop: --set kl_stop=0.012; mjx_contacts: --env
 # contacts=mjx, the same-seed A/B of the two contact paths when PROTO_ARGS picks analytic;
 # monotone: the fuzzy formulations with the monotone rule table, --rewards mamdani,sugeno
-# --sweep rules=monotone, beside the protocol's paper table on the same seeds).
+# --sweep rules=monotone, beside the protocol's paper table on the same seeds; no_pump:
+# the fuzzy formulations with --env vd_retreat=1, every metre back charged in full).
 # extend:NAME:ITERS continues every run of the scenario's protocol folder to ITERS
 # iterations (fars-train --from) into $WORK/extended/NAME, then evaluates it and draws
 # its figures (the iteration budget a bar needs).
@@ -125,7 +126,8 @@ for step in ${STEPS:-easy probe:easy hard probe:hard medium probe:medium bench:s
         kl_stop) change="--set kl_stop=0.012" ;;
         mjx_contacts) change="--env contacts=mjx" ;;
         monotone) change="--rewards mamdani,sugeno --sweep rules=monotone" ;;
-        *) echo "unknown ablation '\$name'; valid: vd_potential vd_closing norm_fixed no_norm kl_stop mjx_contacts monotone"; continue ;;
+        no_pump) change="--rewards mamdani,sugeno --env vd_retreat=1" ;;
+        *) echo "unknown ablation '\$name'; valid: vd_potential vd_closing norm_fixed no_norm kl_stop mjx_contacts monotone no_pump"; continue ;;
       esac
       # the change after PROTO_ARGS: a later --env of the same field wins
       sc=${ABLATE_SCENARIO:-hard}; [ \$name = mjx_contacts ] && sc=${AB_SCENARIO:-easy}

@@ -177,3 +177,63 @@ def test_approach_distance_leads_round_to_the_entry_side():
     # hovering (the goal as target): no side
     hover = float(approach_distance(behind, g, n, a, jnp.bool_(False)))
     assert hover == pytest.approx(float(jnp.linalg.norm(behind - g)), rel=1e-6)
+
+
+def _loop_vd_reward(method: str, weights: RewardWeights, d, v) -> float:
+    """Sum of the vd term along a path of approach distances ``d`` (m) flown at
+    speeds ``v`` (m/s), step by step with the real fuzzy system."""
+    d, v = jnp.asarray(d, jnp.float32), jnp.asarray(v, jnp.float32)
+    r = vd_reward(d, v, method=method)
+    zero = jnp.zeros_like(d[1:])
+    geo = StepGeometry(
+        passed=zero.astype(bool),
+        terminated=zero.astype(bool),
+        hovering=zero.astype(bool),
+        dist=d[1:],
+        dist_prev=d[:-1],
+        off_axis=zero,
+        off_axis_prev=zero,
+        vd=r[1:],
+        vd_prev=r[:-1],
+        goal_dist=zero,
+    )
+    idx = REWARDS.index(method)
+    terms = jax.vmap(lambda g: reward_terms(idx, weights, g, DT))(geo)
+    return float(jnp.sum(terms["vd"]))
+
+
+@pytest.mark.parametrize("method", ["mamdani", "sugeno"])
+def test_progress_payment_is_pumped_by_a_loop_unless_retreat_costs_the_most(method):
+    """Approach at 5 m/s, retreat at 1 m/s, between 3.5 m and 2.5 m of the gate, ten
+    times: with the symmetric payment (vd_retreat = 0, the default) the loop earns
+    (far + fast pays high, far + slow costs low), more than a gate bonus; with
+    vd_retreat = 1 every metre back costs vd_progress, so it loses."""
+    leg_in = np.linspace(3.5, 2.5, 21)  # 1 m at 5 m/s: 20 steps of 5 cm
+    leg_out = np.linspace(2.5, 3.5, 101)  # 1 m at 1 m/s: 100 steps of 1 cm
+    d = np.concatenate([leg_in] + [np.concatenate([leg_out[1:], leg_in[1:]])] * 9)
+    d = np.concatenate([d, leg_out[1:]])
+    v = np.where(np.diff(d, prepend=d[0] + 0.05) < 0, 5.0, 1.0)
+    assert d[0] == d[-1] == 3.5  # a closed loop: no net progress
+    symmetric = _loop_vd_reward(method, RewardWeights(), d, v)
+    assert symmetric > RewardWeights().gate  # the pump pays more than a gate
+    strict = _loop_vd_reward(method, RewardWeights(vd_retreat=1.0), d, v)
+    assert strict < 0.0
+
+
+def test_vd_retreat_one_makes_every_closed_loop_lose():
+    """Random paths that end where they started (any speeds): with vd_retreat = 1 the
+    progress term never sums above zero; vd_retreat changes nothing on approach."""
+    rng = np.random.default_rng(0)
+    w = RewardWeights(vd_retreat=1.0)
+    for _ in range(20):
+        steps = rng.normal(0.0, 0.05, 200)
+        d = 2.0 + np.concatenate([[0.0], np.cumsum(steps - steps.mean())])
+        d = np.abs(d)
+        d[-1] = d[0]
+        v = rng.uniform(0.0, 6.0, d.shape)
+        assert _loop_vd_reward("mamdani", w, d, v) <= 1e-5
+    approach = np.linspace(4.0, 0.2, 50)
+    speeds = np.full(50, 3.0)
+    assert _loop_vd_reward("sugeno", w, approach, speeds) == pytest.approx(
+        _loop_vd_reward("sugeno", RewardWeights(), approach, speeds), rel=1e-6
+    )

@@ -55,6 +55,11 @@ class RewardWeights:
         vd_progress: weight of progress scaled by R: vd_progress * R * (d_{t-1} -
             d_t) (reward units per metre at R = 1): the fuzzy system sets how much
             each metre of approach is worth; nothing is paid for standing still.
+        vd_retreat: what a metre *away* from the target costs under vd_progress,
+            between R (0: symmetric, as an approach pays) and R's upper bound 1
+            (1: every metre back costs vd_progress, at least what any metre of
+            approach pays, so no loop of approach and retreat earns; with 0 one
+            that approaches where R is high and retreats where it is low does).
         center: weight of the centring potential Phi_c = -center * (distance of the
             drone from the active gate's axis), m^-1.
         gamma: discount of the shaping terms, r = gamma Phi(s_t) - Phi(s_{t-1}).
@@ -67,6 +72,7 @@ class RewardWeights:
     vd: jax.Array | float = 0.0
     vd_potential: jax.Array | float = 0.0
     vd_progress: jax.Array | float = 4.0
+    vd_retreat: jax.Array | float = 0.0
     center: jax.Array | float = 1.0
     gamma: jax.Array | float = 1.0
 
@@ -180,10 +186,15 @@ def reward_terms(
     fuzzy = jnp.asarray(idx) != 0
     progress = geo.dist_prev - geo.dist
     dist_shaping = w.dist * (geo.dist_prev - w.gamma * geo.dist)
+    # a metre back costs between R and R's upper bound 1 (`vd_retreat`)
+    back_rate = geo.vd + w.vd_retreat * (1.0 - geo.vd)
+    paid_progress = geo.vd * jnp.maximum(progress, 0.0) - back_rate * jnp.maximum(
+        -progress, 0.0
+    )
     vd = (
         w.vd * geo.vd * dt
         + w.vd_potential * shaping(geo.vd, geo.vd_prev, w.gamma)
-        + w.vd_progress * geo.vd * progress
+        + w.vd_progress * paid_progress
     )
     terms = {
         "gate": w.gate * geo.passed,
