@@ -21,7 +21,8 @@
 # contacts=mjx, the same-seed A/B of the two contact paths when PROTO_ARGS picks analytic;
 # monotone: the fuzzy formulations with the monotone rule table, --rewards mamdani,sugeno
 # --sweep rules=monotone, beside the protocol's paper table on the same seeds; no_pump:
-# the fuzzy formulations with --env vd_retreat=1, every metre back charged in full).
+# the fuzzy formulations with --env vd_retreat=1, every metre back charged in full;
+# gaussian: rl_games' policy, --set policy_distribution=normal).
 # extend:NAME:ITERS continues every run of the scenario's protocol folder to ITERS
 # iterations (fars-train --from) into $WORK/extended/NAME, then evaluates it and draws
 # its figures (the iteration budget a bar needs).
@@ -127,7 +128,8 @@ for step in ${STEPS:-easy probe:easy hard probe:hard medium probe:medium bench:s
         mjx_contacts) change="--env contacts=mjx" ;;
         monotone) change="--rewards mamdani,sugeno --sweep rules=monotone" ;;
         no_pump) change="--rewards mamdani,sugeno --env vd_retreat=1" ;;
-        *) echo "unknown ablation '\$name'; valid: vd_potential vd_closing norm_fixed no_norm kl_stop mjx_contacts monotone no_pump"; continue ;;
+        gaussian) change="--set policy_distribution=normal" ;;
+        *) echo "unknown ablation '\$name'; valid: vd_potential vd_closing norm_fixed no_norm kl_stop mjx_contacts monotone no_pump gaussian"; continue ;;
       esac
       # the change after PROTO_ARGS: a later --env of the same field wins
       sc=${ABLATE_SCENARIO:-hard}; [ \$name = mjx_contacts ] && sc=${AB_SCENARIO:-easy}

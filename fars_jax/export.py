@@ -1,7 +1,8 @@
 """Deployable policies: the deterministic policy of a trained run, outside JAX.
 
 ``fars-export DIR [--run I] --format onnx|npz --out FILE`` writes run I's policy
-(observation normalisation, MLP, ``tanh`` of the Gaussian mean) as
+(observation normalisation, MLP, the Gaussian mean through ``tanh``, or clipped to
+[-1, 1] for rl_games' Gaussian, ``policy_distribution="normal"``) as
 
 - ONNX: input ``obs`` (N, 33) float32, output ``action`` (N, 4) float32; the graph is
   written with ``onnx.helper`` from the weights (it is a small MLP). jax2onnx, the
@@ -53,6 +54,9 @@ class PolicyWeights:
         biases: Dense biases.                                       (out,) each
         activation: between layers: "elu", "relu", "swish" or "tanh".
         metadata: JSON-able description (observation layout, action mapping, ...).
+        output: how the mean becomes the action (`OUTPUTS`): "tanh" (the last layer
+            outputs (mean, pre-softplus scale): tanh of the mean) or "clip" (it
+            outputs the mean: clipped to [-1, 1], as the env does).
     """
 
     obs_mean: np.ndarray
@@ -62,11 +66,12 @@ class PolicyWeights:
     biases: tuple[np.ndarray, ...]
     activation: str
     metadata: dict[str, Any]
+    output: str = "tanh"
 
     @property
     def action_size(self) -> int:
-        # The last layer outputs the Gaussian's (mean, pre-softplus scale).
-        return self.kernels[-1].shape[1] // 2
+        width = self.kernels[-1].shape[1]
+        return width // 2 if self.output == "tanh" else width
 
 
 _NP_ACTIVATIONS: dict[str, Callable[[np.ndarray], np.ndarray]] = {
@@ -75,6 +80,13 @@ _NP_ACTIVATIONS: dict[str, Callable[[np.ndarray], np.ndarray]] = {
     "swish": lambda x: x / (1 + np.exp(-x)),
     "tanh": np.tanh,
 }
+
+
+OUTPUTS: dict[str, str] = {
+    "tanh": "action = tanh(first action_size outputs of the MLP)",
+    "clip": "action = clip(the MLP's action_size outputs, -1, 1)",
+}
+"""`PolicyWeights.output` -> what the metadata says about it."""
 
 
 def act(weights: PolicyWeights, obs: np.ndarray) -> np.ndarray:
@@ -90,6 +102,8 @@ def act(weights: PolicyWeights, obs: np.ndarray) -> np.ndarray:
         x = x @ w + b
         if i < last:
             x = f(x)
+    if weights.output == "clip":
+        return np.clip(x, -1.0, 1.0).astype(np.float32)
     return np.tanh(x[..., : weights.action_size]).astype(np.float32)
 
 
@@ -106,7 +120,9 @@ def policy_weights(trainer: Any, state: Any, metadata: dict[str, Any]) -> Policy
         ExportError: the network is not the plain MLP this exporter writes.
     """
     cfg = trainer.config
-    layers = state.params.policy["params"]
+    # rl_games' Gaussian has its std as a parameter beside the layers: the
+    # deterministic policy does not use it
+    layers = {k: v for k, v in state.params.policy["params"].items() if k != "log_std"}
     names = sorted(layers, key=lambda n: int(n.rsplit("_", 1)[-1]))
     if any(
         not n.startswith("hidden_") or set(layers[n]) != {"kernel", "bias"}
@@ -131,7 +147,13 @@ def policy_weights(trainer: Any, state: Any, metadata: dict[str, Any]) -> Policy
         biases=tuple(np.asarray(layers[n]["bias"], np.float32) for n in names),
         activation=cfg.activation,
         metadata=metadata,
+        output=output_of(cfg),
     )
+
+
+def output_of(config: Any) -> str:
+    """`PolicyWeights.output` of a PPOConfig's policy."""
+    return "clip" if config.policy_distribution == "normal" else "tanh"
 
 
 def run_env_overrides(spec: Any, run: int) -> dict[str, Any]:
@@ -200,7 +222,7 @@ def run_metadata(loaded: Any, run: int, source: str) -> dict[str, Any]:
         },
         "policy": {
             "normalisation": "x = clip((obs - obs_mean) / obs_std, +-obs_clip)",
-            "output": "action = tanh(first action_size outputs of the MLP)",
+            "output": OUTPUTS[output_of(loaded.trainer.config)],
         },
     }
 
@@ -244,15 +266,26 @@ def to_onnx(weights: PolicyWeights) -> Any:
             nodes += _onnx_activation(weights.activation, x, f"a_{i}")
             x = f"a_{i}"
     a = weights.action_size
-    inits += [
-        numpy_helper.from_array(np.array([0], np.int64), "mean_start"),
-        numpy_helper.from_array(np.array([a], np.int64), "mean_end"),
-        numpy_helper.from_array(np.array([1], np.int64), "mean_axis"),
-    ]
-    nodes += [
-        helper.make_node("Slice", [x, "mean_start", "mean_end", "mean_axis"], ["loc"]),
-        helper.make_node("Tanh", ["loc"], ["action"]),
-    ]
+    if weights.output == "clip":
+        inits += [
+            numpy_helper.from_array(np.array(-1.0, np.float32), "action_lo"),
+            numpy_helper.from_array(np.array(1.0, np.float32), "action_hi"),
+        ]
+        nodes.append(
+            helper.make_node("Clip", [x, "action_lo", "action_hi"], ["action"])
+        )
+    else:
+        inits += [
+            numpy_helper.from_array(np.array([0], np.int64), "mean_start"),
+            numpy_helper.from_array(np.array([a], np.int64), "mean_end"),
+            numpy_helper.from_array(np.array([1], np.int64), "mean_axis"),
+        ]
+        nodes += [
+            helper.make_node(
+                "Slice", [x, "mean_start", "mean_end", "mean_axis"], ["loc"]
+            ),
+            helper.make_node("Tanh", ["loc"], ["action"]),
+        ]
     n_obs = weights.kernels[0].shape[0]
     graph = helper.make_graph(
         nodes,
@@ -305,6 +338,7 @@ def save(weights: PolicyWeights, path: Path, fmt: str) -> None:
             "obs_std": weights.obs_std,
             "obs_clip": np.float32(weights.obs_clip),
             "activation": np.array(weights.activation),
+            "output": np.array(weights.output),
             # a str array: loads with allow_pickle=False
             METADATA_KEY: np.array(json.dumps(weights.metadata)),
         }
@@ -341,6 +375,8 @@ def load_npz(path: str | Path) -> PolicyWeights:
             biases=tuple(z[f"bias_{i}"] for i in range(n)),
             activation=str(z["activation"]),
             metadata=json.loads(str(z[METADATA_KEY])),
+            # files written before rl_games' Gaussian existed: tanh
+            output=str(z["output"]) if "output" in z.files else "tanh",
         )
 
 

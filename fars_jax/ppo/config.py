@@ -13,9 +13,16 @@ from fars_jax.options import check_choices
 
 ACTIVATIONS = ("elu", "relu", "swish", "tanh")
 GAE_METHODS = ("prefix_scan", "brax_scan")
+POLICY_DISTRIBUTIONS = ("tanh_normal", "normal")
+"""How the policy's actions are distributed (`PPOConfig.policy_distribution`):
+"tanh_normal" Brax's (a Gaussian whose mean and softplus scale are MLP outputs, squashed
+by tanh), "normal" rl_games' ``continuous_a2c_logstd`` with ``fixed_sigma`` (a Gaussian
+whose mean is the MLP output and whose log std is a parameter of its own, the same in
+every state; actions clipped to [-1, 1] by the env, plus rl_games' bounds loss)."""
 PPO_CHOICES: dict[str, tuple[str, ...]] = {
     "gae": GAE_METHODS,
     "activation": ACTIVATIONS,
+    "policy_distribution": POLICY_DISTRIBUTIONS,
 }
 """The string fields of `PPOConfig` and their choices."""
 HYPER_FIELDS: tuple[str, ...] = (
@@ -110,7 +117,19 @@ class PPOConfig:
     drone within half a second."""
     action_std_scale: float = 1.0
     """Multiplies the policy's Gaussian std (Brax's ``var_scale``): the initial
-    pre-tanh std is ``0.69 * action_std_scale``."""
+    pre-tanh std is ``0.69 * action_std_scale`` ("tanh_normal" only)."""
+    policy_distribution: str = "tanh_normal"
+    """`POLICY_DISTRIBUTIONS`. Static: the two have different parameters (a folder
+    keeps the one it was trained with; folders from before this field are
+    "tanh_normal")."""
+    init_action_std: float = 1.0
+    """"normal" only: the std every action dimension starts with (rl_games'
+    ``sigma_init`` 0 is a log std of 0, std 1)."""
+    bounds_loss_coef: float = 1e-4
+    """"normal" only: weight of rl_games' bounds loss, the mean over samples of
+    ``sum_a relu(mu_a - 1.1)^2 + relu(-1.1 - mu_a)^2`` on the Gaussian mean (rl_games'
+    IsaacGymEnvs / IsaacLab configs: 0.0001); keeps the mean inside the action range
+    the env clips to."""
     chunk_iterations: int = 10
     """Iterations per jitted ``lax.scan`` chunk: the host logs, shows progress and may
     checkpoint between chunks without retracing."""
@@ -178,6 +197,7 @@ class PPOConfig:
             "lr_max",
             "max_grad_norm",
             "action_std_scale",
+            "init_action_std",
         ):
             if not getattr(self, name) > 0:
                 raise ValueError(f"{name} must be > 0, got {getattr(self, name)!r}")
@@ -204,7 +224,21 @@ class PPOConfig:
                 raise ValueError(f"{name} must be in [0, 1], got {getattr(self, name)}")
         if not 0.0 < self.clip_epsilon < 1.0:
             raise ValueError(f"clip_epsilon must be in (0, 1), got {self.clip_epsilon}")
+        if not self.bounds_loss_coef >= 0:
+            raise ValueError(
+                f"bounds_loss_coef must be >= 0, got {self.bounds_loss_coef!r}"
+            )
         check_choices(self, PPO_CHOICES)
+        if (
+            self.policy_distribution == "normal"
+            and self.bounds_loss_coef > 0
+            and self.gae == "brax_scan"
+        ):
+            raise ValueError(
+                "gae=brax_scan is Brax's loss as is, without the bounds loss of "
+                "policy_distribution=normal: use gae=prefix_scan or "
+                "bounds_loss_coef=0"
+            )
         if not self.policy_hidden or not self.value_hidden:
             raise ValueError("policy_hidden and value_hidden need at least one layer")
 

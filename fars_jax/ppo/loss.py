@@ -42,11 +42,14 @@ def ppo_loss(
     normalize_advantage: bool,
     vf_coefficient: float,
     env_axis: str | None = None,
+    bounds_loss_coef: float = 0.0,
 ) -> tuple[jax.Array, dict[str, jax.Array]]:
     """Scalar loss and metrics for a minibatch ``data`` with leading dims [B, T]
     (extras: ``state_extras.truncation``, ``policy_extras.raw_action``,
     ``log_prob`` and ``distribution_params``, as Brax's loss needs). ``env_axis``:
-    the mesh axis the minibatch's B envs are split over (None: all here)."""
+    the mesh axis the minibatch's B envs are split over (None: all here).
+    ``bounds_loss_coef``: weight of rl_games' bounds loss on the policy mean
+    (`fars_jax.ppo.gaussian.bounds_loss`; 0, Brax's loss, leaves it out)."""
     dist = ppo_network.parametric_action_distribution
     data = jax.tree_util.tree_map(lambda x: jnp.swapaxes(x, 0, 1), data)  # [T, B]
     logits = ppo_network.policy_network.apply(
@@ -80,6 +83,10 @@ def ppo_loss(
         entropy = _sharded_entropy(dist, logits, rng, env_axis)
     entropy_loss = -entropy_cost * jnp.mean(entropy)
     total = policy_loss + v_loss + entropy_loss
+    if bounds_loss_coef:  # a static 0 compiles Brax's loss exactly
+        from fars_jax.ppo.gaussian import bounds_loss
+
+        total = total + bounds_loss_coef * bounds_loss(logits)
 
     old_logits = data.extras["policy_extras"]["distribution_params"]
     return total, {

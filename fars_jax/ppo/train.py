@@ -69,7 +69,8 @@ observations 4% (docs/PERFORMANCE.md)."""
 
 
 def make_networks(config: PPOConfig, env: Any) -> ppo_networks.PPONetworks:
-    """Brax PPO networks (tanh-normal policy) sized for ``env``."""
+    """Brax PPO networks sized for ``env``: Brax's tanh-normal policy, or rl_games'
+    Gaussian with a state-independent std (``policy_distribution="normal"``)."""
     preprocess = (
         functools.partial(
             running_statistics.normalize, max_abs_value=config.obs_norm_clip
@@ -85,6 +86,22 @@ def make_networks(config: PPOConfig, env: Any) -> ppo_networks.PPONetworks:
         value_hidden_layer_sizes=config.value_hidden,
         activation=_ACTIVATION[config.activation],
     )
+    if config.policy_distribution == "normal":  # rl_games' (fars_jax.ppo.gaussian)
+        from fars_jax.ppo import gaussian
+
+        return networks.replace(
+            policy_network=gaussian.policy_network(
+                env.observation_size,
+                env.action_size,
+                preprocess,
+                config.policy_hidden,
+                _ACTIVATION[config.activation],
+                config.init_action_std,
+            ),
+            parametric_action_distribution=gaussian.GaussianDistribution(
+                env.action_size
+            ),
+        )
     if config.action_std_scale != 1.0:
         dist = distribution.NormalTanhDistribution(
             event_size=env.action_size, var_scale=config.action_std_scale
@@ -106,7 +123,8 @@ def adapt_learning_rate(lr: jax.Array, kl: jax.Array, config: Any) -> jax.Array:
 def _scale_last_layer(params: Any, scale: float) -> Any:
     """Scale the kernel of the MLP's last Dense layer (``hidden_<n>``, highest n)."""
     layers = params["params"]
-    last = max(layers, key=lambda name: int(name.split("_")[-1]))
+    dense = [name for name in layers if name.startswith("hidden_")]
+    last = max(dense, key=lambda name: int(name.split("_")[-1]))
     scaled = {**layers[last], "kernel": layers[last]["kernel"] * scale}
     return {**params, "params": {**layers, last: scaled}}
 
@@ -169,6 +187,9 @@ class Trainer:
             optax.clip_by_global_norm(config.max_grad_norm), optax.scale_by_adam()
         )
         self._make_policy = ppo_networks.make_inference_fn(self.networks)
+        # The bounds loss of rl_games' Gaussian (prefix_scan's loss only: validated)
+        normal = config.policy_distribution == "normal" and config.bounds_loss_coef > 0
+        self._bounds = {"bounds_loss_coef": config.bounds_loss_coef} if normal else {}
 
     # -- construction ------------------------------------------------------------------
     def init(
@@ -366,6 +387,7 @@ class Trainer:
             normalize_advantage=True,
             vf_coefficient=hyper.value_loss_coef,
             **({} if self.env_axis is None else {"env_axis": self.env_axis}),
+            **self._bounds,
         )
 
     def _update(self, state: RunState, data, key: jax.Array):
