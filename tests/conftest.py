@@ -62,6 +62,27 @@ def copy_of_tiny_run(tiny_trained_once, tmp_path_factory, name: str):
     return out
 
 
+def probe_config(**overrides):
+    """PPO on the probe env (`fars_jax.ppo.probe.TargetProbe`), a contextual bandit:
+    discount 0 makes its optimal return exactly 1 per step and lets a few iterations
+    find it (test_ppo_core, test_ppo_gaussian)."""
+    from fars_jax.ppo.config import PPOConfig
+
+    return PPOConfig(
+        num_envs=64,
+        horizon=16,
+        iterations=30,
+        update_epochs=4,
+        num_minibatches=4,
+        learning_rate=1e-3,
+        entropy_cost=0.0,
+        kl_target=0.02,
+        discount=0.0,
+        chunk_iterations=10,
+        **overrides,
+    )
+
+
 def run_on_forced_devices(script: str, *args: str, devices: int, timeout: int = 600):
     """``python -c script *args`` in a subprocess whose CPU backend has ``devices``
     host devices (XLA's flag must be set before JAX starts, hence the subprocess).

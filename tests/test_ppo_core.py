@@ -11,6 +11,7 @@ import numpy as np
 import pytest
 from brax.training.agents.ppo import losses as brax_losses
 from brax.training.agents.ppo.losses import compute_gae as brax_gae
+from conftest import probe_config
 
 from fars_jax.ppo.config import (
     PRESETS,
@@ -23,6 +24,8 @@ from fars_jax.ppo.gae import compute_gae
 from fars_jax.ppo.loss import ppo_loss
 from fars_jax.ppo.probe import TargetProbe
 from fars_jax.ppo.train import Trainer, adapt_learning_rate, make_train
+
+PROBE_CFG = probe_config()
 
 
 def gae_loop(rewards, values, bootstrap, termination, truncation, gamma, lam):
@@ -412,20 +415,6 @@ def test_kl_stop_skips_the_steps_after_the_threshold():
     assert float(m_mid["kl_iteration"]) < float(m_free["kl_iteration"])
 
 
-# The probe is a contextual bandit: discount 0 makes its optimal return exactly 1
-# per step and lets a few iterations find it.
-PROBE_CFG = PPOConfig(
-    num_envs=64,
-    horizon=16,
-    iterations=30,
-    update_epochs=4,
-    num_minibatches=4,
-    learning_rate=1e-3,
-    entropy_cost=0.0,
-    kl_target=0.02,
-    discount=0.0,
-    chunk_iterations=10,
-)
 
 
 @pytest.fixture(scope="module")

@@ -10,6 +10,7 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 from brax.training.agents.ppo import losses as brax_losses
+from conftest import probe_config
 
 from fars_jax.ppo.config import PPOConfig
 from fars_jax.ppo.gaussian import BOUND, GaussianDistribution, bounds_loss
@@ -17,20 +18,7 @@ from fars_jax.ppo.loss import ppo_loss
 from fars_jax.ppo.probe import TargetProbe
 from fars_jax.ppo.train import Trainer, make_train
 
-NORMAL = PPOConfig(
-    num_envs=64,
-    horizon=16,
-    iterations=30,
-    update_epochs=4,
-    num_minibatches=4,
-    learning_rate=1e-3,
-    entropy_cost=0.0,
-    kl_target=0.02,
-    discount=0.0,
-    chunk_iterations=10,
-    policy_distribution="normal",
-    init_action_std=0.5,
-)
+NORMAL = probe_config(policy_distribution="normal", init_action_std=0.5)
 
 
 def test_std_is_one_parameter_the_same_in_every_state():
