@@ -6,7 +6,9 @@ for the same ``--episodes``/``--seed`` (drawn with the package's ``env.reset``),
 the observation and gate logic of ``fars_jax.env.racing`` re-written in numpy on the C
 state (tested against the JAX env on recorded flights), and prints the per-gate
 success as ``fars-eval`` reports it. This is the check that a policy trained in MJX
-flies in the reference engine.
+flies in the reference engine. ``--against DIR/eval.json`` takes the tracks of that
+evaluation (its seed and episodes) and prints its per-gate success and the difference
+beside the replay's (the policy's metadata names its run).
 
 An episode ends as in ``fars-eval``: at a contact (gate frame or floor), a missed gate
 (where ``miss_ends_episode``),
@@ -315,6 +317,44 @@ def per_gate_success(flights: Sequence[Flight], num_gates: int) -> list[float]:
     return [float(np.mean(gates > g)) for g in range(num_gates)]
 
 
+def _reference(p: argparse.ArgumentParser, args: argparse.Namespace) -> dict:
+    """The eval.json run that ``args.policy`` came from (its metadata's run index);
+    sets ``args.seed`` / ``args.eval_episodes`` / ``args.episodes`` to its tracks.
+    Bad input ends in ``p.error`` (exit 2)."""
+    import json
+
+    from fars_jax.export import read_metadata
+
+    if not args.against.is_file():
+        p.error(
+            f"--against {args.against} not found; fars-eval DIR writes DIR/eval.json"
+        )
+    if not args.policy.is_file():
+        p.error(f"{args.policy} not found; export one with fars-export DIR --out FILE")
+    try:
+        ev = json.loads(args.against.read_text())
+        runs, seed, episodes = ev["runs"], int(ev["seed"]), int(ev["episodes"])
+    except (json.JSONDecodeError, KeyError, TypeError, ValueError) as err:
+        p.error(f"--against {args.against} is not a fars-eval eval.json ({err})")
+    meta = read_metadata(args.policy)
+    run = int(meta["run_index"])
+    if run >= len(runs) or (runs[run]["reward"], runs[run]["seed"]) != (
+        meta["reward"],
+        meta["seed"],
+    ):
+        p.error(
+            f"--against {args.against}: its run {run} is not the policy's "
+            f"({meta['reward']} seed {meta['seed']}); give the eval.json of the "
+            "folder the policy was exported from"
+        )
+    if args.episodes is None:
+        args.episodes = episodes
+    if args.episodes > episodes:
+        p.error(f"--episodes {args.episodes} > the {episodes} episodes of --against")
+    args.seed, args.eval_episodes = seed, episodes
+    return {"per_gate_success": runs[run]["per_gate_success"], "episodes": episodes}
+
+
 def main(argv: Sequence[str] | None = None) -> None:
     p = argparse.ArgumentParser(
         prog="python -m fars_jax.replay",
@@ -326,7 +366,12 @@ def main(argv: Sequence[str] | None = None) -> None:
     p.add_argument(
         "--scenario", default=None, help="easy|medium|hard (default: as trained)"
     )
-    p.add_argument("--episodes", type=int, default=100)
+    p.add_argument(
+        "--episodes",
+        type=int,
+        default=None,
+        help="episodes to fly (default: 100, or every episode of --against)",
+    )
     p.add_argument("--seed", type=int, default=1_000_003, help="fars-eval's --seed")
     p.add_argument(
         "--eval-episodes",
@@ -334,7 +379,21 @@ def main(argv: Sequence[str] | None = None) -> None:
         default=None,
         help="fars-eval's --episodes whose tracks to fly (default: --episodes)",
     )
+    p.add_argument(
+        "--against",
+        type=Path,
+        default=None,
+        metavar="EVAL_JSON",
+        help="a fars-eval eval.json of the policy's run folder: fly its tracks (its "
+        "--seed and --episodes; --episodes may fly fewer) and print its per-gate "
+        "success and the difference beside the replay's",
+    )
     args = p.parse_args(argv)
+    reference = None
+    if args.against is not None:
+        reference = _reference(p, args)
+    elif args.episodes is None:
+        args.episodes = 100
     from fars_jax.env import SCENARIOS
 
     if args.scenario is not None and args.scenario not in SCENARIOS:
@@ -360,6 +419,16 @@ def main(argv: Sequence[str] | None = None) -> None:
     )
     print("gate      " + " ".join(f"{g:>6}" for g in range(n)))
     print("success   " + " ".join(f"{r:>6.1%}" for r in rates))
+    if reference is not None:
+        want = reference["per_gate_success"]
+        print("fars-eval " + " ".join(f"{r:>6.1%}" for r in want))
+        gap = [100.0 * (a - b) for a, b in zip(rates, want, strict=True)]
+        print("diff (pp) " + " ".join(f"{g:>+6.1f}" for g in gap))
+        print(
+            f"largest gap {max(abs(g) for g in gap):.1f} points "
+            f"(fars-eval over {reference['episodes']} episodes, the replay over "
+            f"{len(flights)} of them)"
+        )
     print(
         f"mean gates passed {np.mean([f.gates_passed for f in flights]):.2f}, "
         f"collision rate {np.mean([f.collision for f in flights]):.1%}, ends: "

@@ -157,3 +157,33 @@ def test_bad_input_exits_2_with_one_line_writing_nothing(trained, tmp_path, caps
             assert want in msg, msg
     assert sorted(p.name for p in tmp_path.rglob("*")) == before
     assert not list(trained.glob("eval_video*"))
+
+
+def test_replay_against_an_eval_json_prints_the_gap(trained, exported, capsys):
+    """--against takes fars-eval's tracks from its eval.json and prints its per-gate
+    success beside the replay's: on fars-eval's own episodes the gap is 0."""
+    out = trained.parent / "eval_against.json"
+    eval_main([str(trained), "--episodes", str(EPISODES), "--seed", str(SEED),
+               "--out", str(out)])  # fmt: skip
+    capsys.readouterr()
+    replay_main([str(exported[1]), "--against", str(out)])
+    text = capsys.readouterr().out
+    assert f"easy: {EPISODES} episodes (seed {SEED})" in text
+    assert "fars-eval " in text and "largest gap 0.0 points" in text
+    # bad input: not an eval.json, another run's, more episodes than it has
+    bad = trained.parent / "not_eval.json"
+    bad.write_text("{}")
+    for args, message in (
+        (["--against", str(bad)], "not a fars-eval eval.json"),
+        (["--against", str(out), "--episodes", "9"], "> the 4 episodes"),
+    ):
+        with pytest.raises(SystemExit) as exit_info:
+            replay_main([str(exported[1]), *args])
+        assert exit_info.value.code == 2
+        assert message in capsys.readouterr().err
+    other = json.loads(out.read_text())
+    other["runs"][1]["seed"] = 999
+    bad.write_text(json.dumps(other))
+    with pytest.raises(SystemExit):
+        replay_main([str(exported[1]), "--against", str(bad)])
+    assert "is not the policy's" in capsys.readouterr().err
