@@ -22,7 +22,9 @@
 # monotone: the fuzzy formulations with the monotone rule table, --rewards mamdani,sugeno
 # --sweep rules=monotone, beside the protocol's paper table on the same seeds; no_pump:
 # the fuzzy formulations with --env vd_retreat=1, every metre back charged in full;
-# gaussian: rl_games' policy, --set policy_distribution=normal).
+# gaussian: rl_games' policy, --set policy_distribution=normal; kl016 and clip5:
+# rl_games' KL target 0.016 and observation clamp 5, --set kl_target=0.016 /
+# --set obs_norm_clip=5).
 # extend:NAME:ITERS continues every run of the scenario's protocol folder to ITERS
 # iterations (fars-train --from) into $WORK/extended/NAME, then evaluates it and draws
 # its figures (the iteration budget a bar needs).
@@ -129,7 +131,9 @@ for step in ${STEPS:-easy probe:easy hard probe:hard medium probe:medium bench:s
         monotone) change="--rewards mamdani,sugeno --sweep rules=monotone" ;;
         no_pump) change="--rewards mamdani,sugeno --env vd_retreat=1" ;;
         gaussian) change="--set policy_distribution=normal" ;;
-        *) echo "unknown ablation '\$name'; valid: vd_potential vd_closing norm_fixed no_norm kl_stop mjx_contacts monotone no_pump gaussian"; continue ;;
+        kl016) change="--set kl_target=0.016" ;;
+        clip5) change="--set obs_norm_clip=5" ;;
+        *) echo "unknown ablation '\$name'; valid: vd_potential vd_closing norm_fixed no_norm kl_stop mjx_contacts monotone no_pump gaussian kl016 clip5"; continue ;;
       esac
       # the change after PROTO_ARGS: a later --env of the same field wins
       sc=${ABLATE_SCENARIO:-hard}; [ \$name = mjx_contacts ] && sc=${AB_SCENARIO:-easy}
