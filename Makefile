@@ -9,7 +9,7 @@ GPU_EXTRA := $(shell command -v nvidia-smi >/dev/null 2>&1 && echo ",cuda")
 OUT ?= runs/quickstart-$(shell date +%Y%m%d-%H%M%S)
 TRAIN_ARGS ?=
 # pytest-xdist workers; each test module runs whole on one (its module fixtures
-# once). The suite is XLA-compile bound: 2 workers on 2 cores, 14 min against 18.5.
+# once). The suite is XLA-compile bound, so 2 workers gain on 2 cores (README).
 TEST_WORKERS ?= 2
 
 .PHONY: train test lint install clean

@@ -417,11 +417,11 @@ class MetricsLog:
 class InBackground:
     """A log whose writes run in order on one worker thread.
 
-    TensorBoard costs ~60 us a scalar, about 0.3 s for a 15-run chunk of 10
-    iterations (14 s of a 204 s Hard protocol run, H100): written on the loop's
-    thread it idles the device. Here it overlaps the next chunk, which the loop has
-    already dispatched and waits for with the GIL released. At most one write is
-    pending; a failed write raises at the next ``write``, ``flush`` or ``close``.
+    TensorBoard's per-scalar cost adds up over a sweep's chunk (docs/PERFORMANCE.md):
+    written on the loop's thread it idles the device. Here it overlaps the next
+    chunk, which the loop has already dispatched and waits for with the GIL released.
+    At most one write is pending; a failed write raises at the next ``write``,
+    ``flush`` or ``close``.
     """
 
     def __init__(self, log: Any) -> None:
