@@ -329,8 +329,6 @@ def _reference(p: argparse.ArgumentParser, args: argparse.Namespace) -> dict:
         p.error(
             f"--against {args.against} not found; fars-eval DIR writes DIR/eval.json"
         )
-    if not args.policy.is_file():
-        p.error(f"{args.policy} not found; export one with fars-export DIR --out FILE")
     try:
         ev = json.loads(args.against.read_text())
         runs, seed, episodes = ev["runs"], int(ev["seed"]), int(ev["episodes"])
@@ -389,6 +387,8 @@ def main(argv: Sequence[str] | None = None) -> None:
         "success and the difference beside the replay's",
     )
     args = p.parse_args(argv)
+    if not args.policy.is_file():
+        p.error(f"{args.policy} not found; export one with fars-export DIR --out FILE")
     reference = None
     if args.against is not None:
         reference = _reference(p, args)
@@ -402,8 +402,6 @@ def main(argv: Sequence[str] | None = None) -> None:
         p.error(f"--episodes must be >= 1, got {args.episodes}")
     if args.eval_episodes is not None and args.eval_episodes < args.episodes:
         p.error("--eval-episodes must be >= --episodes")
-    if not args.policy.is_file():
-        p.error(f"{args.policy} not found; export one with fars-export DIR --out FILE")
     t0 = time.perf_counter()
     flights, env = replay(
         args.policy, args.scenario, args.episodes, args.seed, args.eval_episodes
