@@ -22,6 +22,8 @@
 # monotone: the fuzzy formulations with the monotone rule table, --rewards mamdani,sugeno
 # --sweep rules=monotone, beside the protocol's paper table on the same seeds; no_pump:
 # the fuzzy formulations with --env vd_retreat=1, every metre back charged in full;
+# fuzzy_grid: monotone and no_pump crossed in one program of 40 runs (mamdani, sugeno x
+# rules paper/monotone x vd_retreat 0/1), its paper/0 cell a same-program control;
 # gaussian: rl_games' policy, --set policy_distribution=normal; kl016 and clip5:
 # rl_games' KL target 0.016 and observation clamp 5, --set kl_target=0.016 /
 # --set obs_norm_clip=5).
@@ -130,10 +132,11 @@ for step in ${STEPS:-easy probe:easy hard probe:hard medium probe:medium bench:s
         mjx_contacts) change="--env contacts=mjx" ;;
         monotone) change="--rewards mamdani,sugeno --sweep rules=monotone" ;;
         no_pump) change="--rewards mamdani,sugeno --env vd_retreat=1" ;;
+        fuzzy_grid) change="--rewards mamdani,sugeno --sweep rules=paper,monotone --sweep vd_retreat=0,1" ;;
         gaussian) change="--set policy_distribution=normal" ;;
         kl016) change="--set kl_target=0.016" ;;
         clip5) change="--set obs_norm_clip=5" ;;
-        *) echo "unknown ablation '\$name'; valid: vd_potential vd_closing norm_fixed no_norm kl_stop mjx_contacts monotone no_pump gaussian kl016 clip5"; continue ;;
+        *) echo "unknown ablation '\$name'; valid: vd_potential vd_closing norm_fixed no_norm kl_stop mjx_contacts monotone no_pump fuzzy_grid gaussian kl016 clip5"; continue ;;
       esac
       # the change after PROTO_ARGS: a later --env of the same field wins
       sc=${ABLATE_SCENARIO:-hard}; [ \$name = mjx_contacts ] && sc=${AB_SCENARIO:-easy}
