@@ -33,12 +33,16 @@ class Colliders:
         drone_radius: (C,) their radii.
         bars: (B, 2, 3) end points of one gate's bars (gate frame).
         bar_radius: (B,) their radii.
+        opening_half: () the model's gate opening, half its side, m: the bars'
+            centre lines sit at +-(opening_half + bar_radius), so a gate of
+            another opening is the same bars scaled (`clearance`'s gate_radius).
     """
 
     drone: jax.Array
     drone_radius: jax.Array
     bars: jax.Array
     bar_radius: jax.Array
+    opening_half: jax.Array
 
 
 def _capsules_of(model: mujoco.MjModel, body: str, collidable) -> tuple:
@@ -76,11 +80,21 @@ def colliders_from_model(model: mujoco.MjModel) -> Colliders:
         raise ValueError("analytic contacts need a floor plane named 'floor' at z = 0")
     drone, drone_r = _capsules_of(model, DRONE_BODY, lambda g: model.geom_contype[g])
     bars, bar_r = _capsules_of(model, GATE_BODY, lambda g: model.geom_conaffinity[g])
+    # the frame is square about the gate's x axis: its centre lines at +-half
+    half = float(np.max(np.abs(bars[..., 1:])))
+    if not np.allclose(np.abs(bars[..., 1:]), half, atol=1e-6) or np.ptp(bar_r) > 0:
+        raise ValueError(
+            "analytic contacts need a square gate frame of equal bars centred on the "
+            "gate's x axis (use contacts=mjx)"
+        )
     return Colliders(
         drone=jnp.asarray(drone),
         drone_radius=jnp.asarray(drone_r),
         bars=jnp.asarray(bars),
         bar_radius=jnp.asarray(bar_r),
+        # to the micrometre, so that it equals the scenario's gate radius in
+        # float32 and a track of the model's own scenario scales its bars by 1
+        opening_half=jnp.asarray(round(half - float(bar_r[0]), 6), jnp.float32),
     )
 
 
@@ -130,18 +144,25 @@ def clearance(
     quat: jax.Array,
     gate_pos: jax.Array,
     gate_quat: jax.Array,
+    gate_radius: jax.Array | float | None = None,
 ) -> jax.Array:
     """The smallest signed distance between the drone and the world, m (< 0: contact).
 
     Args:
         pos, quat: (3,), (4,) the drone body's pose.
         gate_pos, gate_quat: (G, 3), (G, 4) the gates' (mocap) poses.
+        gate_radius: () half the opening of these gates, m (may be traced: a
+            track of another scenario than the model's); None: the model's.
     Returns: () float32.
     """
     drone = pos + col.drone @ quat_to_mat(quat).T  # (C, 2, 3) world
     floor = jnp.min(drone[..., 2], -1) - col.drone_radius  # (C,)
     rot = quat_to_mat(gate_quat)  # (G, 3, 3)
-    bars = gate_pos[:, None, None] + jnp.einsum("gij,bkj->gbki", rot, col.bars)
+    bars = col.bars
+    if gate_radius is not None:  # exactly 1 on the model's own opening
+        r = col.bar_radius
+        bars = bars * ((gate_radius + r) / (col.opening_half + r))[:, None, None]
+    bars = gate_pos[:, None, None] + jnp.einsum("gij,bkj->gbki", rot, bars)
     dist = segment_distance(
         drone[:, None, None, 0],
         drone[:, None, None, 1],

@@ -18,6 +18,7 @@ import jax.numpy as jnp
 from flax import struct
 
 from fars_jax.env.rewards import RewardWeights
+from fars_jax.env.scenarios import TrackParams, track_params
 
 ENV_SCALARS: tuple[str, ...] = (
     "start_pos_noise",
@@ -37,7 +38,12 @@ WEIGHT_FIELDS: tuple[str, ...] = tuple(
 FUZZY_FIELDS: tuple[str, ...] = ("rules", "mf.<input>.<term>.<k>")
 """Fuzzy-system fields: ``rules`` (a name of `fars_jax.fuzzy.RULE_TABLES`) and one
 membership parameter ``mf.distance.near.3`` (universe units; both systems)."""
-SWEEPABLE_FIELDS: tuple[str, ...] = ENV_SCALARS + WEIGHT_FIELDS + FUZZY_FIELDS
+TRACK_FIELD = "scenario"
+"""The track family as a field (a name of `SCENARIOS`): runs of several scenarios in
+one program (`EnvParams.track`)."""
+SWEEPABLE_FIELDS: tuple[str, ...] = (
+    (TRACK_FIELD,) + ENV_SCALARS + WEIGHT_FIELDS + FUZZY_FIELDS
+)
 
 
 @struct.dataclass
@@ -45,6 +51,7 @@ class EnvParams:
     """Traced environment parameters (one run's; stack them to vmap over runs).
 
     Attributes:
+        track: the scenario the env's reset samples tracks of (`TrackParams`).
         weights: reward coefficients.
         mamdani, sugeno: the fuzzy systems r_vd infers with (fars_jax.fuzzy pytrees).
         start_pos_noise .. start_angvel_noise: uniform start perturbations (m, deg,
@@ -58,6 +65,7 @@ class EnvParams:
             straight distance to the centre from either side.
     """
 
+    track: TrackParams
     weights: RewardWeights
     mamdani: Any
     sugeno: Any
@@ -115,6 +123,8 @@ def set_field(params: EnvParams, name: str, value: Any) -> EnvParams:
         ValueError: an unknown name (the message lists the valid ones) or a value of
         the wrong kind.
     """
+    if name == TRACK_FIELD:
+        return params.replace(track=track_params(str(value)))
     if name == "rules":
         return params.replace(
             mamdani=_with_rules(params.mamdani, "mamdani", str(value)),

@@ -175,10 +175,15 @@ class EnvConfig:
                 "drone must be a DroneParams (set its fields flat: mass=1)"
             )
 
-    def params(self, fuzzy_systems: dict[str, Any] | None = None) -> EnvParams:
-        """The traced parameters these settings stand for.
+    def params(
+        self,
+        scenario: str | Scenario = "easy",
+        fuzzy_systems: dict[str, Any] | None = None,
+    ) -> EnvParams:
+        """The traced parameters these settings stand for, on ``scenario``'s tracks.
 
         Args:
+            scenario: the track family (a name of SCENARIOS or a Scenario).
             fuzzy_systems: {"mamdani": MamdaniSystem, "sugeno": SugenoSystem}
                 replacing the default r_vd systems (either or both).
         """
@@ -189,7 +194,10 @@ class EnvConfig:
         scalars = {name: getattr(self, name) for name in ENV_SCALARS}
         return as_arrays(
             EnvParams(
-                weights=self.weights.for_vd_mode(self.vd_mode), **systems, **scalars
+                track=get_scenario(scenario).track_params(),
+                weights=self.weights.for_vd_mode(self.vd_mode),
+                **systems,
+                **scalars,
             )
         )
 
@@ -401,7 +409,7 @@ class RacingEnv(brax_base.Env):
         self._scenario = get_scenario(scenario)
         self._reward_idx = reward_index(reward)
         self._config = EnvConfig() if config is None else config
-        self._params = self._config.params()
+        self._params = self._config.params(self._scenario)
         self._mj_model = quadrotor.build_model(
             self._scenario.gate_diameter, self._config.drone
         )
@@ -444,8 +452,9 @@ class RacingEnv(brax_base.Env):
 
     @property
     def default_params(self) -> EnvParams:
-        """The parameters of ``config`` (before any ``with_params``)."""
-        return self._config.params()
+        """The parameters of ``config`` and the scenario (before any
+        ``with_params``)."""
+        return self._config.params(self._scenario)
 
     @property
     def reward_index(self) -> int | jax.Array:
@@ -639,10 +648,11 @@ class RacingEnv(brax_base.Env):
         )
         return data, finite, action, action_ok
 
-    def _touching(self, d_prev: mjx.Data, data: mjx.Data) -> jax.Array:
+    def _touching(self, d_prev: mjx.Data, data: mjx.Data, track: Track) -> jax.Array:
         """() bool: the drone touches the floor or a gate on the pre-step state
         (mjx.step finds contacts before it integrates; the analytic test looks at
-        the same state, so both end the same episodes on the same steps)."""
+        the same state, so both end the same episodes on the same steps). MJX's
+        contacts use the model's gates; the analytic test the track's opening."""
         if self._colliders is None:
             # only drone-vs-(floor, gate) pairs exist (collision filtering)
             return jnp.any(data._impl.contact.dist < 0.0)
@@ -652,6 +662,7 @@ class RacingEnv(brax_base.Env):
             d_prev.qpos[3:7],
             d_prev.mocap_pos,
             d_prev.mocap_quat,
+            track.gate_radius,
         )
         return gap < 0.0
 
@@ -677,7 +688,7 @@ class RacingEnv(brax_base.Env):
         # Contacts are found on the state before the step (p_prev): a frame touched
         # on the step whose centre crosses the plane was touched before the crossing,
         # so that step is a collision, neither a pass nor a miss.
-        collision = self._touching(d_prev, data) & finite
+        collision = self._touching(d_prev, data, track) & finite
         crossed = crossed & ~collision
         miss = crossed & ~inside
         low, high = jnp.asarray(ARENA_LOW), jnp.asarray(ARENA_HIGH)
@@ -739,7 +750,7 @@ class RacingEnv(brax_base.Env):
         height, facing it, with small uniform perturbations (EnvParams)."""
         prm = self._params if params is None else params
         k_track, k_pos, k_att, k_vel, k_w, k_next = jax.random.split(rng, 6)
-        track = sample_track(k_track, self._scenario)
+        track = sample_track(k_track, prm.track)
 
         def uniform(key, scale):
             return jax.random.uniform(key, (3,), minval=-1.0, maxval=1.0) * scale

@@ -9,8 +9,16 @@ import dataclasses
 import types
 from collections.abc import Mapping
 
+import jax
+import jax.numpy as jnp
+import numpy as np
+from flax import struct
+
 MAX_GATES = 8
 """Gates held by the MuJoCo model (the most any scenario uses)."""
+MAX_CHOICES = 8
+"""Most values a scenario's spacing, height or lateral choice list may hold (the
+traced `TrackParams` pads every list to this length)."""
 
 LATERAL_CHOICES: tuple[float, ...] = (0.5, 0.75, 1.0, 1.25, 1.5, 1.75)
 """|y| offsets of the zigzag's inner gates before the uniform perturbation."""
@@ -56,6 +64,9 @@ class Scenario:
     def __post_init__(self):
         if not 2 <= self.num_gates <= MAX_GATES:
             raise ValueError(f"num_gates must be in [2, {MAX_GATES}]")
+        for name in ("spacing_choices", "height_choices", "lateral_choices"):
+            if not 1 <= len(getattr(self, name)) <= MAX_CHOICES:
+                raise ValueError(f"{name} must hold 1 to {MAX_CHOICES} values")
         if min(self.lateral_choices) <= self.lateral_jitter:
             raise ValueError("lateral_jitter must keep every inner gate off y = 0")
 
@@ -63,6 +74,61 @@ class Scenario:
     def gate_radius(self) -> float:
         """Half the opening (the square's half side), m."""
         return 0.5 * self.gate_diameter
+
+    def track_params(self) -> TrackParams:
+        """This scenario as traced arrays (`TrackParams`, what `sample_track` and
+        the env's reset read)."""
+
+        def padded(values: tuple[float, ...]) -> tuple[jax.Array, jax.Array]:
+            arr = np.zeros(MAX_CHOICES, np.float32)
+            arr[: len(values)] = values
+            return jnp.asarray(arr), jnp.asarray(len(values), jnp.int32)
+
+        spacing, num_spacing = padded(self.spacing_choices)
+        heights, num_heights = padded(self.height_choices)
+        lateral, num_lateral = padded(self.lateral_choices)
+        f32 = lambda x: jnp.asarray(x, jnp.float32)  # noqa: E731
+        return TrackParams(
+            num_gates=jnp.asarray(self.num_gates, jnp.int32),
+            gate_radius=f32(self.gate_radius),
+            spacing=spacing,
+            num_spacing=num_spacing,
+            heights=heights,
+            num_heights=num_heights,
+            lateral=lateral,
+            num_lateral=num_lateral,
+            lateral_jitter=f32(self.lateral_jitter),
+            yaw_max_deg=f32(self.yaw_max_deg),
+            start_distance=f32(self.start_distance),
+            goal_distance=f32(self.goal_distance),
+        )
+
+
+@struct.dataclass
+class TrackParams:
+    """A `Scenario` as a pytree of arrays, so runs of different scenarios vmap into
+    one program (`EnvParams.track`; the sweep field ``scenario``). Choice lists are
+    padded to `MAX_CHOICES`; ``num_*`` say how many entries are real.
+
+    Attributes (shapes):
+        num_gates: int32 ().  gate_radius: ().
+        spacing, heights, lateral: (MAX_CHOICES,) choices; num_spacing,
+            num_heights, num_lateral: int32 () their lengths.
+        lateral_jitter, yaw_max_deg, goal_distance: ().  start_distance: (2,).
+    """
+
+    num_gates: jax.Array
+    gate_radius: jax.Array
+    spacing: jax.Array
+    num_spacing: jax.Array
+    heights: jax.Array
+    num_heights: jax.Array
+    lateral: jax.Array
+    num_lateral: jax.Array
+    lateral_jitter: jax.Array
+    yaw_max_deg: jax.Array
+    start_distance: jax.Array
+    goal_distance: jax.Array
 
 
 _SCENARIOS = {
@@ -94,6 +160,13 @@ _SCENARIOS = {
 
 SCENARIOS: Mapping[str, Scenario] = types.MappingProxyType(_SCENARIOS)
 """Scenario name -> parameters: "easy", "medium", "hard"."""
+
+
+def track_params(scenario: str | Scenario | TrackParams) -> TrackParams:
+    """`TrackParams` of a scenario name or `Scenario` (passed through if given)."""
+    if isinstance(scenario, TrackParams):
+        return scenario
+    return get_scenario(scenario).track_params()
 
 
 def get_scenario(scenario: str | Scenario) -> Scenario:

@@ -1,4 +1,5 @@
-"""Procedural zigzag tracks: `sample_track(key, scenario) -> Track` (pure, jittable)."""
+"""Procedural zigzag tracks: `sample_track(key, scenario) -> Track` (pure, jittable;
+the scenario may be traced, `TrackParams`)."""
 
 from __future__ import annotations
 
@@ -6,7 +7,13 @@ import jax
 import jax.numpy as jnp
 from flax import struct
 
-from fars_jax.env.scenarios import MAX_GATES, PARK_POS, Scenario, get_scenario
+from fars_jax.env.scenarios import (
+    MAX_GATES,
+    PARK_POS,
+    Scenario,
+    TrackParams,
+    track_params,
+)
 
 
 @struct.dataclass
@@ -46,7 +53,7 @@ class Track:
         return jnp.stack([jnp.cos(h), z, z, jnp.sin(h)], axis=-1)
 
 
-def sample_track(key: jax.Array, scenario: str | Scenario) -> Track:
+def sample_track(key: jax.Array, scenario: str | Scenario | TrackParams) -> Track:
     """Samples a zigzag track of the scenario (Sahin et al., FARS).
 
     Gates run along +x from x = 0. Gate 0 and the last gate sit on y = 0; the inner
@@ -58,23 +65,23 @@ def sample_track(key: jax.Array, scenario: str | Scenario) -> Track:
 
     Args:
         key: PRNG key.
-        scenario: a name in SCENARIOS or a Scenario (static).
+        scenario: a name in SCENARIOS, a Scenario, or its `TrackParams` (traced:
+            a batch of runs may hold different scenarios).
 
     Returns:
         Track (unbatched); vmap over keys for many.
     """
-    sc = get_scenario(scenario)
+    sc = track_params(scenario)
     G, n = MAX_GATES, sc.num_gates
     k_sp, k_h, k_yaw, k_lat, k_jit, k_side, k_start = jax.random.split(key, 7)
 
-    spacing = jnp.asarray(sc.spacing_choices, jnp.float32)[
-        jax.random.randint(k_sp, (G,), 0, len(sc.spacing_choices))
-    ]
+    def draw(k, choices, count):
+        return choices[jax.random.randint(k, (G,), 0, count)]
+
+    spacing = draw(k_sp, sc.spacing, sc.num_spacing)
     x = jnp.concatenate([jnp.zeros(1), jnp.cumsum(spacing[1:])])
 
-    lat = jnp.asarray(sc.lateral_choices, jnp.float32)[
-        jax.random.randint(k_lat, (G,), 0, len(sc.lateral_choices))
-    ]
+    lat = draw(k_lat, sc.lateral, sc.num_lateral)
     lat = lat + jax.random.uniform(
         k_jit, (G,), minval=-sc.lateral_jitter, maxval=sc.lateral_jitter
     )
@@ -84,9 +91,7 @@ def sample_track(key: jax.Array, scenario: str | Scenario) -> Track:
     inner = (idx > 0) & (idx < n - 1)
     y = jnp.where(inner, side * lat, 0.0)
 
-    z = jnp.asarray(sc.height_choices, jnp.float32)[
-        jax.random.randint(k_h, (G,), 0, len(sc.height_choices))
-    ]
+    z = draw(k_h, sc.heights, sc.num_heights)
     yaw_max = jnp.deg2rad(sc.yaw_max_deg)
     yaw = jax.random.uniform(k_yaw, (G,), minval=-yaw_max, maxval=yaw_max)
 
