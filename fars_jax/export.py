@@ -175,6 +175,7 @@ def run_metadata(loaded: Any, run: int, source: str) -> dict[str, Any]:
     from fars_jax import __version__
     from fars_jax.env.quadrotor import MOTOR_NAMES
     from fars_jax.env.racing import OBS_LAYOUT
+    from fars_jax.ppo.run import run_scenario
 
     env = loaded.trainer.env
     cfg = env.config
@@ -190,7 +191,7 @@ def run_metadata(loaded: Any, run: int, source: str) -> dict[str, Any]:
         "format": METADATA_FORMAT,
         "fars_jax_version": __version__,
         "source": source,
-        "scenario": loaded.spec.scenario,
+        "scenario": run_scenario(loaded.spec, r),
         "run_index": run,
         "reward": r["reward"],
         "seed": r["seed"],

@@ -360,6 +360,33 @@ def write_video(frames: Iterator[np.ndarray], path: Path, fps: float) -> int:
     return n
 
 
+def _gate_model(loaded: Any, indices: Sequence[int]) -> mujoco.MjModel:
+    """The C model whose gates are those of the runs rendered (a scenario sweep's
+    runs may fly other gates than the folder's model).
+
+    Raises:
+        fars_jax.export.ExportError: the runs fly gates of different sizes.
+    """
+    from fars_jax.env.quadrotor import build_model
+    from fars_jax.env.scenarios import get_scenario
+    from fars_jax.export import ExportError
+    from fars_jax.ppo.run import run_scenario
+
+    env = loaded.trainer.env
+    spec = loaded.spec
+    names = dict.fromkeys(run_scenario(spec, spec.runs[i]) for i in indices)
+    sizes = {get_scenario(n).gate_diameter for n in names}
+    if len(sizes) > 1:
+        raise ExportError(
+            f"the runs fly gates of different sizes ({', '.join(names)}); render one "
+            "scenario's runs at a time with --run"
+        )
+    (size,) = sizes
+    if size == env.scenario.gate_diameter:
+        return env.mj_model
+    return build_model(size, env.config.drone)
+
+
 def eval_video(
     run_dir: Path,
     videos: int,
@@ -434,7 +461,7 @@ def eval_video(
                     "lap_steps": rec["lap_steps"],
                 }
             )
-    model = env.mj_model
+    model = _gate_model(loaded, indices)
     renderer = make_renderer(_copy(model), width, height)
 
     def frames():

@@ -739,6 +739,7 @@ def _score(args: argparse.Namespace) -> None:
         format_table,
         summarize,
     )
+    from fars_jax.ppo.run import run_scenario
 
     spec, trainer, states, iteration = _eval_inputs(args)
     share = Share.here(len(spec.runs))
@@ -761,6 +762,7 @@ def _score(args: argparse.Namespace) -> None:
     wall = time.perf_counter() - t0
     if not share.leader:
         return
+    scenarios = [run_scenario(spec, r) for r in spec.runs]
     result = {
         "scenario": spec.scenario,
         "episodes": args.episodes,
@@ -769,8 +771,9 @@ def _score(args: argparse.Namespace) -> None:
         **summarize(
             outcomes,
             spec.runs,
-            SCENARIOS[spec.scenario].num_gates,
+            [SCENARIOS[sc].num_gates for sc in scenarios],
             float(trainer.env.dt),
+            scenarios,
         ),
         "wall_s": wall,
     }

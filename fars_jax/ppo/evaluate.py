@@ -186,19 +186,28 @@ def run_group(run: dict[str, Any]) -> str:
 def summarize(
     outcomes: EpisodeOutcomes,
     runs: Sequence[dict[str, Any]],
-    num_gates: int,
+    num_gates: int | Sequence[int],
     dt: float,
+    scenarios: Sequence[str] | None = None,
 ) -> dict[str, Any]:
     """The eval.json body: per run and per formulation (per formulation and variant
-    in a sweep, `run_group`; mean/min/max over seeds)."""
+    in a sweep, `run_group`; mean/min/max over seeds).
+
+    Args:
+        num_gates: gates of the track, or of each run's track (a scenario sweep).
+        scenarios: each run's scenario, recorded in its row (None: not recorded).
+    """
+    if isinstance(num_gates, int):
+        num_gates = [num_gates] * len(runs)
     per_run = []
     for i, run in enumerate(runs):
         gates = outcomes.gates_passed[i]
         laps = outcomes.lap_steps[i]
-        per_gate = [float(np.mean(gates > g)) for g in range(num_gates)]
+        per_gate = [float(np.mean(gates > g)) for g in range(num_gates[i])]
         done = laps >= 0
         per_run.append(
             {
+                **({} if scenarios is None else {"scenario": scenarios[i]}),
                 "seed": run["seed"],
                 "reward": run["reward"],
                 **{k: run[k] for k in ("variant", "variant_label") if k in run},

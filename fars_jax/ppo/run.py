@@ -136,15 +136,49 @@ def sweepable_fields() -> tuple[str, ...]:
     return SWEEPABLE_FIELDS + HYPER_FIELDS
 
 
+def run_scenario(spec: SweepSpec, run: dict[str, Any]) -> str:
+    """The scenario a run trains and is evaluated on: its swept ``scenario``
+    (``--sweep scenario=easy,hard``) or the folder's."""
+    from fars_jax.env.params import TRACK_FIELD
+
+    return str(run.get("sweep", {}).get(TRACK_FIELD, spec.scenario))
+
+
+def check_scenarios(spec: SweepSpec) -> None:
+    """Every run's scenario exists, and runs of different gate sizes share a program
+    only with analytic contacts (MJX's contacts use the model's gate geoms, built
+    for one size).
+
+    Raises:
+        ValueError: naming the scenario or the gate sizes and the way out.
+    """
+    from fars_jax.env.racing import make_config
+    from fars_jax.env.scenarios import get_scenario
+
+    names = dict.fromkeys([spec.scenario] + [run_scenario(spec, r) for r in spec.runs])
+    sizes = {n: get_scenario(n).gate_diameter for n in names}
+    mjx_contacts = make_config(**spec.env_overrides).contacts == "mjx"
+    if len(set(sizes.values())) > 1 and mjx_contacts:
+        listed = ", ".join(f"{n} {d:g} m" for n, d in sizes.items())
+        raise ValueError(
+            f"runs of scenarios with different gates ({listed}) in one program need "
+            "--env contacts=analytic (MJX's contacts use the model's gates, built for "
+            "one size)"
+        )
+
+
 def run_parameters(spec: SweepSpec, base_params: Any) -> tuple[list[Any], list[Any]]:
     """Per-run EnvParams and PPOHyper (lists in run order) for ``spec``.
 
     Raises:
-        ValueError: a swept field that is not traced (lists the sweepable ones), or
-        a value of the wrong kind.
+        ValueError: a swept field that is not traced (lists the sweepable ones), a
+        value of the wrong kind, or scenarios that cannot share the program
+        (`check_scenarios`).
     """
     from fars_jax.env.params import as_arrays, set_field
 
+    if base_params is not None:  # a probe env has no scenario
+        check_scenarios(spec)
     env_params, hypers = [], []
     for run in spec.runs:
         values = run.get("sweep", {})
@@ -743,12 +777,16 @@ def _check_same(saved: SweepSpec, requested: SweepSpec) -> None:
 
 def parse_sweep(items: Sequence[str]) -> dict[str, tuple[Any, ...]]:
     """``["field=v1,v2", ...]`` (``--sweep``) -> {field: values}: numbers as floats,
-    ``rules`` values as names; fields checked against `sweepable_fields`.
+    ``rules`` and ``scenario`` values as names; fields checked against
+    `sweepable_fields`.
 
     Raises:
         ValueError: an item without ``=``, an unknown or repeated field, an empty
         or duplicated value list, a value that is not a number.
     """
+    from fars_jax.env.params import TRACK_FIELD
+    from fars_jax.env.scenarios import SCENARIOS
+
     valid = sweepable_fields()
     out: dict[str, tuple[Any, ...]] = {}
     for item in items:
@@ -762,6 +800,9 @@ def parse_sweep(items: Sequence[str]) -> dict[str, tuple[Any, ...]]:
             )
         if name in out:
             raise ValueError(f"--sweep {name} given twice")
+        if name == TRACK_FIELD:
+            out[name] = parse_list(text, str, f"sweep {name}", tuple(SCENARIOS))
+            continue
         kind = str if name == "rules" else float
         out[name] = parse_list(text, kind, f"sweep {name}")
     return out

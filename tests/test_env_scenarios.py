@@ -1,0 +1,155 @@
+"""The scenario as a traced value: runs of Easy, Medium and Hard in one program.
+
+`TrackParams` makes the track family data (`EnvParams.track`, the sweep field
+``scenario``). What must hold: the traced sampler draws each scenario's own tracks,
+an env built for one scenario flies another's exactly as that scenario's env does
+(analytic contacts scale the gate bars to the track's opening), and a scenario sweep
+trains and evaluates each run on its own tracks, refused where MJX's contacts would
+use gates of the wrong size.
+"""
+
+from __future__ import annotations
+
+import json
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+from test_env_racing import make_expert
+
+from fars_jax.env import SCENARIOS, Scenario, make, sample_track
+from fars_jax.env.collision import clearance
+from fars_jax.env.scenarios import MAX_CHOICES, track_params
+from fars_jax.ppo.cli import eval_main, train_main
+
+
+def test_traced_scenarios_draw_each_scenarios_own_tracks():
+    """One vmapped sampler over the three scenarios' TrackParams gives, key by key,
+    the tracks of the per-scenario sampler (bit for bit)."""
+    names = list(SCENARIOS)
+    stacked = jax.tree.map(lambda *x: jnp.stack(x), *[track_params(n) for n in names])
+    keys = jax.random.split(jax.random.PRNGKey(5), 64)
+    traced = jax.jit(
+        jax.vmap(lambda p: jax.vmap(lambda k: sample_track(k, p))(keys))
+    )(stacked)
+    for i, name in enumerate(names):
+        alone = jax.jit(jax.vmap(lambda k, n=name: sample_track(k, n)))(keys)
+        for a, b in zip(jax.tree.leaves(alone), jax.tree.leaves(traced), strict=True):
+            np.testing.assert_array_equal(np.asarray(a), np.asarray(b)[i])
+    # the padding is never drawn: every Hard spacing is one of Hard's choices
+    x = np.asarray(traced.gate_pos)[2, :, :8, 0]
+    assert set(np.round(np.diff(x, axis=1).ravel(), 4)) <= {1.0, 1.25, 1.5}
+
+
+def test_a_scenario_with_too_many_choices_is_refused():
+    with pytest.raises(ValueError, match=f"1 to {MAX_CHOICES} values"):
+        Scenario("x", 4, 0.5, tuple(1.0 + 0.1 * i for i in range(9)), (1.0,), 5.0)
+
+
+def test_clearance_scales_the_gate_bars_to_the_tracks_opening():
+    """Easy's colliders asked about Hard's opening answer as Hard's own colliders;
+    asked about their own opening, exactly as without the argument."""
+    easy = make("easy", contacts="analytic")._colliders
+    hard = make("hard", contacts="analytic")._colliders
+    rng = np.random.default_rng(0)
+    gate_pos = jnp.asarray(rng.uniform(-0.5, 0.5, (8, 3)), jnp.float32)
+    yaw = rng.uniform(-1.0, 1.0, 8)
+    gate_quat = jnp.asarray(
+        np.stack([np.cos(yaw / 2), 0 * yaw, 0 * yaw, np.sin(yaw / 2)], -1), jnp.float32
+    )
+    for _ in range(50):
+        pos = jnp.asarray(rng.uniform(-0.6, 0.6, 3), jnp.float32)
+        q = rng.normal(size=4)
+        quat = jnp.asarray(q / np.linalg.norm(q), jnp.float32)
+        args = (pos, quat, gate_pos, gate_quat)
+        np.testing.assert_allclose(
+            clearance(easy, *args, 0.225), clearance(hard, *args), atol=1e-6
+        )
+        assert clearance(easy, *args, 0.30) == clearance(easy, *args)
+
+
+def _flight(env, params, steps=500):
+    policy = make_expert(env)
+
+    def run(key):
+        s = env.reset(key, params)
+
+        def step(s, _):
+            s = env.step(s, policy(s), params)
+            return s, (s.obs, s.reward, s.done, s.metrics)
+
+        return jax.lax.scan(step, s, None, length=steps)[1]
+
+    keys = jax.random.split(jax.random.PRNGKey(2), 4)
+    return jax.device_get(jax.jit(jax.vmap(run))(keys))
+
+
+def test_an_env_of_one_scenario_flies_anothers_as_that_scenarios_env():
+    """Easy's env (analytic contacts) given Hard's TrackParams: the same Hard tracks,
+    observations, rewards, passes and crashes as Hard's own env, step by step."""
+    easy = make("easy", "mamdani", contacts="analytic")
+    hard = make("hard", "mamdani", contacts="analytic")
+    ours = _flight(easy, easy.params.replace(track=track_params("hard")))
+    theirs = _flight(hard, hard.params)
+    for a, b in zip(jax.tree.leaves(ours), jax.tree.leaves(theirs), strict=True):
+        np.testing.assert_allclose(a, b, rtol=1e-5, atol=1e-5)
+    metrics = theirs[3]
+    assert metrics["gates_passed"].max() >= 2  # the flights pass Hard gates
+    assert theirs[2].any()  # and some end (a crash or a miss on Hard)
+
+
+@pytest.fixture(scope="module")
+def scenario_sweep(tmp_path_factory):
+    out = tmp_path_factory.mktemp("scenarios") / "run"
+    train_main(
+        [
+            "--out", str(out), "--no-progress", "--scenario", "easy",
+            "--rewards", "nonfuzzy", "--seeds", "1", "--num-envs", "4",
+            "--horizon", "4", "--iterations", "1", "--chunk", "1",
+            "--set", "update_epochs=1", "--set", "num_minibatches=1",
+            "--sweep", "scenario=easy,hard", "--env", "contacts=analytic",
+        ]
+    )  # fmt: skip
+    eval_main([str(out), "--episodes", "4"])
+    return out
+
+
+def test_a_scenario_sweep_evaluates_each_run_on_its_own_tracks(scenario_sweep):
+    runs = json.loads((scenario_sweep / "eval.json").read_text())["runs"]
+    assert [(r["scenario"], r["group"]) for r in runs] == [
+        ("easy", "nonfuzzy [scenario=easy]"),
+        ("hard", "nonfuzzy [scenario=hard]"),
+    ]
+    assert [len(r["per_gate_success"]) for r in runs] == [6, 8]
+
+
+def test_mjx_contacts_refuse_scenarios_of_other_gate_sizes(tmp_path, capsys):
+    out = tmp_path / "never"
+    with pytest.raises(SystemExit) as err:
+        train_main(
+            ["--out", str(out), "--iterations", "1", "--sweep", "scenario=easy,hard"]
+        )
+    assert err.value.code == 2
+    assert "need --env contacts=analytic" in capsys.readouterr().err
+    assert not out.exists()
+
+
+def test_read_study_splits_a_scenario_sweep_by_scenario(scenario_sweep):
+    """The one-program study's figures read the folder as per-scenario folders."""
+    import sys
+    from pathlib import Path
+
+    root = str(Path(__file__).resolve().parents[1])
+    if root not in sys.path:  # `make test` runs pytest from tests/
+        sys.path.insert(0, root)
+    from experiments.figures import read_study
+
+    metrics_by, eval_by = read_study(scenario_sweep)
+    assert set(metrics_by) == set(eval_by) == {"easy", "hard"}
+    assert [(r["reward"], r["run_index"]) for r in eval_by["hard"]["runs"]] == [
+        ("nonfuzzy", 1)
+    ]
+    assert list(eval_by["easy"]["formulations"]) == ["nonfuzzy"]
+    assert {r["reward"] for r in metrics_by["hard"]} == {"nonfuzzy"}
+    assert len(eval_by["hard"]["runs"][0]["per_gate_success"]) == 8
