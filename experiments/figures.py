@@ -142,6 +142,57 @@ def read_eval(path: str | Path) -> dict[str, Any]:
     return result
 
 
+def _study_runs(folder: Path) -> list[tuple[str, str, str]]:
+    """Per run of a scenario sweep's config.json, in stacking order: (scenario, its
+    group in the folder, e.g. ``mamdani [scenario=hard,vd=2.0]``, its group within
+    the scenario, ``mamdani [vd=2.0]``)."""
+    from fars_jax.env.params import TRACK_FIELD
+    from fars_jax.ppo.evaluate import run_group
+
+    config = json.loads((folder / "config.json").read_text())
+    out = []
+    for run in config["runs"]:
+        swept = dict(run.get("sweep", {}))
+        scenario = str(swept.pop(TRACK_FIELD, config["scenario"]))
+        rest = ",".join(f"{k}={v}" for k, v in swept.items())
+        inner = f"{run['reward']} [{rest}]" if rest else str(run["reward"])
+        out.append((scenario, run_group(run), inner))
+    return out
+
+
+def read_study(
+    folder: str | Path,
+) -> tuple[dict[str, list[dict[str, Any]]], dict[str, dict[str, Any]]]:
+    """A ``--sweep scenario=...`` folder as per-scenario folders would read:
+    (metrics rows by scenario, eval.json by scenario), each run under its scenario
+    with its group named without it (``mamdani [scenario=hard]`` -> ``mamdani``), so
+    the figures and tables of a one-program study are those of one folder per
+    scenario. Eval rows keep ``run_index``, their index in the folder's stacked runs.
+    Missing files give empty mappings."""
+    folder = Path(folder)
+    runs = _study_runs(folder)
+    where = {group: (scenario, inner) for scenario, group, inner in runs}
+    metrics_by: dict[str, list[dict[str, Any]]] = {}
+    if (folder / "metrics.jsonl").exists():
+        for row in read_metrics(folder / "metrics.jsonl"):
+            scenario, row["reward"] = where[row["reward"]]
+            metrics_by.setdefault(scenario, []).append(row)
+    eval_by: dict[str, dict[str, Any]] = {}
+    if (folder / "eval.json").exists():
+        result = read_eval(folder / "eval.json")
+        for i, row in enumerate(result["runs"]):
+            scenario, inner = where[row["group"]]
+            part = eval_by.setdefault(
+                scenario,
+                {**result, "scenario": scenario, "runs": [], "formulations": {}},
+            )
+            part["runs"].append({**row, "reward": inner, "run_index": i})
+        for group, summary in result["formulations"].items():
+            scenario, inner = where[group]
+            eval_by[scenario]["formulations"][inner] = summary
+    return metrics_by, eval_by
+
+
 def ordered(names: Iterable[str], order: Sequence[str]) -> list[str]:
     """The distinct ``names``: those in ``order`` first (in order), then the rest."""
     names = set(names)

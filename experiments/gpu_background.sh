@@ -32,6 +32,8 @@
 # its figures (the iteration budget a bar needs).
 # video:NAME renders the scenario's best run's first evaluation episode as a GIF
 # (fars-eval --video 1 --camera chase; video_NAME.gif, the README's).
+# study is the whole protocol as one program (experiments.paper --one-program, its
+# PROTO_ARGS; Hard with Easy and Medium needs contacts=analytic) into $WORK/study.
 # sweepbench trains the 15-run protocol program and a 16-run sweep program
 # (Hard, SWEEPBENCH_ITERS iterations, default 20) into $WORK/sweepbench for timings.json.
 # screen:NAME is python -m experiments.screen (train the variants in one program,
@@ -69,12 +71,13 @@ pack() {
   # comes back is each evaluated run's policy as fars-export .npz (weights and
   # normaliser, ~100 KB a run), which the C replay needs, and the Easy checkpoint
   # (dropped by the call if too large).
-  for sc in easy medium hard; do
-    [ -f "$WORK/results/$sc/eval.json" ] || continue
+  for sc in easy medium hard study; do
+    src="$WORK/results/$sc"; [ "$sc" = study ] && src="$WORK/study/study"
+    [ -f "$src/eval.json" ] || continue
     [ -f "$OUT/policies_$sc.tgz" ] && continue
     mkdir -p "$WORK/policies/$sc"
     # one process for all runs (one JAX start-up)
-    python3 - "$WORK/results/$sc" "$WORK/policies/$sc" > /dev/null 2>&1 <<'PY'
+    python3 - "$src" "$WORK/policies/$sc" > /dev/null 2>&1 <<'PY'
 import json, pathlib, sys
 from fars_jax.export import export_main
 run_dir, out = sys.argv[1], pathlib.Path(sys.argv[2])
@@ -82,7 +85,7 @@ for i in range(len(json.loads((pathlib.Path(run_dir) / "config.json").read_text(
     if not (out / f"run{i}.npz").exists():
         export_main([run_dir, "--run", str(i), "--out", str(out / f"run{i}.npz")])
 PY
-    cp "$WORK/results/$sc/config.json" "$WORK/results/$sc/eval.json" "$WORK/policies/$sc/"
+    cp "$src/config.json" "$src/eval.json" "$WORK/policies/$sc/"
     tar -C "$WORK/policies" -czf "$OUT/policies_$sc.tgz" "$sc"
   done
   ck=$(ls -d "$WORK"/results/easy/checkpoints/[0-9]* 2>/dev/null | sort -t/ -k7 -n | tail -1)
@@ -90,7 +93,7 @@ PY
     tar -C "$WORK/results/easy" -czf "$OUT/easy_checkpoint.tgz" config.json "checkpoints/$(basename "$ck")"
   for f in "$WORK"/screens/*/selection.json; do
     [ -f "$f" ] && cp "$f" "$OUT/selection_$(basename "$(dirname "$f")").json"; done
-  dirs=""; for d in results extended ablations screens sweepbench; do [ -d "$WORK/$d" ] && dirs="$dirs $d"; done
+  dirs=""; for d in results study extended ablations screens sweepbench; do [ -d "$WORK/$d" ] && dirs="$dirs $d"; done
   # shellcheck disable=SC2086  # $dirs is a list of folder names without spaces
   [ -n "$dirs" ] && tar -C "$WORK" --exclude=checkpoints --exclude='events.*' \
     --exclude=tb -czf "$OUT/results.tgz.part" $dirs && \
@@ -158,6 +161,13 @@ for step in ${STEPS:-easy probe:easy hard probe:hard medium probe:medium bench:s
           ${PROTO_ARGS:-} 2>&1 | grep --line-buffered -v -E "warp|^\s*\$"
       cp "$WORK/screens/\$name/selected_args.txt" "$WORK/selected_args.txt"
       echo "screen \$name exit \${PIPESTATUS[0]} after \$(( \$(date +%s) - t0 ))s: \$(cat "$WORK/selected_args.txt")" ;;
+    study)
+      # issue 15: the whole protocol as ONE program (experiments.paper --one-program:
+      # 45 runs, one fars-train, one fars-eval) into $WORK/study, beside the
+      # per-scenario steps' three programs
+      python3 -m experiments.paper --one-program --results "$WORK/study" \
+        ${PROTO_ARGS:-} 2>&1 | grep --line-buffered -v -E "warp|^\s*\$"
+      echo "study exit \${PIPESTATUS[0]} after \$(( \$(date +%s) - t0 ))s" ;;
     sweepbench)
       # issue 13: the 16-run sweep program (2 rewards x 2 seeds x vd 0/5 x vd_progress 0/4)
       # beside the 15-run protocol program, same card, same sizes, short runs
@@ -174,11 +184,13 @@ for step in ${STEPS:-easy probe:easy hard probe:hard medium probe:medium bench:s
     video:*)
       # the README's GIF: the scenario's best run (final-gate success), its first
       # evaluation episode, chase camera (MUJOCO_GL=egl on a GPU machine)
+      # (the scenario's protocol folder, else its runs in the one-program study)
       sc=\${step#video:}
       [ -f "$WORK/video_\$sc.gif" ] && continue
-      best=\$(python3 -c "import json,sys; r=json.load(open(sys.argv[1]))['runs']; print(max(range(len(r)), key=lambda i: r[i]['final_gate_success']))" "$WORK/results/\$sc/eval.json")
+      src="$WORK/results/\$sc"; [ -f "\$src/eval.json" ] || src="$WORK/study/study"
+      best=\$(python3 -c "import json,sys; r=json.load(open(sys.argv[1]))['runs']; print(max((i for i in range(len(r)) if r[i].get('scenario', sys.argv[2]) == sys.argv[2]), key=lambda i: r[i]['final_gate_success']))" "\$src/eval.json" "\$sc")
       MUJOCO_GL=\${MUJOCO_GL:-egl} python3 -c "from fars_jax.ppo.cli import eval_main; eval_main()" \
-        "$WORK/results/\$sc" --video 1 --camera chase --run \$best --out "$WORK/video_\$sc.gif" \
+        "\$src" --video 1 --camera chase --run \$best --out "$WORK/video_\$sc.gif" \
         >> "$WORK/video.log" 2>&1
       echo "video \$sc run \$best exit \$? after \$(( \$(date +%s) - t0 ))s" ;;
     extend:*)

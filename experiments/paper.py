@@ -16,6 +16,13 @@ finish and the final-gate success, one dot per seed), and writes the table
 (``RESULTS/runs.md``, ``RESULTS/runs.json``: evaluation, training milestones and an
 outcome label, races / parked / crashes / partial, :mod:`experiments.run_outcomes`).
 
+With ``--one-program`` every scenario's runs are ONE ``fars-train`` program instead
+(``--sweep scenario=easy,medium,hard``, the scenario the outermost variant) into
+``RESULTS/study``, evaluated by one ``fars-eval``; the figures and tables split it back
+by scenario (`experiments.figures.read_study`), so they read as with one folder per
+scenario. Scenarios of different gate sizes share a program only with ``--env
+contacts=analytic``.
+
 Work whose output exists is skipped, so an interrupted study is continued by running the
 same command again:
 
@@ -61,6 +68,11 @@ from typing import Any
 from experiments.paper_numbers import FORMULATIONS, PAPER_SEEDS, SCENARIOS
 
 STAGES: tuple[str, ...] = ("train", "eval", "figures")
+STUDY = "study"
+"""The folder (and timings key) of a ``--one-program`` study."""
+TRACK_FIELD = "scenario"
+"""fars-train's sweep field of the track family (`fars_jax.env.params.TRACK_FIELD`;
+not imported: this module loads without JAX)."""
 PRESETS: tuple[str, ...] = ("paper", "cpu")
 TRAIN_DONE = "train.done"
 NUM_TRACKS = 4
@@ -99,9 +111,17 @@ class Protocol:
     """``fars-train --shard`` (what --devices splits: runs, or every run's envs)."""
     sweeps: tuple[str, ...] = ()
     """``fars-train --sweep FIELD=V1,V2`` items (variants; figures group by them)."""
+    one_program: bool = False
+    """Train every scenario's runs as ONE fars-train program (``--sweep
+    scenario=...``) into ``RESULTS/study``, evaluate them in one fars-eval."""
+
+    @property
+    def units(self) -> tuple[str, ...]:
+        """What the train and eval stages run, in order: each scenario, or `STUDY`."""
+        return (STUDY,) if self.one_program else self.scenarios
 
     def run_dir(self, scenario: str) -> Path:
-        """The ``fars-train --out`` folder of one scenario."""
+        """The ``fars-train --out`` folder of one scenario (or of `STUDY`)."""
         return self.results / scenario
 
     @property
@@ -111,9 +131,10 @@ class Protocol:
     def train_argv(self, scenario: str, resume: bool = False) -> list[str]:
         """``fars-train`` arguments for one scenario (all its runs in one program);
         ``resume``: continue the folder, whose config.json holds the ``--set`` items."""
+        study = scenario == STUDY
         argv = [
             "--scenario",
-            scenario,
+            self.scenarios[0] if study else scenario,
             "--rewards",
             ",".join(self.rewards),
             "--seeds",
@@ -137,6 +158,8 @@ class Protocol:
             argv += ["--set", item]
         for item in self.env_overrides:
             argv += ["--env", item]
+        if study:  # outermost variant: the runs of a scenario stay together
+            argv += ["--sweep", f"{TRACK_FIELD}={','.join(self.scenarios)}"]
         for item in self.sweeps:
             argv += ["--sweep", item]
         return argv
@@ -162,6 +185,8 @@ class Protocol:
             request["env"] = list(self.env_overrides)
         if self.sweeps:
             request["sweep"] = list(self.sweeps)
+        if self.one_program:
+            request["scenarios"] = list(self.scenarios)
         return request
 
 
@@ -315,6 +340,13 @@ def build_parser() -> argparse.ArgumentParser:
         "fars-train's, the runs)",
     )
     parser.add_argument(
+        "--one-program",
+        action="store_true",
+        help="train every scenario's runs as ONE program (fars-train --sweep "
+        f"scenario=...) into RESULTS/{STUDY} and evaluate them in one fars-eval; "
+        "Hard with Easy or Medium needs --env contacts=analytic",
+    )
+    parser.add_argument(
         "--env-preset",
         default=None,
         help="a named set of --env overrides applied first (fars-train "
@@ -349,6 +381,8 @@ def parse_args(argv: Sequence[str] | None = None) -> Protocol:
 
             ns.env_overrides = env_preset_items(ns.env_preset) + ns.env_overrides
             parse_env_overrides(ns.env_overrides)
+        if ns.one_program:
+            _check_one_program(ns.scenarios, ns.env_overrides)
         if ns.shard is not None:
             from fars_jax.ppo.shard_envs import SHARD_MODES
 
@@ -373,7 +407,24 @@ def parse_args(argv: Sequence[str] | None = None) -> Protocol:
         devices=ns.devices,
         shard=ns.shard,
         sweeps=tuple(ns.sweeps),
+        one_program=ns.one_program,
     )
+
+
+def _check_one_program(scenarios: Sequence[str], env_items: Sequence[str]) -> None:
+    """fars-train's own check, before the first stage: one program mixing gate
+    sizes needs analytic contacts (`fars_jax.ppo.run.check_scenarios`)."""
+    from fars_jax.env.racing import make_config, parse_env_overrides
+    from fars_jax.env.scenarios import get_scenario
+
+    sizes = {get_scenario(s).gate_diameter for s in scenarios}
+    contacts = make_config(**parse_env_overrides(env_items)).contacts
+    if len(sizes) > 1 and contacts == "mjx":
+        raise ValueError(
+            f"--one-program with {','.join(scenarios)}: their gates differ in size, "
+            "so one program needs --env contacts=analytic (MJX's contacts use one "
+            "gate size)"
+        )
 
 
 # --------------------------------------------------------------------------- runners
@@ -509,10 +560,14 @@ def best_run_index(
     eval_json: Mapping[str, Any], config: Mapping[str, Any] | None
 ) -> int:
     """Index (in the stacked runs of the checkpoint) of the best run by final-gate
-    success. Runs are matched on (seed, reward) against ``config.json``'s ``runs``;
-    without it, ``eval.json``'s order is taken as the stacking order."""
+    success. A row that knows its index (``run_index``: a part of a one-program
+    study, `experiments.figures.read_study`) gives it; otherwise runs are matched on
+    (seed, reward) against ``config.json``'s ``runs``; without it, ``eval.json``'s
+    order is taken as the stacking order."""
     runs = eval_json["runs"]
     best = max(range(len(runs)), key=lambda i: runs[i]["final_gate_success"])
+    if "run_index" in runs[best]:  # a part of a study's eval.json (read_study)
+        return int(runs[best]["run_index"])
     if config and config.get("runs"):
         key = (int(runs[best]["seed"]), runs[best]["reward"])
         for i, run in enumerate(config["runs"]):
@@ -623,11 +678,15 @@ def _trajectory_data(
     run_dir: Path,
     eval_json: Mapping[str, Any],
     trajectories: TrajectoriesFn | str | None,
+    scenario: str | None = None,
 ) -> dict[str, Any] | str:
-    """The cached or freshly flown trajectories of the best run, or why none."""
+    """The cached or freshly flown trajectories of the best run, or why none
+    (``scenario``: that scenario's runs of a one-program study's folder, cached as
+    ``trajectories_<scenario>.npz``)."""
     import numpy as np
 
-    cache = run_dir / "trajectories.npz"
+    name = "trajectories" if scenario is None else f"trajectories_{scenario}"
+    cache = run_dir / f"{name}.npz"
     if cache.exists():
         with np.load(cache) as data:
             return {k: data[k] for k in data.files}
@@ -645,7 +704,7 @@ def _trajectory_data(
         trajectories(str(run_dir), run_index=index, num_tracks=NUM_TRACKS, seed=0)
     )
     traj.update(run_index=index, run_seed=best["seed"], run_reward=best["reward"])
-    tmp = cache.with_name("trajectories.tmp.npz")
+    tmp = cache.with_name(f"{name}.tmp.npz")
     np.savez(tmp, **{k: np.asarray(v) for k, v in traj.items()})
     os.replace(tmp, cache)
     return traj
@@ -660,7 +719,10 @@ def stage_figures(
 
     metrics_by: dict[str, list[dict[str, Any]]] = {}
     eval_by: dict[str, dict[str, Any]] = {}
-    for scenario in SCENARIOS:
+    study = p.run_dir(STUDY)
+    if p.one_program and (study / "config.json").exists():
+        metrics_by, eval_by = fg.read_study(study)
+    for scenario in [] if p.one_program else SCENARIOS:
         run_dir = p.run_dir(scenario)
         if (run_dir / "metrics.jsonl").exists():
             metrics_by[scenario] = fg.read_metrics(run_dir / "metrics.jsonl")
@@ -685,9 +747,14 @@ def stage_figures(
             fig = fg.per_gate_success({scenario: eval_by[scenario]})
             save(fig, f"per_gate_{scenario}.png")
             try:
-                traj = _trajectory_data(
-                    p.run_dir(scenario), eval_by[scenario], trajectories
-                )
+                if p.one_program:  # the study's folder, one cache per scenario
+                    traj = _trajectory_data(
+                        study, eval_by[scenario], trajectories, scenario
+                    )
+                else:
+                    traj = _trajectory_data(
+                        p.run_dir(scenario), eval_by[scenario], trajectories
+                    )
             except Exception as err:  # one figure must not stop the rest
                 traj = f"trajectories failed: {type(err).__name__}: {err}"
                 failed = 1
@@ -751,7 +818,7 @@ def main(
         f"{','.join(p.stages)}"
     )
     try:
-        for scenario in p.scenarios:
+        for scenario in p.units:
             if "train" in p.stages:
                 rc = stage_train(p, scenario, train, timings)
                 if rc:

@@ -56,7 +56,16 @@ class FakeCli:
         seeds = [int(s) for s in _opt(argv, "--seeds").split(",")]
         rewards = _opt(argv, "--rewards").split(",")
         runs = [{"seed": s, "reward": r} for r in rewards for s in seeds]
+        sweep = _opt(argv, "--sweep")  # a one-program study: scenario=a,b
+        if sweep:
+            names = sweep.partition("=")[2].split(",")
+            runs = [
+                {"seed": s, "reward": r, "variant": v, "variant_label":
+                 f"scenario={n}", "sweep": {"scenario": n}}
+                for r in rewards for v, n in enumerate(names) for s in seeds
+            ]  # fmt: skip
         config = {"train": {}, "env": {"scenario": _opt(argv, "--scenario")}}
+        config["scenario"] = _opt(argv, "--scenario")
         (out / "config.json").write_text(json.dumps({**config, "runs": runs}))
         rows = []
         for it in range(int(_opt(argv, "--iterations", 3))):
@@ -84,13 +93,19 @@ class FakeCli:
         self.eval_calls.append(list(argv))
         run_dir = Path(argv[0])
         config = json.loads((run_dir / "config.json").read_text())
-        gates = NUM_GATES[config["env"]["scenario"]]
         runs = []
         for i, run in enumerate(config["runs"]):
             final = 0.5 + 0.01 * i
+            scenario = run.get("sweep", {}).get("scenario", config["scenario"])
+            gates = NUM_GATES[scenario]
+            group = run["reward"]
+            if "variant" in run:
+                group = f"{group} [{run['variant_label']}]"
             runs.append(
                 {
                     **run,
+                    "scenario": scenario,
+                    "group": group,
                     "per_gate_success": [0.9] * (gates - 1) + [final],
                     "final_gate_success": final,
                     "mean_gates_passed": gates - 0.5,
@@ -223,6 +238,51 @@ def test_protocol_runs_every_stage_then_skips_everything(tmp_path, capsys):
     assert timings["easy"]["train"] == first["easy"]["train"]
     # Redrawn from the cached trajectories, without flying the policy again.
     assert (figs / "trajectories_easy.png").exists()
+
+
+def test_one_program_trains_and_evaluates_every_scenario_once(tmp_path, capsys):
+    """--one-program: one fars-train (the scenarios swept, outermost) and one
+    fars-eval into RESULTS/study; the figures, table and runs read per scenario,
+    as from one folder per scenario; the best run's index is the study's."""
+    fake = FakeCli()
+    assert run(tmp_path, fake, "--one-program", "--env", "contacts=analytic") == 0
+    study = tmp_path / paper.STUDY
+    (argv,) = fake.train_calls
+    assert argv[:2] == ["--scenario", "easy"] and _opt(argv, "--out") == str(study)
+    assert argv[-2:] == ["--sweep", "scenario=easy,medium"]
+    assert fake.eval_calls == [[str(study), "--episodes", "16"]]
+    # 8 runs: (mamdani, sugeno) x (easy, medium) x (5, 8); the best per scenario is
+    # the last of its scenario in stacking order (indices 7 and 5 of 0..7)
+    assert sorted(c[1] for c in fake.traj_calls) == [5, 7]
+    assert {c[0] for c in fake.traj_calls} == {str(study)}
+    for s in ("easy", "medium"):
+        assert (study / f"trajectories_{s}.npz").exists()
+        for name in ("training_curves", "per_gate", "trajectories"):
+            assert (tmp_path / "figures" / f"{name}_{s}.png").exists()
+    table = (tmp_path / "table.md").read_text()
+    assert "| easy | mamdani | 2 |" in table and "| medium | sugeno | 2 |" in table
+    assert "scenario=" not in table
+    runs = json.loads((tmp_path / "runs.json").read_text())["runs"]
+    assert sorted((r["scenario"], r["reward"], r["seed"]) for r in runs) == sorted(
+        (s, f, seed)
+        for s in ("easy", "medium")
+        for f in ("mamdani", "sugeno")
+        for seed in (5, 8)
+    )
+    assert set(json.loads((tmp_path / "timings.json").read_text())) == {
+        paper.STUDY, "easy", "medium"
+    }
+    assert run(tmp_path, FakeCli(), "--one-program", "--env", "contacts=analytic") == 0
+    assert capsys.readouterr().out.count("skipped") == 2
+
+
+def test_one_program_of_different_gate_sizes_needs_analytic_contacts(capsys):
+    with pytest.raises(SystemExit) as err:
+        paper.parse_args(["--one-program", "--scenarios", "easy,hard"])
+    assert err.value.code == 2
+    assert "needs --env contacts=analytic" in capsys.readouterr().err
+    p = paper.parse_args(["--one-program", "--scenarios", "easy,medium"])
+    assert p.units == (paper.STUDY,)
 
 
 def test_stages_subset_and_figures_only(tmp_path):
