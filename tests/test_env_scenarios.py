@@ -153,3 +153,35 @@ def test_read_study_splits_a_scenario_sweep_by_scenario(scenario_sweep):
     assert list(eval_by["easy"]["formulations"]) == ["nonfuzzy"]
     assert {r["reward"] for r in metrics_by["hard"]} == {"nonfuzzy"}
     assert len(eval_by["hard"]["runs"][0]["per_gate_success"]) == 8
+
+
+def test_a_scenarios_run_in_a_scenario_sweep_learns_as_that_scenario_alone():
+    """The Hard run of an Easy+Hard program (analytic contacts, Easy's model) equals
+    Hard trained on its own (Hard's model) to the float reassociation of another
+    batch size (tests/test_sweep.py measures it); the Easy run differs."""
+    from fars_jax.ppo.config import PPOConfig
+    from fars_jax.ppo.run import SweepSpec, build
+
+    cfg = PPOConfig(
+        num_envs=4, horizon=8, iterations=2, update_epochs=1, num_minibatches=1,
+        chunk_iterations=2, checkpoint_every=2,
+    )  # fmt: skip
+    env = {"contacts": "analytic"}
+    sweep = {"scenario": ("easy", "hard")}
+    both = SweepSpec("easy", ("nonfuzzy",), (3,), cfg, env, sweep)
+    alone = SweepSpec("hard", ("nonfuzzy",), (3,), cfg, env)
+
+    def train(spec):
+        trainer, inputs = build(spec)
+        return jax.device_get(trainer.run_chunk(trainer.init_runs(*inputs), 2))
+
+    (final2, m2), (final1, m1) = train(both), train(alone)
+    for key in ("reward/total", "episode_length", "loss/total"):
+        np.testing.assert_allclose(m2[key][1, 0], m1[key][0, 0], rtol=1e-4, atol=1e-7)
+        np.testing.assert_allclose(m2[key][1], m1[key][0], rtol=5e-3, atol=1e-5)
+    params = zip(
+        jax.tree.leaves(final2.params), jax.tree.leaves(final1.params), strict=True
+    )
+    for a, b in params:
+        np.testing.assert_allclose(a[1], b[0], rtol=5e-3, atol=1e-3)
+    assert not np.allclose(m2["reward/total"][0], m2["reward/total"][1])
