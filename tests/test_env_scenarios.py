@@ -185,3 +185,24 @@ def test_a_scenarios_run_in_a_scenario_sweep_learns_as_that_scenario_alone():
     for a, b in params:
         np.testing.assert_allclose(a[1], b[0], rtol=5e-3, atol=1e-3)
     assert not np.allclose(m2["reward/total"][0], m2["reward/total"][1])
+
+
+def test_videos_draw_the_gates_of_the_rendered_runs_scenario(scenario_sweep):
+    """In an Easy-based folder the Hard run is drawn with Hard's gates; runs of both
+    sizes in one video are refused, naming --run."""
+    from fars_jax.export import ExportError
+    from fars_jax.ppo.run import load_run
+    from fars_jax.render import _gate_model
+
+    loaded = load_run(scenario_sweep)
+
+    def bar_half(model):  # the top bar's centre line height above the gate centre
+        import mujoco
+
+        g = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_GEOM, "gate0_top")
+        return float(model.geom_pos[g, 2])
+
+    assert bar_half(_gate_model(loaded, [0])) == pytest.approx(0.30 + 0.025)
+    assert bar_half(_gate_model(loaded, [1])) == pytest.approx(0.225 + 0.025)
+    with pytest.raises(ExportError, match="--run"):
+        _gate_model(loaded, [0, 1])
