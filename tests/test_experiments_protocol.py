@@ -156,6 +156,18 @@ ARGS = [
 ]
 
 
+def _check_runs_of_each_scenario(results):
+    """runs.json: one row per (scenario, formulation, seed) of ARGS; returns them."""
+    runs = json.loads((results / "runs.json").read_text())["runs"]
+    assert sorted((r["scenario"], r["reward"], r["seed"]) for r in runs) == sorted(
+        (s, f, seed)
+        for s in ("easy", "medium")
+        for f in ("mamdani", "sugeno")
+        for seed in (5, 8)
+    )
+    return runs
+
+
 def run(tmp_path, fake, *extra):
     return paper.main(
         [*ARGS, "--results", str(tmp_path), *extra],
@@ -206,13 +218,7 @@ def test_protocol_runs_every_stage_then_skips_everything(tmp_path, capsys):
     rows = json.loads((tmp_path / "table.json").read_text())["rows"]
     assert len(rows) == 4
     # What each run did: 2 formulations x 2 seeds per scenario, one line each.
-    runs = json.loads((tmp_path / "runs.json").read_text())["runs"]
-    assert sorted((r["scenario"], r["reward"], r["seed"]) for r in runs) == sorted(
-        (s, f, seed)
-        for s in ("easy", "medium")
-        for f in ("mamdani", "sugeno")
-        for seed in (5, 8)
-    )
+    runs = _check_runs_of_each_scenario(tmp_path)
     assert all(r["outcome"] in ("races", "parked", "crashes", "partial") for r in runs)
     assert "| easy | mamdani | 5 |" in (tmp_path / "runs.md").read_text()
     assert (tmp_path / "figures" / "speed_and_spread.png").stat().st_size > 0
@@ -262,13 +268,7 @@ def test_one_program_trains_and_evaluates_every_scenario_once(tmp_path, capsys):
     table = (tmp_path / "table.md").read_text()
     assert "| easy | mamdani | 2 |" in table and "| medium | sugeno | 2 |" in table
     assert "scenario=" not in table
-    runs = json.loads((tmp_path / "runs.json").read_text())["runs"]
-    assert sorted((r["scenario"], r["reward"], r["seed"]) for r in runs) == sorted(
-        (s, f, seed)
-        for s in ("easy", "medium")
-        for f in ("mamdani", "sugeno")
-        for seed in (5, 8)
-    )
+    _check_runs_of_each_scenario(tmp_path)
     assert set(json.loads((tmp_path / "timings.json").read_text())) == {
         paper.STUDY, "easy", "medium"
     }
