@@ -413,18 +413,18 @@ def parse_args(argv: Sequence[str] | None = None) -> Protocol:
 
 def _check_one_program(scenarios: Sequence[str], env_items: Sequence[str]) -> None:
     """fars-train's own check, before the first stage: one program mixing gate
-    sizes needs analytic contacts (`fars_jax.ppo.run.check_scenarios`)."""
-    from fars_jax.env.racing import make_config, parse_env_overrides
-    from fars_jax.env.scenarios import get_scenario
+    sizes needs analytic contacts (`fars_jax.env.racing.check_scenario_mix`)."""
+    from fars_jax.env.racing import (
+        check_scenario_mix,
+        make_config,
+        parse_env_overrides,
+    )
 
-    sizes = {get_scenario(s).gate_diameter for s in scenarios}
     contacts = make_config(**parse_env_overrides(env_items)).contacts
-    if len(sizes) > 1 and contacts == "mjx":
-        raise ValueError(
-            f"--one-program with {','.join(scenarios)}: their gates differ in size, "
-            "so one program needs --env contacts=analytic (MJX's contacts use one "
-            "gate size)"
-        )
+    try:
+        check_scenario_mix(scenarios, contacts)
+    except ValueError as err:
+        raise ValueError(f"--one-program with {','.join(scenarios)}: {err}") from None
 
 
 # --------------------------------------------------------------------------- runners

@@ -280,7 +280,7 @@ def test_one_program_of_different_gate_sizes_needs_analytic_contacts(capsys):
     with pytest.raises(SystemExit) as err:
         paper.parse_args(["--one-program", "--scenarios", "easy,hard"])
     assert err.value.code == 2
-    assert "needs --env contacts=analytic" in capsys.readouterr().err
+    assert "need --env contacts=analytic" in capsys.readouterr().err
     p = paper.parse_args(["--one-program", "--scenarios", "easy,medium"])
     assert p.units == (paper.STUDY,)
 

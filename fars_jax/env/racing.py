@@ -238,6 +238,26 @@ def make_config(**overrides: Any) -> EnvConfig:
     return cfg
 
 
+def check_scenario_mix(scenarios: Sequence[str], contacts: str) -> None:
+    """Runs of ``scenarios`` can share one program (one MJX model) under
+    ``contacts``: MJX's contacts use the model's gate geoms, built for one opening,
+    so scenarios of different gate sizes need ``contacts="analytic"`` (whose test
+    scales the bars to each track's opening).
+
+    Raises:
+        ValueError: an unknown scenario, or the mix with MJX's contacts (naming the
+        sizes and the way out).
+    """
+    sizes = {name: get_scenario(name).gate_diameter for name in scenarios}
+    if len(set(sizes.values())) > 1 and contacts == "mjx":
+        listed = ", ".join(f"{n} {d:g} m" for n, d in sizes.items())
+        raise ValueError(
+            f"runs of scenarios with different gates ({listed}) in one program need "
+            "--env contacts=analytic (MJX's contacts use the model's gates, built for "
+            "one size)"
+        )
+
+
 def resolved_env_items(overrides: Mapping[str, Any]) -> dict[str, Any]:
     """Every flat field `make_config` takes (EnvConfig's own, the reward weights, the
     drone's numbers) -> its value under ``overrides`` and today's defaults: what a

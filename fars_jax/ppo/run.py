@@ -152,19 +152,10 @@ def check_scenarios(spec: SweepSpec) -> None:
     Raises:
         ValueError: naming the scenario or the gate sizes and the way out.
     """
-    from fars_jax.env.racing import make_config
-    from fars_jax.env.scenarios import get_scenario
+    from fars_jax.env.racing import check_scenario_mix, make_config
 
     names = dict.fromkeys([spec.scenario] + [run_scenario(spec, r) for r in spec.runs])
-    sizes = {n: get_scenario(n).gate_diameter for n in names}
-    mjx_contacts = make_config(**spec.env_overrides).contacts == "mjx"
-    if len(set(sizes.values())) > 1 and mjx_contacts:
-        listed = ", ".join(f"{n} {d:g} m" for n, d in sizes.items())
-        raise ValueError(
-            f"runs of scenarios with different gates ({listed}) in one program need "
-            "--env contacts=analytic (MJX's contacts use the model's gates, built for "
-            "one size)"
-        )
+    check_scenario_mix(list(names), make_config(**spec.env_overrides).contacts)
 
 
 def run_parameters(spec: SweepSpec, base_params: Any) -> tuple[list[Any], list[Any]]:
