@@ -206,3 +206,37 @@ def test_videos_draw_the_gates_of_the_rendered_runs_scenario(scenario_sweep):
     assert bar_half(_gate_model(loaded, [1])) == pytest.approx(0.225 + 0.025)
     with pytest.raises(ExportError, match="--run"):
         _gate_model(loaded, [0, 1])
+
+
+def test_fars_eval_on_another_scenario_scores_the_runs_on_its_tracks(scenario_sweep):
+    """--scenario hard: every run on Hard's tracks, into eval_hard.json. Retargeted,
+    the run trained on Hard flies exactly its own flights (same tracks, env and
+    policy), the Easy run flies Hard's tracks (8 gates of 0.45 m)."""
+    from fars_jax.ppo.checkpoint import select_run
+    from fars_jax.ppo.cli import _on_scenario
+    from fars_jax.ppo.evaluate import rollout_trajectories
+    from fars_jax.ppo.run import load_run
+
+    eval_main([str(scenario_sweep), "--episodes", "4", "--scenario", "hard"])
+    other = json.loads((scenario_sweep / "eval_hard.json").read_text())
+    assert other["scenario"] == "hard" and other["trained_on"] == ["easy", "hard"]
+    assert [r["scenario"] for r in other["runs"]] == ["hard", "hard"]
+    assert [len(r["per_gate_success"]) for r in other["runs"]] == [8, 8]
+
+    loaded = load_run(scenario_sweep)
+    trainer, states = _on_scenario("hard", loaded.spec, loaded.states)
+
+    def flights(trainer, states, i):
+        return rollout_trajectories(trainer, select_run(states, i), num_tracks=2)
+
+    own, moved = flights(loaded.trainer, loaded.states, 1), flights(trainer, states, 1)
+    for key in ("pos", "gates_passed", "gate_pos"):
+        np.testing.assert_array_equal(own[key], moved[key])
+    easy_own, easy_on_hard = (
+        flights(loaded.trainer, loaded.states, 0),
+        flights(trainer, states, 0),
+    )
+    assert easy_own["num_gates"] == 6
+    assert easy_on_hard["num_gates"] == 8
+    assert easy_on_hard["gate_radius"] == pytest.approx(0.225)
+    np.testing.assert_array_equal(easy_on_hard["gate_pos"], own["gate_pos"])

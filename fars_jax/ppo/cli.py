@@ -631,6 +631,15 @@ def eval_main(argv: Sequence[str] | None = None) -> None:
     )
     p.add_argument("--camera", choices=("chase", "top", "side"), default="chase")
     p.add_argument("--run", type=int, default=None, help="with --video: only run I")
+    from fars_jax.env.scenarios import SCENARIOS
+
+    p.add_argument(
+        "--scenario",
+        choices=list(SCENARIOS),
+        default=None,
+        help="score every run on this scenario's tracks instead of its own (how a "
+        "policy transfers); default --out DIR/eval_<scenario>.json",
+    )
     p.add_argument(
         "--force",
         action="store_true",
@@ -657,6 +666,8 @@ def eval_main(argv: Sequence[str] | None = None) -> None:
         p.error(f"--episodes must be >= 1, got {args.episodes}")
     if args.batch_size is not None and args.batch_size < 1:
         p.error(f"--batch-size must be >= 1, got {args.batch_size}")
+    if args.scenario is not None and args.video is not None:
+        p.error("--scenario scores on other tracks; a --video flies the run's own")
     if args.video is not None:
         if args.distributed:
             p.error("--video renders on one process; run it without --distributed")
@@ -684,8 +695,29 @@ def eval_main(argv: Sequence[str] | None = None) -> None:
 
 
 def _eval_out(args: argparse.Namespace) -> Path:
-    """Where fars-eval writes its scores: --out, else DIR/eval.json."""
-    return args.out or args.dir / "eval.json"
+    """Where fars-eval writes its scores: --out, else DIR/eval.json (with
+    --scenario S: DIR/eval_S.json)."""
+    name = "eval.json" if args.scenario is None else f"eval_{args.scenario}.json"
+    return args.out or args.dir / name
+
+
+def _on_scenario(scenario: str, spec, states):
+    """(trainer, states) flying ``scenario``'s tracks: the env built for it (its
+    gates, so MJX's contacts are right too) and each run's EnvParams with its
+    `TrackParams`; weights, fuzzy systems and policies stay the runs' own."""
+    import jax
+    import jax.numpy as jnp
+
+    from fars_jax.env import AutoReset, make, track_params
+    from fars_jax.ppo.train import Trainer
+
+    env = make(scenario, spec.rewards[0], **spec.env_overrides)
+    trainer = Trainer(spec.train, env, train_wrapper=AutoReset)
+    runs = states.reward_index.shape[0]
+    track = jax.tree.map(
+        lambda x: jnp.broadcast_to(x, (runs, *x.shape)), track_params(scenario)
+    )
+    return trainer, states.replace(env_params=states.env_params.replace(track=track))
 
 
 def _eval_inputs(args: argparse.Namespace):
@@ -746,6 +778,8 @@ def _score(args: argparse.Namespace) -> None:
     if share.processes > 1:  # process 0's checkpoint, this process's runs of it
         leader_states = states if share.leader else None
         states = share.local(share.from_leader(leader_states, like=states))
+    if args.scenario is not None:
+        trainer, states = _on_scenario(args.scenario, spec, states)
     t0 = time.perf_counter()
     outcomes = evaluate_runs(
         trainer,
@@ -762,9 +796,11 @@ def _score(args: argparse.Namespace) -> None:
     wall = time.perf_counter() - t0
     if not share.leader:
         return
-    scenarios = [run_scenario(spec, r) for r in spec.runs]
+    trained_on = [run_scenario(spec, r) for r in spec.runs]
+    scenarios = [args.scenario or sc for sc in trained_on]
     result = {
-        "scenario": spec.scenario,
+        "scenario": spec.scenario if args.scenario is None else args.scenario,
+        **({} if args.scenario is None else {"trained_on": trained_on}),
         "episodes": args.episodes,
         "iteration": iteration,
         "seed": args.seed,
