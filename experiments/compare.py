@@ -12,7 +12,8 @@ beside the paper's numbers (``DIR/table.md``, ``DIR/table.json``) and each evalu
 run's outcome (``DIR/runs.md``, ``DIR/runs.json``), with the same functions and colours
 as the protocol's figures.
 
-Folders may hold several runs each (a vmapped sweep). The same (scenario, formulation,
+Folders may hold several runs each (a vmapped sweep; a ``--sweep scenario=...``
+folder's runs are pooled under their own scenarios). The same (scenario, formulation,
 seed) in two folders is an error: the pooled statistics would count it twice. Eval
 files with different episode counts are pooled, and the table says "mixed".
 
@@ -57,34 +58,49 @@ def pool(
     eval_by: dict[str, dict[str, Any]] = {}
     owner: dict[tuple[str, str, int], Path] = {}
     for run_dir in map(Path, run_dirs):
-        for name in ("config.json", "metrics.jsonl"):
-            if not (run_dir / name).is_file():
-                raise CompareError(f"{run_dir}: no {name} (not a fars-train folder?)")
-        scenario = json.loads((run_dir / "config.json").read_text()).get("scenario")
-        if scenario not in SCENARIOS:
-            raise CompareError(
-                f"{run_dir}/config.json: scenario {scenario!r}; valid choices: "
-                f"{list(SCENARIOS)}"
-            )
-        rows = fg.read_metrics(run_dir / "metrics.jsonl")
-        for key in sorted({(str(r["reward"]), int(r["seed"])) for r in rows}):
-            run = (scenario, *key)
-            if run in owner:
-                raise CompareError(
-                    f"{scenario}/{key[0]}/seed {key[1]} is in both {owner[run]} and "
-                    f"{run_dir}; pass one of them"
+        for scenario, (rows, ev) in _folder_parts(run_dir).items():
+            for key in sorted({(str(r["reward"]), int(r["seed"])) for r in rows}):
+                run = (scenario, *key)
+                if run in owner:
+                    raise CompareError(
+                        f"{scenario}/{key[0]}/seed {key[1]} is in both {owner[run]} "
+                        f"and {run_dir}; pass one of them"
+                    )
+                owner[run] = run_dir
+            metrics_by.setdefault(scenario, []).extend(rows)
+            if ev is not None:
+                pooled = eval_by.setdefault(
+                    scenario,
+                    {"scenario": scenario, "episodes": ev["episodes"], "runs": []},
                 )
-            owner[run] = run_dir
-        metrics_by.setdefault(scenario, []).extend(rows)
-        if (run_dir / "eval.json").is_file():
-            ev = fg.read_eval(run_dir / "eval.json")
-            pooled = eval_by.setdefault(
-                scenario, {"scenario": scenario, "episodes": ev["episodes"], "runs": []}
-            )
-            if pooled["episodes"] != ev["episodes"]:
-                pooled["episodes"] = "mixed"
-            pooled["runs"].extend(ev["runs"])
+                if pooled["episodes"] != ev["episodes"]:
+                    pooled["episodes"] = "mixed"
+                pooled["runs"].extend(ev["runs"])
     return metrics_by, eval_by
+
+
+def _folder_parts(
+    run_dir: Path,
+) -> dict[str, tuple[list[dict[str, Any]], dict[str, Any] | None]]:
+    """scenario -> (metrics rows, eval.json or None) of one folder: one scenario, or
+    each scenario of a ``--sweep scenario=...`` folder (`figures.read_study`)."""
+    for name in ("config.json", "metrics.jsonl"):
+        if not (run_dir / name).is_file():
+            raise CompareError(f"{run_dir}: no {name} (not a fars-train folder?)")
+    config = json.loads((run_dir / "config.json").read_text())
+    if "scenario" in config.get("sweep", {}):
+        metrics_by, eval_by = fg.read_study(run_dir)
+        return {sc: (rows, eval_by.get(sc)) for sc, rows in metrics_by.items()}
+    scenario = config.get("scenario")
+    if scenario not in SCENARIOS:
+        raise CompareError(
+            f"{run_dir}/config.json: scenario {scenario!r}; valid choices: "
+            f"{list(SCENARIOS)}"
+        )
+    ev = None
+    if (run_dir / "eval.json").is_file():
+        ev = fg.read_eval(run_dir / "eval.json")
+    return {scenario: (fg.read_metrics(run_dir / "metrics.jsonl"), ev)}
 
 
 def write_outputs(

@@ -153,6 +153,11 @@ def test_read_study_splits_a_scenario_sweep_by_scenario(scenario_sweep):
     assert list(eval_by["easy"]["formulations"]) == ["nonfuzzy"]
     assert {r["reward"] for r in metrics_by["hard"]} == {"nonfuzzy"}
     assert len(eval_by["hard"]["runs"][0]["per_gate_success"]) == 8
+    from experiments.compare import pool
+
+    metrics_by, eval_by = pool([scenario_sweep])  # experiments.compare's reading
+    assert set(metrics_by) == set(eval_by) == {"easy", "hard"}
+    assert [r["reward"] for r in eval_by["hard"]["runs"]] == ["nonfuzzy"]
 
 
 def test_a_scenarios_run_in_a_scenario_sweep_learns_as_that_scenario_alone():
