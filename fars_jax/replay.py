@@ -319,7 +319,8 @@ def per_gate_success(flights: Sequence[Flight], num_gates: int) -> list[float]:
 
 def _reference(p: argparse.ArgumentParser, args: argparse.Namespace) -> dict:
     """The eval.json run that ``args.policy`` came from (its metadata's run index);
-    sets ``args.seed`` / ``args.eval_episodes`` / ``args.episodes`` to its tracks.
+    sets ``args.seed`` / ``args.eval_episodes`` / ``args.episodes`` / ``args.scenario``
+    to its tracks.
     Bad input ends in ``p.error`` (exit 2)."""
     import json
 
@@ -345,6 +346,14 @@ def _reference(p: argparse.ArgumentParser, args: argparse.Namespace) -> dict:
             f"({meta['reward']} seed {meta['seed']}); give the eval.json of the "
             "folder the policy was exported from"
         )
+    scenario = runs[run].get("scenario")  # its tracks' (fars-eval --scenario: not
+    if scenario is not None:  # necessarily the one it was trained on)
+        if args.scenario not in (None, scenario):
+            p.error(
+                f"--scenario {args.scenario}: --against {args.against} scored this "
+                f"run on {scenario}'s tracks"
+            )
+        args.scenario = scenario
     if args.episodes is None:
         args.episodes = episodes
     if args.episodes > episodes:

@@ -245,3 +245,27 @@ def test_fars_eval_on_another_scenario_scores_the_runs_on_its_tracks(scenario_sw
     assert easy_on_hard["num_gates"] == 8
     assert easy_on_hard["gate_radius"] == pytest.approx(0.225)
     np.testing.assert_array_equal(easy_on_hard["gate_pos"], own["gate_pos"])
+
+
+def test_replay_against_another_scenarios_eval_flies_its_tracks(
+    scenario_sweep, tmp_path, capsys
+):
+    """The C replay of the Easy run's policy against an evaluation on Hard's tracks
+    (fars-eval --scenario hard) flies Hard's tracks, its gap 0 on those episodes;
+    asking for another scenario than that evaluation's is refused."""
+    from fars_jax.export import export_main
+    from fars_jax.replay import main as replay_main
+
+    scored = tmp_path / "eval_on_hard.json"
+    eval_main([str(scenario_sweep), "--episodes", "4", "--scenario", "hard",
+               "--out", str(scored)])  # fmt: skip
+    policy = tmp_path / "easy_run.npz"
+    export_main([str(scenario_sweep), "--run", "0", "--out", str(policy)])
+    capsys.readouterr()
+    replay_main([str(policy), "--against", str(scored)])
+    text = capsys.readouterr().out
+    assert "hard: 4 episodes" in text and "largest gap 0.0 points" in text
+    with pytest.raises(SystemExit) as err:
+        replay_main([str(policy), "--against", str(scored), "--scenario", "easy"])
+    assert err.value.code == 2
+    assert "scored this run on hard's tracks" in capsys.readouterr().err
