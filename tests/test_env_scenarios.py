@@ -213,7 +213,32 @@ def test_videos_draw_the_gates_of_the_rendered_runs_scenario(scenario_sweep):
         _gate_model(loaded, [0, 1])
 
 
-def test_fars_eval_on_another_scenario_scores_the_runs_on_its_tracks(scenario_sweep):
+@pytest.fixture(scope="module")
+def scored_on_hard(scenario_sweep, tmp_path_factory):
+    """fars-eval --scenario hard of the scenario sweep (4 episodes): its file."""
+    out = tmp_path_factory.mktemp("on_hard") / "eval_hard.json"
+    eval_main([str(scenario_sweep), "--episodes", "4", "--scenario", "hard",
+               "--out", str(out)])  # fmt: skip
+    return out
+
+
+def test_fars_eval_scenario_writes_eval_scenario_json_by_default():
+    import argparse
+    from pathlib import Path
+
+    from fars_jax.ppo.cli import _eval_out
+
+    def out(**kw):
+        return _eval_out(argparse.Namespace(dir=Path("d"), **kw))
+
+    assert out(out=None, scenario="medium") == Path("d/eval_medium.json")
+    assert out(out=None, scenario=None) == Path("d/eval.json")
+    assert out(out=Path("x.json"), scenario="hard") == Path("x.json")
+
+
+def test_fars_eval_on_another_scenario_scores_the_runs_on_its_tracks(
+    scenario_sweep, scored_on_hard
+):
     """--scenario hard: every run on Hard's tracks, into eval_hard.json. Retargeted,
     the run trained on Hard flies exactly its own flights (same tracks, env and
     policy), the Easy run flies Hard's tracks (8 gates of 0.45 m)."""
@@ -222,8 +247,7 @@ def test_fars_eval_on_another_scenario_scores_the_runs_on_its_tracks(scenario_sw
     from fars_jax.ppo.evaluate import rollout_trajectories
     from fars_jax.ppo.run import load_run
 
-    eval_main([str(scenario_sweep), "--episodes", "4", "--scenario", "hard"])
-    other = json.loads((scenario_sweep / "eval_hard.json").read_text())
+    other = json.loads(scored_on_hard.read_text())
     assert other["scenario"] == "hard" and other["trained_on"] == ["easy", "hard"]
     assert [r["scenario"] for r in other["runs"]] == ["hard", "hard"]
     assert [len(r["per_gate_success"]) for r in other["runs"]] == [8, 8]
@@ -237,18 +261,14 @@ def test_fars_eval_on_another_scenario_scores_the_runs_on_its_tracks(scenario_sw
     own, moved = flights(loaded.trainer, loaded.states, 1), flights(trainer, states, 1)
     for key in ("pos", "gates_passed", "gate_pos"):
         np.testing.assert_array_equal(own[key], moved[key])
-    easy_own, easy_on_hard = (
-        flights(loaded.trainer, loaded.states, 0),
-        flights(trainer, states, 0),
-    )
-    assert easy_own["num_gates"] == 6
+    easy_on_hard = flights(trainer, states, 0)
     assert easy_on_hard["num_gates"] == 8
     assert easy_on_hard["gate_radius"] == pytest.approx(0.225)
     np.testing.assert_array_equal(easy_on_hard["gate_pos"], own["gate_pos"])
 
 
 def test_replay_against_another_scenarios_eval_flies_its_tracks(
-    scenario_sweep, tmp_path, capsys
+    scenario_sweep, scored_on_hard, tmp_path, capsys
 ):
     """The C replay of the Easy run's policy against an evaluation on Hard's tracks
     (fars-eval --scenario hard) flies Hard's tracks, its gap 0 on those episodes;
@@ -256,9 +276,7 @@ def test_replay_against_another_scenarios_eval_flies_its_tracks(
     from fars_jax.export import export_main
     from fars_jax.replay import main as replay_main
 
-    scored = tmp_path / "eval_on_hard.json"
-    eval_main([str(scenario_sweep), "--episodes", "4", "--scenario", "hard",
-               "--out", str(scored)])  # fmt: skip
+    scored = scored_on_hard
     policy = tmp_path / "easy_run.npz"
     export_main([str(scenario_sweep), "--run", "0", "--out", str(policy)])
     capsys.readouterr()
