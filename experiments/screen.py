@@ -107,6 +107,13 @@ def main(argv: Sequence[str] | None = None) -> None:
         "chosen, e.g. a control; repeatable",
     )
     args, train_args = p.parse_known_args(argv)
+    pairs = zip(train_args, train_args[1:], strict=False)
+    swept = [value for flag, value in pairs if flag == "--sweep"]
+    if any(item.partition("=")[0].strip() == "scenario" for item in swept):
+        p.error(
+            "--sweep scenario: a screen chooses settings for one scenario (give "
+            "--scenario); the scenario is not a setting to choose"
+        )
     from fars_jax.ppo.checkpoint import read_json
     from fars_jax.ppo.cli import eval_main, train_main
     from fars_jax.ppo.run import SweepSpec

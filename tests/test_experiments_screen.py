@@ -62,3 +62,11 @@ def test_chosen_flags_set_each_field_the_way_it_can_be_set():
     assert parse_sweep(kinds["--sweep"]) == {"rules": ("monotone",)}
     with pytest.raises(ValueError, match="no variant"):
         screen.chosen_values(spec, "rules=other")
+
+
+def test_a_screen_refuses_to_choose_a_scenario(tmp_path, capsys):
+    with pytest.raises(SystemExit) as err:
+        screen.main(["--out", str(tmp_path / "s"), "--sweep", "scenario=easy,hard"])
+    assert err.value.code == 2
+    assert "the scenario is not a setting to choose" in capsys.readouterr().err
+    assert not (tmp_path / "s").exists()
