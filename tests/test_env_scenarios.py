@@ -287,3 +287,50 @@ def test_replay_against_another_scenarios_eval_flies_its_tracks(
         replay_main([str(policy), "--against", str(scored), "--scenario", "easy"])
     assert err.value.code == 2
     assert "scored this run on hard's tracks" in capsys.readouterr().err
+
+
+def test_a_checkpoint_from_before_track_params_loads_with_its_runs_scenarios(
+    scenario_sweep, tmp_path
+):
+    """A folder written before `EnvParams.track` existed (its checkpoint lacks those
+    leaves: simulated by rewriting this one without them) still loads, each run's
+    TrackParams from its scenario; without that rule the restore fails."""
+    import shutil
+
+    import orbax.checkpoint as ocp
+
+    from fars_jax.ppo.checkpoint import CheckpointError, Checkpoints
+    from fars_jax.ppo.run import load_run
+
+    folder = tmp_path / "old"
+    shutil.copytree(scenario_sweep, folder)
+    new = load_run(folder)
+    ckpts = Checkpoints(folder / "checkpoints")
+    step = ckpts.latest()
+    target = _flat(new.states)
+    saved = ckpts._restore_flat(step, target)
+    older = {k: v for k, v in saved["state"].items() if ".track." not in k}
+    assert len(older) < len(saved["state"])
+    shutil.rmtree(folder / "checkpoints" / str(step))
+    ckpts = Checkpoints(folder / "checkpoints")
+    ckpts._manager.save(
+        step,
+        args=ocp.args.Composite(
+            state=ocp.args.StandardSave(older), meta=ocp.args.JsonSave(saved["meta"])
+        ),
+        force=True,
+    )
+    ckpts._manager.wait_until_finished()
+    with pytest.raises(CheckpointError, match="does not match"):
+        ckpts.restore(jax.eval_shape(lambda: new.states), step)
+    old = load_run(folder)
+    for a, b in zip(jax.tree.leaves(old.states), jax.tree.leaves(new.states),
+                    strict=True):  # fmt: skip
+        np.testing.assert_array_equal(np.asarray(a), np.asarray(b))
+    np.testing.assert_array_equal(old.states.env_params.track.num_gates, [6, 8])
+
+
+def _flat(tree):
+    from fars_jax.ppo.checkpoint import flat_leaves
+
+    return flat_leaves(tree)

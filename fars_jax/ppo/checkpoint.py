@@ -72,12 +72,18 @@ class Checkpoints:
         self._manager.wait_until_finished()
 
     def restore(
-        self, abstract_state: Any, iteration: int | None = None
+        self,
+        abstract_state: Any,
+        iteration: int | None = None,
+        added: dict[str, Any] | None = None,
     ) -> tuple[Any, dict[str, Any]]:
         """Restore onto ``abstract_state`` (e.g. from ``jax.eval_shape``).
 
         Args:
             iteration: which checkpoint; None for the latest.
+            added: leaves (flat keys, as ``jax.tree_util.keystr`` names them, e.g.
+                ``.env_params.track.num_gates``) that a checkpoint written before
+                they existed lacks, with the values to give them then.
 
         Raises:
             CheckpointError: nothing saved, no checkpoint at ``iteration`` (the message
@@ -90,7 +96,7 @@ class Checkpoints:
             errors = []
             for step in reversed(kept):
                 try:
-                    out = self.restore(abstract_state, step)
+                    out = self.restore(abstract_state, step, added)
                 except CheckpointError as err:
                     errors.append(err)
                     continue
@@ -107,14 +113,20 @@ class Checkpoints:
                 f"no checkpoint at iteration {iteration} in {self.directory}; "
                 f"kept: {', '.join(map(str, kept))}"
             )
+        target = _on_local_devices(abstract_state)
         try:
-            restored = self._manager.restore(
-                step,
-                args=ocp.args.Composite(
-                    state=ocp.args.StandardRestore(_on_local_devices(abstract_state)),
-                    meta=ocp.args.JsonRestore(),
-                ),
-            )
+            try:
+                restored = self._restore_flat(step, target)
+            except Exception:
+                if not added:
+                    raise
+                # written before the ``added`` leaves existed: restore the rest
+                older = {k: v for k, v in target.items() if k not in added}
+                restored = self._restore_flat(step, older)
+                restored = {
+                    "state": {**restored["state"], **added},
+                    "meta": restored["meta"],
+                }
         except Exception as err:  # orbax raises many types; say what it means here
             # orbax / TensorStore messages can run to dozens of lines: the first
             first = str(err).strip().splitlines()[0][:300] if str(err).strip() else ""
@@ -127,6 +139,15 @@ class Checkpoints:
         state = _from_flat(abstract_state, restored["state"])
         _check_shapes(abstract_state, state, step, self.directory)
         return state, dict(restored["meta"])
+
+    def _restore_flat(self, step: int, target: dict[str, Any]) -> dict[str, Any]:
+        return self._manager.restore(
+            step,
+            args=ocp.args.Composite(
+                state=ocp.args.StandardRestore(target),
+                meta=ocp.args.JsonRestore(),
+            ),
+        )
 
     def close(self) -> None:
         self._manager.close()
@@ -144,6 +165,12 @@ def _on_local_devices(abstract: Any) -> dict[str, Any]:
         return jax.ShapeDtypeStruct(leaf.shape, leaf.dtype, sharding=sharding)
 
     return {k: place(v) for k, v in _to_flat(abstract).items()}
+
+
+def flat_leaves(tree: Any, prefix: str = "") -> dict[str, Any]:
+    """``tree``'s leaves by their checkpoint keys, each ``prefix`` + its path
+    (``jax.tree_util.keystr``)."""
+    return {prefix + k: v for k, v in _to_flat(tree).items()}
 
 
 def _to_flat(tree: Any) -> dict[str, Any]:

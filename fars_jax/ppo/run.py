@@ -240,6 +240,18 @@ def build(spec: SweepSpec, env: Any | None = None) -> tuple[Trainer, tuple]:
     return trainer, (keys, indices, stack(env_params), stack(hypers))
 
 
+def added_since(inputs: tuple) -> dict[str, Any]:
+    """The run-state leaves that checkpoints written before them lack, with their
+    values for these runs (``inputs``: `build`'s): each run's `TrackParams`
+    (``RunState.env_params.track``, added 2026-12-16), from its scenario."""
+    from fars_jax.ppo.checkpoint import flat_leaves
+
+    env_params = inputs[2]
+    if env_params is None:  # an env without EnvParams (the probe)
+        return {}
+    return flat_leaves(env_params.track, prefix=".env_params.track")
+
+
 @dataclasses.dataclass
 class LoadedRun:
     spec: SweepSpec
@@ -255,7 +267,9 @@ def load_run(
     spec = SweepSpec.from_dict(read_json(run_dir / CONFIG_FILE))
     trainer, inputs = build(spec, env)
     abstract = jax.eval_shape(trainer.init_runs, *inputs)
-    states, meta = Checkpoints(run_dir / "checkpoints").restore(abstract, iteration)
+    states, meta = Checkpoints(run_dir / "checkpoints").restore(
+        abstract, iteration, added_since(inputs)
+    )
     return LoadedRun(spec, trainer, states, int(meta["iteration"]))
 
 
@@ -562,7 +576,7 @@ def train_folder(
         def restore():
             saved = SweepSpec.from_dict(read_json(run_dir / CONFIG_FILE))
             _check_same(saved, spec)
-            states, meta = ckpts.restore(abstract)
+            states, meta = ckpts.restore(abstract, added=added_since(inputs))
             return states, int(meta["iteration"])
 
         states, start = share.decide("restore", restore)
