@@ -177,15 +177,15 @@ class EnvConfig:
 
     def params(
         self,
-        scenario: str | Scenario = "easy",
         fuzzy_systems: dict[str, Any] | None = None,
+        scenario: str | Scenario = "easy",
     ) -> EnvParams:
         """The traced parameters these settings stand for, on ``scenario``'s tracks.
 
         Args:
-            scenario: the track family (a name of SCENARIOS or a Scenario).
             fuzzy_systems: {"mamdani": MamdaniSystem, "sugeno": SugenoSystem}
                 replacing the default r_vd systems (either or both).
+            scenario: the track family (a name of SCENARIOS or a Scenario).
         """
         from fars_jax.fuzzy import vd_system
 
@@ -429,7 +429,7 @@ class RacingEnv(brax_base.Env):
         self._scenario = get_scenario(scenario)
         self._reward_idx = reward_index(reward)
         self._config = EnvConfig() if config is None else config
-        self._params = self._config.params(self._scenario)
+        self._params = self._config.params(scenario=self._scenario)
         self._mj_model = quadrotor.build_model(
             self._scenario.gate_diameter, self._config.drone
         )
@@ -474,7 +474,7 @@ class RacingEnv(brax_base.Env):
     def default_params(self) -> EnvParams:
         """The parameters of ``config`` and the scenario (before any
         ``with_params``)."""
-        return self._config.params(self._scenario)
+        return self._config.params(scenario=self._scenario)
 
     @property
     def reward_index(self) -> int | jax.Array:
