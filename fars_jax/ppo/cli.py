@@ -708,11 +708,10 @@ def _on_scenario(scenario: str, spec, states):
     import jax
     import jax.numpy as jnp
 
-    from fars_jax.env import AutoReset, make, track_params
-    from fars_jax.ppo.train import Trainer
+    from fars_jax.env import track_params
+    from fars_jax.ppo.run import racing_trainer
 
-    env = make(scenario, spec.rewards[0], **spec.env_overrides)
-    trainer = Trainer(spec.train, env, train_wrapper=AutoReset)
+    trainer = racing_trainer(spec, scenario)
     runs = states.reward_index.shape[0]
     track = jax.tree.map(
         lambda x: jnp.broadcast_to(x, (runs, *x.shape)), track_params(scenario)

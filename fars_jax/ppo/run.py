@@ -211,6 +211,15 @@ def _base_params(spec: SweepSpec, env: Any) -> Any:
     return env.params.replace(**{kind: system})
 
 
+def racing_trainer(spec: SweepSpec, scenario: str | None = None) -> Trainer:
+    """The Trainer of ``spec``'s racing env (auto-reset), built on ``scenario``'s
+    model (default the folder's scenario)."""
+    from fars_jax.env import AutoReset, make
+
+    env = make(scenario or spec.scenario, spec.rewards[0], **spec.env_overrides)
+    return Trainer(spec.train, env, train_wrapper=AutoReset)
+
+
 def build(spec: SweepSpec, env: Any | None = None) -> tuple[Trainer, tuple]:
     """Trainer and the stacked per-run inputs of ``Trainer.init_runs``: keys (R, 2),
     reward indices (R,), EnvParams and PPOHyper (leading R axis).
@@ -218,12 +227,11 @@ def build(spec: SweepSpec, env: Any | None = None) -> tuple[Trainer, tuple]:
     ``env`` replaces the racing env of ``spec.scenario`` (tests pass a probe env,
     which resets itself and has no EnvParams).
     """
-    from fars_jax.env import REWARDS, AutoReset, make
+    from fars_jax.env import REWARDS
 
     if env is None:
-        env = make(spec.scenario, spec.rewards[0], **spec.env_overrides)
-        trainer = Trainer(spec.train, env, train_wrapper=AutoReset)
-        base = _base_params(spec, env)
+        trainer = racing_trainer(spec)
+        base = _base_params(spec, trainer.env)
     else:
         trainer = Trainer(spec.train, env)
         base = getattr(env, "params", None)
