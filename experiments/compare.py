@@ -32,7 +32,7 @@ from typing import Any
 
 from experiments import figures as fg
 from experiments import run_outcomes
-from experiments.paper import write_run_outcomes, write_table
+from experiments.paper import TRACK_FIELD, write_run_outcomes, write_table
 from experiments.paper_numbers import SCENARIOS
 
 
@@ -88,7 +88,7 @@ def _folder_parts(
         if not (run_dir / name).is_file():
             raise CompareError(f"{run_dir}: no {name} (not a fars-train folder?)")
     config = json.loads((run_dir / "config.json").read_text())
-    if "scenario" in config.get("sweep", {}):
+    if TRACK_FIELD in config.get("sweep", {}):
         metrics_by, eval_by = fg.read_study(run_dir)
         return {sc: (rows, eval_by.get(sc)) for sc, rows in metrics_by.items()}
     scenario = config.get("scenario")

@@ -146,7 +146,7 @@ def _study_runs(folder: Path) -> list[tuple[str, str, str]]:
     """Per run of a scenario sweep's config.json, in stacking order: (scenario, its
     group in the folder, e.g. ``mamdani [scenario=hard,vd=2.0]``, its group within
     the scenario, ``mamdani [vd=2.0]``)."""
-    from fars_jax.env.params import TRACK_FIELD
+    from fars_jax.options import TRACK_FIELD
     from fars_jax.ppo.evaluate import run_group
 
     config = json.loads((folder / "config.json").read_text())

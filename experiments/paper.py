@@ -71,8 +71,9 @@ STAGES: tuple[str, ...] = ("train", "eval", "figures")
 STUDY = "study"
 """The folder (and timings key) of a ``--one-program`` study."""
 TRACK_FIELD = "scenario"
-"""fars-train's sweep field of the track family (`fars_jax.env.params.TRACK_FIELD`;
-not imported: this module loads without JAX)."""
+"""`fars_jax.options.TRACK_FIELD`, written out: importing fars_jax imports JAX and
+MuJoCo, which this module (the parent of the fars-train children) does without."""
+
 PRESETS: tuple[str, ...] = ("paper", "cpu")
 TRAIN_DONE = "train.done"
 NUM_TRACKS = 4

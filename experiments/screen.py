@@ -107,9 +107,11 @@ def main(argv: Sequence[str] | None = None) -> None:
         "chosen, e.g. a control; repeatable",
     )
     args, train_args = p.parse_known_args(argv)
+    from fars_jax.options import TRACK_FIELD
+
     pairs = zip(train_args, train_args[1:], strict=False)
     swept = [value for flag, value in pairs if flag == "--sweep"]
-    if any(item.partition("=")[0].strip() == "scenario" for item in swept):
+    if any(item.partition("=")[0].strip() == TRACK_FIELD for item in swept):
         p.error(
             "--sweep scenario: a screen chooses settings for one scenario (give "
             "--scenario); the scenario is not a setting to choose"

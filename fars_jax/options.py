@@ -10,6 +10,11 @@ from __future__ import annotations
 from collections.abc import Mapping, Sequence
 from typing import Any
 
+TRACK_FIELD = "scenario"
+"""The sweep field of the track family (a name of `SCENARIOS`): runs of several
+scenarios in one program (`EnvParams.track`, ``--sweep scenario=easy,hard``); here,
+outside the JAX modules, so the experiment scripts name it without importing JAX."""
+
 
 def check_choices(config: Any, choices: Mapping[str, Sequence[str]]) -> None:
     """Raise ValueError naming the field and its valid choices for the first string

@@ -481,6 +481,9 @@ def test_names_match_the_environment():
     assert tuple(env.SCENARIOS) == SCENARIOS
     assert tuple(env.REWARDS) == FORMULATIONS
     assert {k: v.num_gates for k, v in env.SCENARIOS.items()} == NUM_GATES
+    from fars_jax.options import TRACK_FIELD
+
+    assert paper.TRACK_FIELD == TRACK_FIELD
 
 
 def test_devices_and_env_preset_reach_fars_train():

@@ -19,6 +19,7 @@ from flax import struct
 
 from fars_jax.env.rewards import RewardWeights
 from fars_jax.env.scenarios import TrackParams, track_params
+from fars_jax.options import TRACK_FIELD
 
 ENV_SCALARS: tuple[str, ...] = (
     "start_pos_noise",
@@ -38,9 +39,6 @@ WEIGHT_FIELDS: tuple[str, ...] = tuple(
 FUZZY_FIELDS: tuple[str, ...] = ("rules", "mf.<input>.<term>.<k>")
 """Fuzzy-system fields: ``rules`` (a name of `fars_jax.fuzzy.RULE_TABLES`) and one
 membership parameter ``mf.distance.near.3`` (universe units; both systems)."""
-TRACK_FIELD = "scenario"
-"""The track family as a field (a name of `SCENARIOS`): runs of several scenarios in
-one program (`EnvParams.track`)."""
 SWEEPABLE_FIELDS: tuple[str, ...] = (
     (TRACK_FIELD,) + ENV_SCALARS + WEIGHT_FIELDS + FUZZY_FIELDS
 )
