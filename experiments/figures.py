@@ -148,13 +148,14 @@ def _study_runs(folder: Path) -> list[tuple[str, str, str]]:
     the scenario, ``mamdani [vd=2.0]``)."""
     from fars_jax.options import TRACK_FIELD
     from fars_jax.ppo.evaluate import run_group
+    from fars_jax.ppo.run import variant_label
 
     config = json.loads((folder / "config.json").read_text())
     out = []
     for run in config["runs"]:
         swept = dict(run.get("sweep", {}))
         scenario = str(swept.pop(TRACK_FIELD, config["scenario"]))
-        rest = ",".join(f"{k}={v}" for k, v in swept.items())
+        rest = variant_label(swept)
         inner = f"{run['reward']} [{rest}]" if rest else str(run["reward"])
         out.append((scenario, run_group(run), inner))
     return out

@@ -747,15 +747,12 @@ def stage_figures(
         if scenario in eval_by:
             fig = fg.per_gate_success({scenario: eval_by[scenario]})
             save(fig, f"per_gate_{scenario}.png")
+            # a study's runs are in its one folder, cached per scenario
+            folder, part = (study, scenario) if p.one_program else (
+                p.run_dir(scenario), None
+            )
             try:
-                if p.one_program:  # the study's folder, one cache per scenario
-                    traj = _trajectory_data(
-                        study, eval_by[scenario], trajectories, scenario
-                    )
-                else:
-                    traj = _trajectory_data(
-                        p.run_dir(scenario), eval_by[scenario], trajectories
-                    )
+                traj = _trajectory_data(folder, eval_by[scenario], trajectories, part)
             except Exception as err:  # one figure must not stop the rest
                 traj = f"trajectories failed: {type(err).__name__}: {err}"
                 failed = 1
