@@ -26,7 +26,9 @@
 # rules paper/monotone x vd_retreat 0/1), its paper/0 cell a same-program control;
 # gaussian: rl_games' policy, --set policy_distribution=normal; kl016 and clip5:
 # rl_games' KL target 0.016 and observation clamp 5, --set kl_target=0.016 /
-# --set obs_norm_clip=5).
+# --set obs_norm_clip=5; decimation2: IsaacLab's 50 Hz control, --env decimation=2,
+# the same 400 iterations then covering twice the simulated time and the discount
+# 0.99 a 2 s horizon; discount995: that horizon alone at 100 Hz, --set discount=0.995).
 # extend:NAME:ITERS continues every run of the scenario's protocol folder to ITERS
 # iterations (fars-train --from) into $WORK/extended/NAME, then evaluates it and draws
 # its figures (the iteration budget a bar needs).
@@ -139,7 +141,9 @@ for step in ${STEPS:-easy probe:easy hard probe:hard medium probe:medium bench:s
         gaussian) change="--set policy_distribution=normal" ;;
         kl016) change="--set kl_target=0.016" ;;
         clip5) change="--set obs_norm_clip=5" ;;
-        *) echo "unknown ablation '\$name'; valid: vd_potential vd_closing norm_fixed no_norm kl_stop mjx_contacts monotone no_pump fuzzy_grid gaussian kl016 clip5"; continue ;;
+        decimation2) change="--env decimation=2" ;;
+        discount995) change="--set discount=0.995" ;;
+        *) echo "unknown ablation '\$name'; valid: vd_potential vd_closing norm_fixed no_norm kl_stop mjx_contacts monotone no_pump fuzzy_grid gaussian kl016 clip5 decimation2 discount995"; continue ;;
       esac
       # the change after PROTO_ARGS: a later --env of the same field wins
       sc=${ABLATE_SCENARIO:-hard}; [ \$name = mjx_contacts ] && sc=${AB_SCENARIO:-easy}

@@ -214,7 +214,8 @@ def fly(
     cfg: EnvConfig,
     episode_length: int,
 ) -> Flight:
-    """Fly one episode with ``mujoco.mj_step`` at the env's 100 Hz control rate.
+    """Fly one episode with ``mujoco.mj_step``, ``cfg.decimation`` physics steps
+    per action (the env's control rate).
 
     ``policy``: obs (1, 33) -> action (1, 4).
     """
@@ -240,23 +241,33 @@ def fly(
         action = np.clip(action, -1.0, 1.0).astype(np.float32)
         data.ctrl[:] = action_to_ctrl(action, hover, cfg.action_mapping)
         p_prev = data.qpos[:3].copy()
-        mujoco.mj_step(model, data)
+        collided = finite = False
+        for _ in range(cfg.decimation):  # the action is held, as in env.step
+            mujoco.mj_step(model, data)
+            finite = np.all(np.isfinite(data.qpos)) and np.all(np.isfinite(data.qvel))
+            if not finite:  # a non-finite end is not a collision (env.step's rule)
+                collided = False
+                break
+            # mj_step detects contacts before integrating, as mjx.step does
+            collided |= bool(data.ncon) and bool(
+                np.any(data.contact.dist[: data.ncon] < 0)
+            )
         path.append(data.qpos.copy())
-        if not (np.all(np.isfinite(data.qpos)) and np.all(np.isfinite(data.qvel))):
+        if not finite:
             end = "nonfinite"
             break
         p = data.qpos[:3]
         passed = miss = False
-        if phase == RACING:
+        # A contact during the step comes before its crossing: neither a pass nor a
+        # miss (env.step's rule); a gate passed on a step that ends the episode
+        # otherwise still counts
+        if phase == RACING and not collided:
             passed, miss = gate_crossing(p_prev, p, track, k, cfg.pass_margin)
-        # A gate passed on the step that ends the episode still counts (as in env.step)
         gates += int(passed)
         k += int(passed)
         if phase == RACING and k >= track.num_gates:
             phase = HOVER
         prev_action = action
-        # mj_step detects contacts before integrating, as mjx.step does
-        collided = bool(data.ncon) and bool(np.any(data.contact.dist[: data.ncon] < 0))
         oob = bool(np.any(p < low) or np.any(p > high))
         if gates >= track.num_gates:  # fars-eval stops at the lap
             lap = step + 1

@@ -137,6 +137,10 @@ class EnvConfig:
         contacts: "mjx" (MJX's collision pipeline finds contacts) or "analytic"
             (MJX's contacts off; `fars_jax.env.collision` tests the same capsules
             in closed form on the same pre-step state).
+        decimation: physics steps per control step (IsaacLab's name): the policy
+            acts every ``decimation * timestep`` s and its action is held for that
+            many mjx.steps; 1 = 100 Hz control (default), 2 = 50 Hz (IsaacLab's
+            quadcopter). A contact on any of the physics steps ends the episode.
         drone: physical parameters.
         weights: reward coefficients.
     """
@@ -158,6 +162,7 @@ class EnvConfig:
     vd_mode: str = "per_step"
     vd_speed: str = "speed"
     contacts: str = "mjx"
+    decimation: int = 1
     drone: quadrotor.DroneParams = quadrotor.DroneParams()
     weights: RewardWeights = RewardWeights()
 
@@ -168,6 +173,12 @@ class EnvConfig:
                 raise ValueError(
                     f"{f.name} must be a number, got {getattr(self, f.name)!r}"
                 )
+        d = self.decimation
+        if not isinstance(d, int) or isinstance(d, bool) or d < 1:
+            raise ValueError(
+                f"decimation must be a whole number >= 1 (physics steps per control "
+                f"step; 2 = 50 Hz control), got {d!r}"
+            )
         if not isinstance(self.weights, RewardWeights):
             raise ValueError("weights must be a RewardWeights (set weights flat: vd=2)")
         if not isinstance(self.drone, quadrotor.DroneParams):
@@ -414,7 +425,8 @@ def approach_distance(
 class RacingEnv(brax_base.Env):
     """Zigzag gate racing with an MJX quadrotor (unbatched; vmap reset/step).
 
-    Control and physics both run at 1 / dt = 100 Hz (one mjx.step per env step).
+    Physics runs at 100 Hz (the model's timestep); the policy acts every
+    ``dt = decimation * timestep`` s (default 1: one mjx.step per env step).
     ``reset(rng, params)`` and ``step(state, action, params)`` take an `EnvParams`
     pytree (traced); left out, the env's own (``default_params``, or those bound by
     ``with_params``) are used, so the Brax `Env` API works unchanged.
@@ -491,8 +503,8 @@ class RacingEnv(brax_base.Env):
 
     @property
     def dt(self) -> float:
-        """Control period = physics timestep, s."""
-        return float(self._mj_model.opt.timestep)
+        """Control period = decimation x physics timestep, s."""
+        return self._config.decimation * float(self._mj_model.opt.timestep)
 
     @property
     def episode_length(self) -> int:
@@ -643,30 +655,45 @@ class RacingEnv(brax_base.Env):
         obs = jnp.nan_to_num(obs, nan=0.0, posinf=cfg.obs_clip, neginf=-cfg.obs_clip)
         return jnp.clip(obs, -cfg.obs_clip, cfg.obs_clip).astype(jnp.float32)
 
-    def _physics(self, d_prev: mjx.Data, action: jax.Array):
-        """One mjx.step from a sanitised action. Returns (data, finite, action,
-        action_ok); a non-finite result keeps the previous state's integrated
-        fields (derived ones are recomputed by the next mjx.step, and AutoReset
-        replaces a terminal state anyway)."""
+    def _physics(self, d_prev: mjx.Data, action: jax.Array, track: Track):
+        """``decimation`` mjx.steps holding one sanitised action. Returns (data,
+        finite, touching, action, action_ok): ``touching`` is a contact on any of
+        the physics steps (each judged on its pre-step state, `_touching`); a
+        non-finite result keeps the last finite state's integrated fields (derived
+        ones are recomputed by the next mjx.step, and AutoReset replaces a terminal
+        state anyway) and ends the counting of contacts."""
         action_ok = jnp.all(jnp.isfinite(action))
         action = jnp.where(action_ok, action, 0.0)
         action = jnp.clip(action, -1.0, 1.0).astype(jnp.float32)
         cfg = self._config
         ctrl = quadrotor.action_to_ctrl(action, self._hover_ctrl, cfg.action_mapping)
-        data = mjx.step(self._mjx_model, d_prev.replace(ctrl=ctrl))
-        finite = (
-            jnp.all(jnp.isfinite(data.qpos))
-            & jnp.all(jnp.isfinite(data.qvel))
-            & jnp.all(jnp.isfinite(data.act))
-            & jnp.all(jnp.isfinite(data.qacc_warmstart))
-        )
-        data = data.replace(
-            **{
-                f: jnp.where(finite, getattr(data, f), getattr(d_prev, f))
-                for f in _STATE_FIELDS
-            }
-        )
-        return data, finite, action, action_ok
+
+        def substep(carry, _):
+            d, finite, touching = carry
+            nxt = mjx.step(self._mjx_model, d.replace(ctrl=ctrl))
+            finite = (
+                finite
+                & jnp.all(jnp.isfinite(nxt.qpos))
+                & jnp.all(jnp.isfinite(nxt.qvel))
+                & jnp.all(jnp.isfinite(nxt.act))
+                & jnp.all(jnp.isfinite(nxt.qacc_warmstart))
+            )
+            touching = touching | (self._touching(d, nxt, track) & finite)
+            nxt = nxt.replace(
+                **{
+                    f: jnp.where(finite, getattr(nxt, f), getattr(d, f))
+                    for f in _STATE_FIELDS
+                }
+            )
+            return (nxt, finite, touching), None
+
+        carry = (d_prev, jnp.asarray(True), jnp.asarray(False))
+        if cfg.decimation == 1:  # the 100 Hz program as it always was: no loop
+            carry, _ = substep(carry, None)
+        else:  # one copy of mjx.step in the program, not decimation of them
+            carry, _ = jax.lax.scan(substep, carry, None, length=cfg.decimation)
+        data, finite, touching = carry
+        return data, finite, touching, action, action_ok
 
     def _touching(self, d_prev: mjx.Data, data: mjx.Data, track: Track) -> jax.Array:
         """() bool: the drone touches the floor or a gate on the pre-step state
@@ -686,9 +713,10 @@ class RacingEnv(brax_base.Env):
         )
         return gap < 0.0
 
-    def _gate_events(self, info, p_prev, p, d_prev, data, finite, params: EnvParams):
+    def _gate_events(self, info, p_prev, p, touching, finite, params: EnvParams):
         """Pass / miss of the active gate on segment p_prev -> p (crossing its plane
-        forward, inside / outside the opening), contacts, leaving the arena.
+        forward, inside / outside the opening), contacts (``touching``, from
+        `_physics`), leaving the arena.
         Returns a dict of () bools: passed, miss, collision, oob, terminated."""
         track: Track = info["track"]
         k = jnp.clip(info["gate_index"], 0, track.num_gates - 1)
@@ -705,10 +733,11 @@ class RacingEnv(brax_base.Env):
         inside = (jnp.abs(jnp.dot(p_cross - g, lateral)) <= half) & (
             jnp.abs(p_cross[2] - g[2]) <= half
         )
-        # Contacts are found on the state before the step (p_prev): a frame touched
-        # on the step whose centre crosses the plane was touched before the crossing,
-        # so that step is a collision, neither a pass nor a miss.
-        collision = self._touching(d_prev, data, track) & finite
+        # Contacts are found on the state before each physics step: a frame touched
+        # on the step whose centre crosses the plane was touched before the crossing
+        # (with decimation > 1: during the control step), so that step is a
+        # collision, neither a pass nor a miss.
+        collision = touching & finite
         crossed = crossed & ~collision
         miss = crossed & ~inside
         low, high = jnp.asarray(ARENA_LOW), jnp.asarray(ARENA_HIGH)
@@ -792,14 +821,16 @@ class RacingEnv(brax_base.Env):
         action: jax.Array,
         params: EnvParams | None = None,
     ) -> brax_base.State:
-        """One control step = one mjx.step (dt s): physics -> gate events -> reward
-        terms -> metrics. See docs/env.md for termination."""
+        """One control step (dt s, `decimation` mjx.steps): physics -> gate events
+        -> reward terms -> metrics. See docs/env.md for termination."""
         prm = self._params if params is None else params
         info, track = state.info, state.info["track"]
         d_prev: mjx.Data = state.pipeline_state
-        data, finite, action, action_ok = self._physics(d_prev, action)
+        data, finite, touching, action, action_ok = self._physics(
+            d_prev, action, track
+        )
         p_prev, p = d_prev.qpos[:3], data.qpos[:3]
-        ev = self._gate_events(info, p_prev, p, d_prev, data, finite, prm)
+        ev = self._gate_events(info, p_prev, p, touching, finite, prm)
 
         k, phase = info["gate_index"], info["phase"]
         new_k = k + ev["passed"].astype(jnp.int32)
