@@ -10,7 +10,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
-from test_replay import flight_track
+from test_replay import flight_start
 
 from fars_jax.env import make
 from fars_jax.env.racing import CONTACT_MODELS
@@ -76,16 +76,7 @@ def test_the_c_replay_flies_decimation_2_as_the_env():
     """A recorded 50 Hz JAX flight (a pass, then a miss) flown again by
     `fars_jax.replay.fly` with `mujoco.mj_step` under the same actions."""
     env = make("easy", "nonfuzzy", miss_ends_episode=1.0, decimation=2)
-    track = flight_track()
-    quat = jnp.array([np.cos(0.05), 0.0, 0.0, np.sin(0.05)])
-    s0 = env.make_state(
-        track,
-        jnp.array([-0.8, 0.02, 1.0]),
-        quat,
-        jnp.array([3.0, 0.1, 0.0]),
-        jnp.array([0.05, -0.05, 0.02]),
-        jax.random.PRNGKey(0),
-    )
+    s0 = flight_start(env)
     actions = np.asarray(
         jax.random.uniform(jax.random.PRNGKey(1), (40, 4), minval=-0.15, maxval=0.15)
     )

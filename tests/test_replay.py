@@ -43,19 +43,23 @@ def flight_track() -> Track:
     )
 
 
-@pytest.fixture(scope="module")
-def recorded():
-    """A JAX flight: start 0.8 m before gate 0 at 3 m/s, small random actions."""
-    track = flight_track()
+def flight_start(env):
+    """The recorded flight's start on `flight_track`: 0.8 m before gate 0 at 3 m/s."""
     quat = jnp.array([np.cos(0.05), 0.0, 0.0, np.sin(0.05)])
-    s0 = ENV.make_state(
-        track,
+    return env.make_state(
+        flight_track(),
         jnp.array([-0.8, 0.02, 1.0]),
         quat,
         jnp.array([3.0, 0.1, 0.0]),
         jnp.array([0.05, -0.05, 0.02]),
         jax.random.PRNGKey(0),
     )
+
+
+@pytest.fixture(scope="module")
+def recorded():
+    """A JAX flight from `flight_start`, small random actions."""
+    s0 = flight_start(ENV)
     actions = jax.random.uniform(
         jax.random.PRNGKey(1), (STEPS, 4), minval=-0.15, maxval=0.15
     )
