@@ -320,6 +320,29 @@ def test_policy_shift_metrics_split_normaliser_from_parameters(normalize):
         assert float(m["kl_normalizer_feature"]) == -1.0
 
 
+def test_grad_norm_is_measured_before_the_clip():
+    """grad_norm: the global norm of the SGD step's gradient before
+    max_grad_norm clips it (the same under any clip); grad_clipped: the fraction of
+    steps it clipped."""
+
+    def one_step(max_grad_norm):
+        cfg = PPOConfig(
+            num_envs=8,
+            horizon=8,
+            num_minibatches=1,
+            update_epochs=1,
+            max_grad_norm=max_grad_norm,
+        )
+        trainer = Trainer(cfg, TargetProbe())
+        state = trainer.init(jax.random.PRNGKey(0), 0)
+        return jax.jit(trainer.iteration)(state)[1]
+
+    tight, loose = one_step(1e-8), one_step(1e9)
+    assert float(tight["grad_norm"]) > 1e-6
+    assert float(tight["grad_norm"]) == pytest.approx(float(loose["grad_norm"]))
+    assert (float(tight["grad_clipped"]), float(loose["grad_clipped"])) == (1.0, 0.0)
+
+
 def test_feature_attribution_names_the_one_feature_whose_statistics_moved():
     """kl_normalizer_feature: the index of the observation feature whose statistics
     update alone moves the policy most; with one feature moved it is that one, and

@@ -402,6 +402,13 @@ class Trainer:
                 params, state.normalizer, batch, k, state.hyper
             )
             grads, metrics = self._pmean((grads, metrics))  # as Brax's pmap PPO
+            # before the clip: how often max_grad_norm throttles the step
+            norm = optax.global_norm(grads)
+            metrics = {
+                **metrics,
+                "grad_norm": norm,
+                "grad_clipped": (norm > cfg.max_grad_norm).astype(jnp.float32),
+            }
             updates, new_opt_state = self.optimizer.update(grads, opt_state, params)
             new_params = jax.tree_util.tree_map(
                 lambda p, u: p - lr * u, params, updates
@@ -581,6 +588,8 @@ class Trainer:
             "loss/total": losses["total_loss"],
             "kl": losses["kl_mean"],
             **shift,
+            "grad_norm": losses["grad_norm"],
+            "grad_clipped": losses["grad_clipped"],
             "policy_std": losses["policy_dist_mean_std"],
             "policy_mean_abs": self._pmean(jnp.mean(jnp.abs(loc))),
             "learning_rate": lr,
