@@ -322,8 +322,8 @@ def test_policy_shift_metrics_split_normaliser_from_parameters(normalize):
 
 def test_grad_norm_is_measured_before_the_clip():
     """grad_norm: the global norm of the SGD step's gradient before
-    max_grad_norm clips it (the same under any clip); grad_clipped: the fraction of
-    steps it clipped."""
+    max_grad_norm clips it (the same under any clip), grad_norm_policy/_value its
+    parts; grad_clipped: the fraction of steps it clipped."""
 
     def one_step(max_grad_norm):
         cfg = PPOConfig(
@@ -341,6 +341,10 @@ def test_grad_norm_is_measured_before_the_clip():
     assert float(tight["grad_norm"]) > 1e-6
     assert float(tight["grad_norm"]) == pytest.approx(float(loose["grad_norm"]))
     assert (float(tight["grad_clipped"]), float(loose["grad_clipped"])) == (1.0, 0.0)
+    # the actor's and the critic's parts, each non-zero, make up the whole
+    parts = np.array([float(tight[f"grad_norm_{n}"]) for n in ("policy", "value")])
+    assert parts.min() > 0
+    assert np.hypot(*parts) == pytest.approx(float(tight["grad_norm"]), rel=1e-5)
 
 
 def test_feature_attribution_names_the_one_feature_whose_statistics_moved():

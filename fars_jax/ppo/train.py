@@ -60,6 +60,11 @@ class RunState:
     hyper: PPOHyper  # the traced PPO scalars
 
 
+GRAD_METRICS = ("grad_norm", "grad_norm_policy", "grad_norm_value", "grad_clipped")
+"""Per-iteration means over the SGD steps: the global gradient norm before
+``max_grad_norm`` clips it, the actor's and the critic's parts of it, and the fraction
+of steps it clipped."""
+
 FEATURE_KL_SAMPLES = 512
 """Observations on which ``kl_normalizer_feature`` is computed, evenly spaced over the
 minibatch that ``kl_normalizer`` uses: the attribution costs one forward pass per
@@ -402,11 +407,14 @@ class Trainer:
                 params, state.normalizer, batch, k, state.hyper
             )
             grads, metrics = self._pmean((grads, metrics))  # as Brax's pmap PPO
-            # before the clip: how often max_grad_norm throttles the step
+            # before the clip: how often max_grad_norm throttles the step, and
+            # which network's gradient (one clip for both) sets the norm
             norm = optax.global_norm(grads)
             metrics = {
                 **metrics,
                 "grad_norm": norm,
+                "grad_norm_policy": optax.global_norm(grads.policy),
+                "grad_norm_value": optax.global_norm(grads.value),
                 "grad_clipped": (norm > cfg.max_grad_norm).astype(jnp.float32),
             }
             updates, new_opt_state = self.optimizer.update(grads, opt_state, params)
@@ -588,8 +596,7 @@ class Trainer:
             "loss/total": losses["total_loss"],
             "kl": losses["kl_mean"],
             **shift,
-            "grad_norm": losses["grad_norm"],
-            "grad_clipped": losses["grad_clipped"],
+            **{k: losses[k] for k in GRAD_METRICS},
             "policy_std": losses["policy_dist_mean_std"],
             "policy_mean_abs": self._pmean(jnp.mean(jnp.abs(loc))),
             "learning_rate": lr,
