@@ -409,12 +409,12 @@ class Trainer:
             grads, metrics = self._pmean((grads, metrics))  # as Brax's pmap PPO
             # before the clip: how often max_grad_norm throttles the step, and
             # which network's gradient (one clip for both) sets the norm
-            norm = optax.global_norm(grads)
+            norm = optax.tree.norm(grads)
             metrics = {
                 **metrics,
                 "grad_norm": norm,
-                "grad_norm_policy": optax.global_norm(grads.policy),
-                "grad_norm_value": optax.global_norm(grads.value),
+                "grad_norm_policy": optax.tree.norm(grads.policy),
+                "grad_norm_value": optax.tree.norm(grads.value),
                 "grad_clipped": (norm > cfg.max_grad_norm).astype(jnp.float32),
             }
             updates, new_opt_state = self.optimizer.update(grads, opt_state, params)
