@@ -179,6 +179,18 @@ class Start:
     qvel: np.ndarray  # (6,)
     prev_action: np.ndarray  # (4,)
 
+    @classmethod
+    def from_state(cls, state: Any, index: int | None = None) -> Start:
+        """From a (batched, then ``index`` picks one) JAX env state."""
+        pick = (lambda x: x) if index is None else (lambda x: x[index])
+        d = state.pipeline_state
+        return cls(
+            NpTrack.from_track(state.info["track"], index),
+            pick(np.asarray(d.qpos, np.float64)),
+            pick(np.asarray(d.qvel, np.float64)),
+            pick(np.asarray(state.info["prev_action"], np.float32)),
+        )
+
 
 def eval_starts(env: Any, episodes: int, seed: int, first: int | None = None):
     """The starts of ``fars-eval``'s episodes for ``--episodes``/``--seed`` (its key
@@ -187,13 +199,7 @@ def eval_starts(env: Any, episodes: int, seed: int, first: int | None = None):
 
     keys = jax.random.split(jax.random.PRNGKey(seed), episodes)[:first]
     s = jax.device_get(jax.jit(jax.vmap(env.reset))(keys))
-    qpos = np.asarray(s.pipeline_state.qpos, np.float64)
-    qvel = np.asarray(s.pipeline_state.qvel, np.float64)
-    prev = np.asarray(s.info["prev_action"], np.float32)
-    return [
-        Start(NpTrack.from_track(s.info["track"], i), qpos[i], qvel[i], prev[i])
-        for i in range(len(qpos))
-    ]
+    return [Start.from_state(s, i) for i in range(len(s.pipeline_state.qpos))]
 
 
 @dataclasses.dataclass(frozen=True)

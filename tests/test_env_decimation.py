@@ -14,7 +14,7 @@ from test_replay import flight_start
 
 from fars_jax.env import make
 from fars_jax.env.racing import CONTACT_MODELS
-from fars_jax.replay import NpTrack, Start, fly
+from fars_jax.replay import Start, fly
 
 LEVEL = jnp.array([1.0, 0.0, 0.0, 0.0])
 
@@ -84,12 +84,7 @@ def test_the_c_replay_flies_decimation_2_as_the_env():
     end = int(np.argmax(metrics["miss"] > 0))
     assert end > 0 and metrics["gates_passed"][end] == 1
     s0 = jax.device_get(s0)
-    start = Start(
-        NpTrack.from_track(s0.info["track"]),
-        np.asarray(s0.pipeline_state.qpos, np.float64),
-        np.asarray(s0.pipeline_state.qvel, np.float64),
-        np.asarray(s0.info["prev_action"]),
-    )
+    start = Start.from_state(s0)
     it = iter(actions)
     flight = fly(env.mj_model, lambda obs: next(it)[None], start, env.config, 40)
     assert flight.end == "miss" and flight.gates_passed == 1 and not flight.collision

@@ -108,12 +108,7 @@ def test_mj_step_flies_the_recorded_actions_like_mjx(recorded):
     s0, actions, (_, qpos, _, metrics, _) = recorded
     end = int(np.argmax(metrics["miss"] > 0))
     it = iter(actions)
-    start = Start(
-        NpTrack.from_track(s0.info["track"]),
-        np.asarray(s0.pipeline_state.qpos, np.float64),
-        np.asarray(s0.pipeline_state.qvel, np.float64),
-        np.asarray(s0.info["prev_action"]),
-    )
+    start = Start.from_state(s0)
     flight = fly(ENV.mj_model, lambda obs: next(it)[None], start, ENV.config, STEPS)
     assert flight.end == "miss" and flight.gates_passed == 1 and not flight.collision
     assert len(flight.qpos) == end + 2  # start + steps up to the miss
