@@ -409,14 +409,11 @@ class Trainer:
             grads, metrics = self._pmean((grads, metrics))  # as Brax's pmap PPO
             # before the clip: how often max_grad_norm throttles the step, and
             # which network's gradient (one clip for both) sets the norm
-            norm = optax.tree.norm(grads)
-            metrics = {
-                **metrics,
-                "grad_norm": norm,
-                "grad_norm_policy": optax.tree.norm(grads.policy),
-                "grad_norm_value": optax.tree.norm(grads.value),
-                "grad_clipped": (norm > cfg.max_grad_norm).astype(jnp.float32),
-            }
+            parts = optax.tree.norm(grads.policy), optax.tree.norm(grads.value)
+            norm = jnp.hypot(*parts)  # the global norm the clip sees
+            clipped = (norm > cfg.max_grad_norm).astype(jnp.float32)
+            grad_stats = (norm, *parts, clipped)
+            metrics = {**metrics, **dict(zip(GRAD_METRICS, grad_stats, strict=True))}
             updates, new_opt_state = self.optimizer.update(grads, opt_state, params)
             new_params = jax.tree_util.tree_map(
                 lambda p, u: p - lr * u, params, updates
