@@ -289,12 +289,17 @@ def test_replay_against_another_scenarios_eval_flies_its_tracks(
     assert "scored this run on hard's tracks" in capsys.readouterr().err
 
 
+@pytest.mark.parametrize(
+    "lacks", [(".track.", ".value_stats."), (".value_stats.",)], ids=["12-15", "12-16"]
+)
 def test_a_checkpoint_from_before_track_params_loads_with_its_runs_scenarios(
-    scenario_sweep, tmp_path
+    scenario_sweep, tmp_path, lacks
 ):
-    """A folder written before `EnvParams.track` existed (its checkpoint lacks those
-    leaves: simulated by rewriting this one without them) still loads, each run's
-    TrackParams from its scenario; without that rule the restore fails."""
+    """A folder written before `EnvParams.track` (2026-12-16) or
+    `RunState.value_stats` (2026-12-17) existed (its checkpoint lacks those leaves:
+    simulated by rewriting this one without them) still loads, each run's
+    TrackParams from its scenario and empty value statistics, the leaves it holds
+    from it; without that rule the restore fails."""
     import shutil
 
     import orbax.checkpoint as ocp
@@ -309,7 +314,9 @@ def test_a_checkpoint_from_before_track_params_loads_with_its_runs_scenarios(
     step = ckpts.latest()
     target = _flat(new.states)
     saved = ckpts._restore_flat(step, target)
-    older = {k: v for k, v in saved["state"].items() if ".track." not in k}
+    older = {
+        k: v for k, v in saved["state"].items() if not any(n in k for n in lacks)
+    }
     assert len(older) < len(saved["state"])
     shutil.rmtree(folder / "checkpoints" / str(step))
     ckpts = Checkpoints(folder / "checkpoints")

@@ -358,7 +358,7 @@ def test_feature_attribution_names_the_one_feature_whose_statistics_moved():
     trainer = Trainer(cfg, probe)
     state = trainer.init(jax.random.PRNGKey(0), 0)
     _, _, _, data, _, _ = trainer._rollout(state, jax.random.PRNGKey(1))
-    data = trainer._update_batch(state, data)  # [N, T]
+    data, _ = trainer._update_batch(state, data)  # [N, T]
     floor = probe.action_size * np.log1p(1e-5)
     for j in range(probe.observation_size):
         moved = state.normalizer.replace(

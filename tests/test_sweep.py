@@ -247,6 +247,8 @@ def test_branch_continues_a_run_exactly_and_under_a_variant(
         (["--num-envs", "8", "--iterations", "3"], "num_envs is 4"),
         (["--sweep", "rules=paper", "--iterations", "3"], "already swept"),
         (["--seeds", "2", "--iterations", "3"], "keeps the source folder's"),
+        (["--set", "value_normalization=true", "--iterations", "3"],
+         "trained in the other units"),
     ]:
         bad = tmp_path / "bad"
         with pytest.raises(SystemExit) as err:

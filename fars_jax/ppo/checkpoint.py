@@ -83,7 +83,8 @@ class Checkpoints:
             iteration: which checkpoint; None for the latest.
             added: leaves (flat keys, as ``jax.tree_util.keystr`` names them, e.g.
                 ``.env_params.track.num_gates``) that a checkpoint written before
-                they existed lacks, with the values to give them then.
+                they existed lacks, with the values to give them then (those the
+                checkpoint holds are restored from it).
 
         Raises:
             CheckpointError: nothing saved, no checkpoint at ``iteration`` (the message
@@ -118,13 +119,15 @@ class Checkpoints:
             try:
                 restored = self._restore_flat(step, target)
             except Exception:
-                if not added:
+                saved = self._saved_keys(step) if added else set()
+                absent = {k: v for k, v in (added or {}).items() if k not in saved}
+                if not absent:
                     raise
-                # written before the ``added`` leaves existed: restore the rest
-                older = {k: v for k, v in target.items() if k not in added}
+                # written before some ``added`` leaves existed: restore the rest
+                older = {k: v for k, v in target.items() if k not in absent}
                 restored = self._restore_flat(step, older)
                 restored = {
-                    "state": {**restored["state"], **added},
+                    "state": {**restored["state"], **absent},
                     "meta": restored["meta"],
                 }
         except Exception as err:  # orbax raises many types; say what it means here
@@ -148,6 +151,12 @@ class Checkpoints:
                 meta=ocp.args.JsonRestore(),
             ),
         )
+
+    def _saved_keys(self, step: int) -> set[str]:
+        """The flat keys of the state saved at ``step`` (from orbax's metadata)."""
+        path = self.directory / str(step) / "state"
+        metadata = ocp.StandardCheckpointer().metadata(path).item_metadata
+        return set(metadata.keys())
 
     def close(self) -> None:
         self._manager.close()

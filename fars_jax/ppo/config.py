@@ -90,6 +90,11 @@ class PPOConfig:
     max_grad_norm: float = 1.0
     reward_scaling: float = 1.0
     normalize_observations: bool = True
+    value_normalization: bool = False
+    """rl_games' ``normalize_value`` (IsaacLab's quadcopter sets it): the critic
+    predicts values in units of a running mean and std of its targets
+    (`fars_jax.ppo.value_norm`), so the value loss and its share of the one
+    gradient clip do not grow with the returns. False: Brax's raw values. Static."""
     obs_norm_clip: float | None = 10.0
     """Normalised observations are clipped to +-this (None: no clip). Without it, a
     feature constant so far (running std at its 1e-6 floor) enters the networks as
@@ -238,6 +243,11 @@ class PPOConfig:
                 "gae=brax_scan is Brax's loss as is, without the bounds loss of "
                 "policy_distribution=normal: use gae=prefix_scan or "
                 "bounds_loss_coef=0"
+            )
+        if self.value_normalization and self.gae == "brax_scan":
+            raise ValueError(
+                "gae=brax_scan is Brax's loss as is, with raw values: "
+                "value_normalization=true needs gae=prefix_scan"
             )
         if not self.policy_hidden or not self.value_hidden:
             raise ValueError("policy_hidden and value_hidden need at least one layer")

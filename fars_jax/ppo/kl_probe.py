@@ -37,12 +37,14 @@ def _probe_fn(trainer: Any, lrs: Sequence[float], seed: int):
 
     def probe(state):
         _, _, _, data, _, _ = trainer._rollout(state, jax.random.PRNGKey(seed))
-        data = trainer._update_batch(state, data)  # [N, T]
+        data, value_stats = trainer._update_batch(state, data)  # [N, T]
         batch = jax.tree_util.tree_map(lambda x: x[: cfg.minibatch_envs], data)
         key = jax.random.PRNGKey(seed + 1)
 
         def loss(params):
-            return trainer._loss(params, state.normalizer, batch, key, state.hyper)
+            return trainer._loss(
+                params, state.normalizer, batch, key, state.hyper, value_stats
+            )
 
         (_, at_behaviour), grads = jax.value_and_grad(loss, has_aux=True)(state.params)
         updates, _ = trainer.optimizer.update(grads, state.opt_state, state.params)

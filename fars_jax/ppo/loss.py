@@ -6,6 +6,9 @@ KL of the pre-tanh Gaussians for the adaptive learning rate), with two changes t
 not alter its value: GAE goes through ``fars_jax.ppo.gae.compute_gae`` (no ``T``-step
 loop; why in that module), and only the metrics the trainer logs are returned.
 ``tests/test_ppo_core.py`` checks loss, metrics and gradients against Brax's.
+Two options leave Brax's loss (both off by default): rl_games' bounds loss
+(``bounds_loss_coef``) and value normalisation (``value_stats``,
+``tests/test_ppo_value_norm.py``).
 
 With ``env_axis`` (a run's envs sharded over devices, ``fars_jax.ppo.shard_envs``)
 the minibatch is this device's share of the columns of a global one: the advantages
@@ -26,6 +29,7 @@ from brax.training.agents.ppo import losses as brax_losses
 from brax.training.agents.ppo import networks as ppo_networks
 
 from fars_jax.ppo.gae import compute_gae
+from fars_jax.ppo.value_norm import denormalize_value, normalize_value
 
 
 def ppo_loss(
@@ -43,13 +47,17 @@ def ppo_loss(
     vf_coefficient: float,
     env_axis: str | None = None,
     bounds_loss_coef: float = 0.0,
+    value_stats: Any = None,
 ) -> tuple[jax.Array, dict[str, jax.Array]]:
     """Scalar loss and metrics for a minibatch ``data`` with leading dims [B, T]
     (extras: ``state_extras.truncation``, ``policy_extras.raw_action``,
     ``log_prob`` and ``distribution_params``, as Brax's loss needs). ``env_axis``:
     the mesh axis the minibatch's B envs are split over (None: all here).
     ``bounds_loss_coef``: weight of rl_games' bounds loss on the policy mean
-    (`fars_jax.ppo.gaussian.bounds_loss`; 0, Brax's loss, leaves it out)."""
+    (`fars_jax.ppo.gaussian.bounds_loss`; 0, Brax's loss, leaves it out).
+    ``value_stats``: rl_games' value normalisation (`fars_jax.ppo.value_norm`): the
+    critic's outputs are denormalised for GAE and regressed on the normalised
+    targets (None, Brax's loss: raw values)."""
     dist = ppo_network.parametric_action_distribution
     data = jax.tree_util.tree_map(lambda x: jnp.swapaxes(x, 0, 1), data)  # [T, B]
     logits = ppo_network.policy_network.apply(
@@ -58,6 +66,10 @@ def ppo_loss(
     value_apply = ppo_network.value_network.apply
     baseline = value_apply(normalizer_params, params.value, data.observation)
     bootstrap = value_apply(normalizer_params, params.value, data.next_observation[-1])
+    output = baseline  # the critic's own units, which the value loss regresses
+    if value_stats is not None:
+        baseline = denormalize_value(baseline, value_stats)
+        bootstrap = denormalize_value(bootstrap, value_stats)
 
     rewards = data.reward * reward_scaling
     truncation = data.extras["state_extras"]["truncation"]
@@ -76,7 +88,9 @@ def ppo_loss(
     rho = jnp.exp(log_prob - data.extras["policy_extras"]["log_prob"])
     clipped = jnp.clip(rho, 1 - clipping_epsilon, 1 + clipping_epsilon)
     policy_loss = -jnp.mean(jnp.minimum(rho * advantages, clipped * advantages))
-    v_loss = jnp.mean(jnp.square(vs - baseline)) * 0.5 * vf_coefficient
+    if value_stats is not None:
+        vs = normalize_value(vs, value_stats)
+    v_loss = jnp.mean(jnp.square(vs - output)) * 0.5 * vf_coefficient
     if env_axis is None:
         entropy = dist.entropy(logits, rng)
     else:

@@ -251,13 +251,19 @@ def build(spec: SweepSpec, env: Any | None = None) -> tuple[Trainer, tuple]:
 def added_since(inputs: tuple) -> dict[str, Any]:
     """The run-state leaves that checkpoints written before them lack, with their
     values for these runs (``inputs``: `build`'s): each run's `TrackParams`
-    (``RunState.env_params.track``, added 2026-12-16), from its scenario."""
+    (``RunState.env_params.track``, added 2026-12-16), from its scenario, and the
+    value statistics (``RunState.value_stats``, added 2026-12-17), empty: those
+    runs trained with raw values."""
     from fars_jax.ppo.checkpoint import flat_leaves
+    from fars_jax.ppo.value_norm import init_value_stats
 
+    runs = inputs[0].shape[0]
+    empty = jax.tree.map(lambda x: jnp.stack([x] * runs), init_value_stats())
+    added = flat_leaves(empty, prefix=".value_stats")
     env_params = inputs[2]
-    if env_params is None:  # an env without EnvParams (the probe)
-        return {}
-    return flat_leaves(env_params.track, prefix=".env_params.track")
+    if env_params is not None:  # None: an env without EnvParams (the probe)
+        added.update(flat_leaves(env_params.track, prefix=".env_params.track"))
+    return added
 
 
 @dataclasses.dataclass
@@ -281,8 +287,16 @@ def load_run(
     return LoadedRun(spec, trainer, states, int(meta["iteration"]))
 
 
-BRANCH_FIXED = ("num_envs", "policy_hidden", "value_hidden", "activation")
-"""PPOConfig fields a branch must keep: they fix the shapes of the run state."""
+_SHAPES = "it fixes the run state's shapes"
+BRANCH_FIXED: dict[str, str] = {
+    "num_envs": _SHAPES,
+    "policy_hidden": _SHAPES,
+    "value_hidden": _SHAPES,
+    "activation": _SHAPES,
+    "policy_distribution": _SHAPES,
+    "value_normalization": "the critic was trained in the other units",
+}
+"""PPOConfig fields a branch must keep, with the reason."""
 
 
 def branch_folder(
@@ -299,17 +313,17 @@ def branch_folder(
 
     Raises:
         CheckpointError: no usable checkpoint in ``source``.
-        ValueError: ``spec`` changes a state-shaping field (`BRANCH_FIXED`), the
+        ValueError: ``spec`` changes a field a branch keeps (`BRANCH_FIXED`), the
         scenario, or a run that has no source run.
     """
     loaded = load_run(source, iteration)
     old = loaded.spec
-    for name in BRANCH_FIXED:
+    for name, reason in BRANCH_FIXED.items():
         a, b = getattr(old.train, name), getattr(spec.train, name)
         if a != b:
             raise ValueError(
                 f"--from: {name} is {a!r} in {source} and cannot change in a branch "
-                f"(it fixes the run state's shapes), got {b!r}"
+                f"({reason}), got {b!r}"
             )
     if spec.scenario != old.scenario:
         raise ValueError(

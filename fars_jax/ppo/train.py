@@ -32,7 +32,14 @@ from brax.training.agents.ppo import networks as ppo_networks
 from flax import linen
 
 from fars_jax.ppo.config import PPOConfig, PPOHyper
+from fars_jax.ppo.gae import compute_gae
 from fars_jax.ppo.loss import own_slice, policy_kl, ppo_loss, sharded_sample
+from fars_jax.ppo.value_norm import (
+    VALUE_METRICS,
+    denormalize_value,
+    init_value_stats,
+    update_value_stats,
+)
 
 _ACTIVATION = {
     "elu": linen.elu,
@@ -49,6 +56,7 @@ class RunState:
     params: ppo_losses.PPONetworkParams
     opt_state: optax.OptState
     normalizer: running_statistics.RunningStatisticsState
+    value_stats: running_statistics.RunningStatisticsState  # () mean/std of values
     env_state: State  # leaves have a leading (num_envs,) axis
     episode_return: jax.Array  # (num_envs,) running undiscounted return
     episode_length: jax.Array  # (num_envs,) running length in env steps
@@ -229,6 +237,7 @@ class Trainer:
             params=params,
             opt_state=self.optimizer.init(params),
             normalizer=normalizer,
+            value_stats=init_value_stats(),
             env_state=env_state,
             episode_return=zeros,
             episode_length=zeros,
@@ -361,23 +370,58 @@ class Trainer:
         uses the behaviour parameters and normaliser, so it is a constant target.
         """
         truncation = data.extras["state_extras"]["truncation"]
-        values = self.networks.value_network.apply(
-            state.normalizer, state.params.value, data.observation
-        )
+        values = self._behaviour_values(state, data.observation)
         reward = data.reward + state.hyper.discount * truncation * values
         no_truncation = {"truncation": jnp.zeros_like(truncation)}
         extras = {**data.extras, "state_extras": no_truncation}
         return data._replace(reward=jax.lax.stop_gradient(reward), extras=extras)
 
-    def _update_batch(self, state: RunState, data):
-        """Rollout data [T, N] -> the update's batch [N, T]: the time-limit bootstrap
-        folded into the reward (``_bootstrap_truncation``), environments first."""
-        data = self._bootstrap_truncation(state, data)
-        return jax.tree_util.tree_map(lambda x: jnp.swapaxes(x, 0, 1), data)
+    def _behaviour_values(self, state: RunState, obs: jax.Array) -> jax.Array:
+        """The behaviour critic's values of ``obs`` [..., obs_size] in reward units
+        (its output denormalised with ``value_normalization``)."""
+        out = self.networks.value_network.apply(
+            state.normalizer, state.params.value, obs
+        )
+        if not self.config.value_normalization:
+            return out
+        return denormalize_value(out, state.value_stats)
 
-    def _loss(self, params, normalizer, data, key, hyper: PPOHyper):
+    def _update_value_stats(self, state: RunState, data) -> Any:
+        """``state.value_stats`` after this iteration's behaviour values and GAE
+        returns on the folded rollout data [T, N] (rl_games' ``prepare_dataset``,
+        before the epochs); unchanged without ``value_normalization``."""
+        if not self.config.value_normalization:
+            return state.value_stats
+        hyper = state.hyper
+        values = self._behaviour_values(state, data.observation)
+        bootstrap = self._behaviour_values(state, data.next_observation[-1])
+        truncation = data.extras["state_extras"]["truncation"]  # zeros once folded
+        returns, _ = compute_gae(
+            truncation,
+            (1 - data.discount) * (1 - truncation),
+            data.reward * hyper.reward_scaling,
+            values,
+            bootstrap,
+            hyper.gae_lambda,
+            hyper.discount,
+        )
+        return update_value_stats(state.value_stats, values, returns, self.env_axis)
+
+    def _update_batch(self, state: RunState, data):
+        """Rollout data [T, N] -> (the update's batch [N, T], the value statistics
+        its loss uses): the time-limit bootstrap folded into the reward
+        (``_bootstrap_truncation``), environments first."""
+        data = self._bootstrap_truncation(state, data)
+        value_stats = self._update_value_stats(state, data)
+        batch = jax.tree_util.tree_map(lambda x: jnp.swapaxes(x, 0, 1), data)
+        return batch, value_stats
+
+    def _loss(self, params, normalizer, data, key, hyper: PPOHyper, value_stats=None):
+        """The minibatch loss and metrics; ``value_stats`` is read only with
+        ``value_normalization``."""
         cfg = self.config
         loss = ppo_loss if cfg.gae == "prefix_scan" else ppo_losses.compute_ppo_loss
+        extra = {"value_stats": value_stats} if cfg.value_normalization else {}
         return loss(
             params,
             normalizer,
@@ -393,6 +437,7 @@ class Trainer:
             vf_coefficient=hyper.value_loss_coef,
             **({} if self.env_axis is None else {"env_axis": self.env_axis}),
             **self._bounds,
+            **extra,
         )
 
     def _update(self, state: RunState, data, key: jax.Array):
@@ -404,7 +449,7 @@ class Trainer:
             params, opt_state, lr, stopped = carry
             batch, k = batch_and_key
             (_, metrics), grads = grad_fn(
-                params, state.normalizer, batch, k, state.hyper
+                params, state.normalizer, batch, k, state.hyper, state.value_stats
             )
             grads, metrics = self._pmean((grads, metrics))  # as Brax's pmap PPO
             # before the clip: how often max_grad_norm throttles the step, and
@@ -553,7 +598,8 @@ class Trainer:
         """One PPO iteration: rollout, normaliser update, SGD; scalar metrics."""
         key, k_roll, k_update = jax.random.split(state.key, 3)
         env_state, ep_ret, ep_len, data, stats, ends = self._rollout(state, k_roll)
-        data = self._update_batch(state, data)
+        data, value_stats = self._update_batch(state, data)
+        state = state.replace(value_stats=value_stats)  # what the loss reads
         params, opt_state, lr, losses = self._update(state, data, k_update)
         # The normaliser moves after the SGD, so the loss sees the observations as the
         # behaviour policy saw them (else the first iterations' KL is pure rescaling).
@@ -600,6 +646,9 @@ class Trainer:
         }
         if "sgd_steps" in losses:  # kl_stop: the fraction of SGD steps taken
             metrics["sgd_steps"] = losses["sgd_steps"]
+        if self.config.value_normalization:
+            stats = (value_stats.mean, value_stats.std)
+            metrics.update(dict(zip(VALUE_METRICS, stats, strict=True)))
         finite = _tree_all_finite(params) & jnp.isfinite(losses["total_loss"])
         metrics["finite"] = finite.astype(jnp.float32)
         new_state = state.replace(
