@@ -35,7 +35,8 @@ train: $(VENV)/.installed
 test: $(VENV)/.installed $(VENV)/.render
 	$(BIN)/ruff check fars_jax tests experiments
 	cd tests && MUJOCO_GL=$$(cat ../$(VENV)/.render) JAX_PLATFORMS=cpu \
-		../$(BIN)/python -m pytest -q -p no:cacheprovider -n $(TEST_WORKERS) --dist loadfile .
+		../$(BIN)/python -m pytest -q -p no:cacheprovider -n $(TEST_WORKERS) --dist loadfile \
+		--durations=20 .
 
 clean:
 	rm -rf $(VENV) build *.egg-info
