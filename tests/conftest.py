@@ -83,6 +83,30 @@ def probe_config(**overrides):
     )
 
 
+LOSS_KWARGS = dict(
+    entropy_cost=0.01, discounting=0.9, reward_scaling=1.0, gae_lambda=0.95,
+    clipping_epsilon=0.2, normalize_advantage=True, vf_coefficient=1.0,
+)  # fmt: skip
+"""The loss settings of the tests that hold ``ppo_loss`` against Brax's."""
+
+
+def probe_minibatch(cfg):
+    """(trainer, state, data [N, T]): a fresh run of ``cfg`` on the probe env
+    (episodes of 5 steps, so truncations are in it) and one rollout of it, envs
+    first, as the loss takes it (test_ppo_core, test_ppo_gaussian,
+    test_ppo_value_norm)."""
+    import jax.numpy as jnp
+
+    from fars_jax.ppo.probe import TargetProbe
+    from fars_jax.ppo.train import Trainer
+
+    trainer = Trainer(cfg, TargetProbe(episode_length=5))
+    state = trainer.init(jax.random.PRNGKey(0), 0)
+    _, _, _, data, _, _ = trainer._rollout(state, jax.random.PRNGKey(1))
+    data = jax.tree_util.tree_map(lambda x: jnp.swapaxes(x, 0, 1), data)
+    return trainer, state, data
+
+
 def run_on_forced_devices(script: str, *args: str, devices: int, timeout: int = 600):
     """``python -c script *args`` in a subprocess whose CPU backend has ``devices``
     host devices (XLA's flag must be set before JAX starts, hence the subprocess).

@@ -11,7 +11,7 @@ import numpy as np
 import pytest
 from brax.training.agents.ppo import losses as brax_losses
 from brax.training.agents.ppo.losses import compute_gae as brax_gae
-from conftest import probe_config
+from conftest import LOSS_KWARGS, probe_config, probe_minibatch
 
 from fars_jax.ppo.config import (
     PRESETS,
@@ -139,19 +139,13 @@ def test_loss_matches_brax_compute_ppo_loss():
     # gradients on a real rollout, with truncations and terminations in it, after the
     # policy has moved from the behaviour one (so ratios and KL are not trivial).
     cfg = PPOConfig(num_envs=8, horizon=16, num_minibatches=2, discount=0.9)
-    trainer = Trainer(cfg, TargetProbe(episode_length=5))
-    state = trainer.init(jax.random.PRNGKey(0), 0)
-    _, _, _, data, _, _ = trainer._rollout(state, jax.random.PRNGKey(1))
+    trainer, state, data = probe_minibatch(cfg)
     assert float(jnp.sum(data.extras["state_extras"]["truncation"])) > 0
-    data = jax.tree_util.tree_map(lambda x: jnp.swapaxes(x, 0, 1), data)  # [N, T]
     params = jax.tree_util.tree_map(
         lambda p: p + 0.05 * jax.random.normal(jax.random.PRNGKey(2), p.shape),
         state.params,
     )
-    kwargs = dict(
-        entropy_cost=0.01, discounting=0.9, reward_scaling=1.0, gae_lambda=0.95,
-        clipping_epsilon=0.2, normalize_advantage=True, vf_coefficient=1.0,
-    )  # fmt: skip
+    kwargs = LOSS_KWARGS
     args = (state.normalizer, data, jax.random.PRNGKey(3), trainer.networks)
 
     def ours(p):

@@ -10,7 +10,7 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 from brax.training.agents.ppo import losses as brax_losses
-from conftest import probe_config
+from conftest import LOSS_KWARGS, probe_config, probe_minibatch
 
 from fars_jax.ppo.config import PPOConfig
 from fars_jax.ppo.gaussian import BOUND, GaussianDistribution, bounds_loss
@@ -68,20 +68,13 @@ def test_bounds_loss_enters_the_total_with_its_weight():
     loss of the minibatch's policy means (here pushed out of range), on a real
     rollout of the Gaussian policy."""
     cfg = dataclasses.replace(NORMAL, num_envs=8, num_minibatches=2, discount=0.9)
-    trainer = Trainer(cfg, TargetProbe(episode_length=5))
-    state = trainer.init(jax.random.PRNGKey(0), 0)
-    _, _, _, data, _, _ = trainer._rollout(state, jax.random.PRNGKey(1))
-    data = jax.tree_util.tree_map(lambda x: jnp.swapaxes(x, 0, 1), data)  # [N, T]
+    trainer, state, data = probe_minibatch(cfg)
     layers = state.params.policy["params"]
     last = dict(layers["hidden_2"], bias=layers["hidden_2"]["bias"] + 3.0)
     params = state.params.replace(policy={"params": {**layers, "hidden_2": last}})
-    kwargs = dict(
-        entropy_cost=0.01, discounting=0.9, reward_scaling=1.0, gae_lambda=0.95,
-        clipping_epsilon=0.2, normalize_advantage=True, vf_coefficient=1.0,
-    )  # fmt: skip
     args = (params, state.normalizer, data, jax.random.PRNGKey(3), trainer.networks)
-    with_c, _ = ppo_loss(*args, **kwargs, bounds_loss_coef=0.5)
-    brax, _ = brax_losses.compute_ppo_loss(*args, **kwargs)
+    with_c, _ = ppo_loss(*args, **LOSS_KWARGS, bounds_loss_coef=0.5)
+    brax, _ = brax_losses.compute_ppo_loss(*args, **LOSS_KWARGS)
     logits = trainer.networks.policy_network.apply(
         state.normalizer, params.policy, jnp.swapaxes(data.observation, 0, 1)
     )

@@ -10,7 +10,7 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 from brax.training.agents.ppo import losses as brax_losses
-from conftest import probe_config
+from conftest import LOSS_KWARGS, probe_config, probe_minibatch
 
 from fars_jax.ppo.config import PPOConfig
 from fars_jax.ppo.loss import ppo_loss
@@ -86,10 +86,7 @@ def test_loss_is_brax_loss_of_the_critic_in_normalised_units():
     entropy, KL and actor gradient (GAE sees V), and the value loss / s^2 (it
     regresses (targets - m) / s). Wrong-way (de)normalisation fails this."""
     cfg = dataclasses.replace(VALUE_NORM, num_envs=8, horizon=16)
-    trainer = Trainer(cfg, TargetProbe(episode_length=5))
-    state = trainer.init(jax.random.PRNGKey(0), 0)
-    _, _, _, data, _, _ = trainer._rollout(state, jax.random.PRNGKey(1))
-    data = jax.tree_util.tree_map(lambda x: jnp.swapaxes(x, 0, 1), data)  # [N, T]
+    trainer, state, data = probe_minibatch(cfg)
     params = jax.tree_util.tree_map(
         lambda p: p + 0.05 * jax.random.normal(jax.random.PRNGKey(2), p.shape),
         state.params,
@@ -103,10 +100,7 @@ def test_loss_is_brax_loss_of_the_critic_in_normalised_units():
         "bias": (layers[last]["bias"] - m) / s,
     }
     normalised = params.replace(value={"params": {**layers, last: scaled}})
-    kwargs = dict(
-        entropy_cost=0.01, discounting=0.9, reward_scaling=1.0, gae_lambda=0.95,
-        clipping_epsilon=0.2, normalize_advantage=True, vf_coefficient=1.0,
-    )  # fmt: skip
+    kwargs = LOSS_KWARGS
     args = (state.normalizer, data, jax.random.PRNGKey(3), trainer.networks)
 
     def ours(p):
