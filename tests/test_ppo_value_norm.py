@@ -10,7 +10,13 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 from brax.training.agents.ppo import losses as brax_losses
-from conftest import LOSS_KWARGS, probe_config, probe_minibatch
+from conftest import (
+    LOSS_KWARGS,
+    assert_learned_the_probe,
+    probe_config,
+    probe_minibatch,
+    train_probe,
+)
 
 from fars_jax.ppo.config import PPOConfig
 from fars_jax.ppo.loss import ppo_loss
@@ -21,12 +27,6 @@ from fars_jax.ppo.value_norm import VALUE_METRICS, VALUE_STD_EPS
 VALUE_NORM = dataclasses.replace(
     probe_config(), value_normalization=True, discount=0.9, num_envs=16
 )
-
-
-def _folded_rollout(trainer, state, seed):
-    """One rollout of ``state``'s policy, the time-limit bootstrap folded in [T, N]."""
-    _, _, _, data, _, _ = trainer._rollout(state, jax.random.PRNGKey(seed))
-    return trainer._bootstrap_truncation(state, data)
 
 
 def _reference_values_and_returns(trainer, state, data):
@@ -69,9 +69,11 @@ def test_statistics_are_those_of_the_values_then_the_returns_of_every_iteration(
     )
     samples = []
     for seed in (1, 2):
-        data = _folded_rollout(trainer, state, seed)
-        samples += _reference_values_and_returns(trainer, state, data)
-        state = state.replace(value_stats=trainer._update_value_stats(state, data))
+        _, _, _, data, _, _ = trainer._rollout(state, jax.random.PRNGKey(seed))
+        folded = trainer._bootstrap_truncation(state, data)  # [T, N]
+        samples += _reference_values_and_returns(trainer, state, folded)
+        _, value_stats = trainer._update_batch(state, data)
+        state = state.replace(value_stats=value_stats)
     pooled = np.concatenate([s.ravel() for s in samples])
     assert np.std(samples[0]) > 0.05 and not np.allclose(samples[0], samples[1])
     stats = state.value_stats
@@ -127,12 +129,8 @@ def test_loss_is_brax_loss_of_the_critic_in_normalised_units():
 
 def test_value_normalisation_learns_the_probe_and_logs_its_statistics():
     cfg = dataclasses.replace(VALUE_NORM, num_envs=64)
-    train = jax.jit(jax.vmap(make_train(cfg, TargetProbe())))
-    keys = jnp.stack([jax.random.PRNGKey(s) for s in (0, 1)])
-    final, metrics = train(keys, jnp.array([0, 1]))
-    reward = np.asarray(metrics["reward/total"])
-    assert np.all(reward[:, 0] < 0.75)
-    assert np.all(reward[:, -3:].mean(axis=1) > 0.9), reward[:, -3:]
+    final, metrics = train_probe(cfg)
+    assert_learned_the_probe(metrics["reward/total"])
     mean, std = (np.asarray(metrics[k]) for k in VALUE_METRICS)
     # returns of ~1 a step at discount 0.9 approach 10: the statistics follow them
     assert np.all(np.isfinite(mean)) and np.all(std > 0)
@@ -141,7 +139,7 @@ def test_value_normalisation_learns_the_probe_and_logs_its_statistics():
     # raw values would not carry the metrics
     raw = dataclasses.replace(cfg, value_normalization=False, iterations=1)
     plain = make_train(raw, TargetProbe())
-    _, plain_metrics = jax.jit(plain)(keys[0])
+    _, plain_metrics = jax.jit(plain)(jax.random.PRNGKey(0))
     assert not set(VALUE_METRICS) & set(plain_metrics)
 
 

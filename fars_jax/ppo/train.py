@@ -358,7 +358,9 @@ class Trainer:
         ends = self._psum(jax.tree_util.tree_map(jnp.sum, ends))
         return env_state, ep_ret, ep_len, data, stats, ends
 
-    def _bootstrap_truncation(self, state: RunState, data):
+    def _bootstrap_truncation(
+        self, state: RunState, data, values: jax.Array | None = None
+    ):
         """Fold the time-limit bootstrap into the reward; return data sans truncation.
 
         Brax's GAE masks the truncated transition out and bootstraps from the value of
@@ -368,9 +370,12 @@ class Trainer:
         truncated step (``s_t`` is the last observation the policy saw; the true final
         observation is lost to the auto-reset) and treat the step as terminal. The value
         uses the behaviour parameters and normaliser, so it is a constant target.
+        ``values``: those values of ``data.observation`` [T, N] where the caller has
+        them (None: computed here).
         """
         truncation = data.extras["state_extras"]["truncation"]
-        values = self._behaviour_values(state, data.observation)
+        if values is None:
+            values = self._behaviour_values(state, data.observation)
         reward = data.reward + state.hyper.discount * truncation * values
         no_truncation = {"truncation": jnp.zeros_like(truncation)}
         extras = {**data.extras, "state_extras": no_truncation}
@@ -386,19 +391,16 @@ class Trainer:
             return out
         return denormalize_value(out, state.value_stats)
 
-    def _update_value_stats(self, state: RunState, data) -> Any:
-        """``state.value_stats`` after this iteration's behaviour values and GAE
-        returns on the folded rollout data [T, N] (rl_games' ``prepare_dataset``,
-        before the epochs); unchanged without ``value_normalization``."""
-        if not self.config.value_normalization:
-            return state.value_stats
+    def _update_value_stats(self, state: RunState, data, values: jax.Array) -> Any:
+        """``state.value_stats`` after this iteration's behaviour ``values`` [T, N]
+        and GAE returns on the folded rollout data [T, N] (rl_games'
+        ``prepare_dataset``, before the epochs)."""
         hyper = state.hyper
-        values = self._behaviour_values(state, data.observation)
         bootstrap = self._behaviour_values(state, data.next_observation[-1])
         truncation = data.extras["state_extras"]["truncation"]  # zeros once folded
         returns, _ = compute_gae(
             truncation,
-            (1 - data.discount) * (1 - truncation),
+            1 - data.discount,  # every ending is terminal once folded
             data.reward * hyper.reward_scaling,
             values,
             bootstrap,
@@ -411,8 +413,12 @@ class Trainer:
         """Rollout data [T, N] -> (the update's batch [N, T], the value statistics
         its loss uses): the time-limit bootstrap folded into the reward
         (``_bootstrap_truncation``), environments first."""
-        data = self._bootstrap_truncation(state, data)
-        value_stats = self._update_value_stats(state, data)
+        # one pass of the critic over the batch serves the fold and the statistics
+        values = self._behaviour_values(state, data.observation)
+        data = self._bootstrap_truncation(state, data, values)
+        value_stats = state.value_stats
+        if self.config.value_normalization:
+            value_stats = self._update_value_stats(state, data, values)
         batch = jax.tree_util.tree_map(lambda x: jnp.swapaxes(x, 0, 1), data)
         return batch, value_stats
 
