@@ -119,8 +119,10 @@ class Checkpoints:
             try:
                 restored = self._restore_flat(step, target)
             except Exception:
-                saved = self._saved_keys(step) if added else set()
-                absent = {k: v for k, v in (added or {}).items() if k not in saved}
+                if not added:
+                    raise
+                saved = self._saved_keys(step)
+                absent = {k: v for k, v in added.items() if k not in saved}
                 if not absent:
                     raise
                 # written before some ``added`` leaves existed: restore the rest
