@@ -83,6 +83,29 @@ def probe_config(**overrides):
     )
 
 
+def train_probe(cfg, seeds=(0, 1), rewards=(0, 1)):
+    """(final states, metrics): one program of ``cfg`` on the probe env
+    (`fars_jax.ppo.make_train`, vmapped), a run per (seed, formulation) pair."""
+    import jax.numpy as jnp
+
+    from fars_jax.ppo.probe import TargetProbe
+    from fars_jax.ppo.train import make_train
+
+    train = jax.jit(jax.vmap(make_train(cfg, TargetProbe())))
+    keys = jnp.stack([jax.random.PRNGKey(s) for s in seeds])
+    return train(keys, jnp.asarray(rewards))
+
+
+def assert_learned_the_probe(reward):
+    """``reward/total`` (runs, iterations), whose optimum is exactly 1: every run
+    starts below 0.75 and averages above 0.9 over its last 3 iterations."""
+    import numpy as np
+
+    reward = np.asarray(reward)
+    assert np.all(reward[:, 0] < 0.75)
+    assert np.all(reward[:, -3:].mean(axis=1) > 0.9), reward[:, -3:]
+
+
 LOSS_KWARGS = dict(
     entropy_cost=0.01, discounting=0.9, reward_scaling=1.0, gae_lambda=0.95,
     clipping_epsilon=0.2, normalize_advantage=True, vf_coefficient=1.0,

@@ -11,7 +11,13 @@ import numpy as np
 import pytest
 from brax.training.agents.ppo import losses as brax_losses
 from brax.training.agents.ppo.losses import compute_gae as brax_gae
-from conftest import LOSS_KWARGS, probe_config, probe_minibatch
+from conftest import (
+    LOSS_KWARGS,
+    assert_learned_the_probe,
+    probe_config,
+    probe_minibatch,
+    train_probe,
+)
 
 from fars_jax.ppo.config import (
     PRESETS,
@@ -23,7 +29,7 @@ from fars_jax.ppo.config import (
 from fars_jax.ppo.gae import compute_gae
 from fars_jax.ppo.loss import ppo_loss
 from fars_jax.ppo.probe import TargetProbe
-from fars_jax.ppo.train import Trainer, adapt_learning_rate, make_train
+from fars_jax.ppo.train import Trainer, adapt_learning_rate
 
 PROBE_CFG = probe_config()
 
@@ -441,17 +447,13 @@ def test_kl_stop_skips_the_steps_after_the_threshold():
 @pytest.fixture(scope="module")
 def probe_sweep():
     """Four runs in one program: (seed, formulation) (0, 0), (1, 0), (0, 1), (0, 0)."""
-    train = jax.jit(jax.vmap(make_train(PROBE_CFG, TargetProbe())))
-    keys = jnp.stack([jax.random.PRNGKey(s) for s in (0, 1, 0, 0)])
-    final, metrics = train(keys, jnp.array([0, 0, 1, 0]))
+    final, metrics = train_probe(PROBE_CFG, (0, 1, 0, 0), (0, 0, 1, 0))
     return final, jax.device_get(metrics)
 
 
 def test_ppo_learns_probe_to_near_optimum(probe_sweep):
     final, metrics = probe_sweep
-    reward = metrics["reward/total"]  # (runs, iterations); optimum is exactly 1
-    assert np.all(reward[:, 0] < 0.75)
-    assert np.all(reward[:, -3:].mean(axis=1) > 0.9), reward[:, -3:]
+    assert_learned_the_probe(metrics["reward/total"])
     # The deterministic policies solve their own formulation: a = +x or a = -x.
     trainer = Trainer(PROBE_CFG, TargetProbe())
     x = jnp.array([[0.5, -0.3, 0.0], [-0.6, 0.2, 0.0]])

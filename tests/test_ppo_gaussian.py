@@ -10,13 +10,19 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 from brax.training.agents.ppo import losses as brax_losses
-from conftest import LOSS_KWARGS, probe_config, probe_minibatch
+from conftest import (
+    LOSS_KWARGS,
+    assert_learned_the_probe,
+    probe_config,
+    probe_minibatch,
+    train_probe,
+)
 
 from fars_jax.ppo.config import PPOConfig
 from fars_jax.ppo.gaussian import BOUND, GaussianDistribution, bounds_loss
 from fars_jax.ppo.loss import ppo_loss
 from fars_jax.ppo.probe import TargetProbe
-from fars_jax.ppo.train import Trainer, make_train
+from fars_jax.ppo.train import Trainer
 
 NORMAL = probe_config(policy_distribution="normal", init_action_std=0.5)
 
@@ -84,12 +90,8 @@ def test_bounds_loss_enters_the_total_with_its_weight():
 
 
 def test_normal_policy_learns_the_probe():
-    train = jax.jit(jax.vmap(make_train(NORMAL, TargetProbe())))
-    keys = jnp.stack([jax.random.PRNGKey(s) for s in (0, 1)])
-    final, metrics = train(keys, jnp.array([0, 1]))
-    reward = np.asarray(metrics["reward/total"])
-    assert np.all(reward[:, 0] < 0.75)
-    assert np.all(reward[:, -3:].mean(axis=1) > 0.9), reward[:, -3:]
+    _, metrics = train_probe(NORMAL)
+    assert_learned_the_probe(metrics["reward/total"])
     std = np.asarray(metrics["policy_std"])
     assert np.all(np.isfinite(std)) and std[0, 0] == pytest.approx(0.5, rel=0.05)
 
