@@ -618,12 +618,13 @@ def results_rows(
     """The table's data: one dict per (scenario, formulation) present in either input.
 
     Final-gate success and mean gates passed come from ``eval.json``'s per-run entries
-    (mean, min, max and population std over seeds); ``convergence_iteration`` is
-    :func:`gates_convergence` on ``metrics.jsonl``; ``paper`` is the paper's claim
-    (:mod:`experiments.paper_numbers`). ``meets_paper_success`` compares the seed mean
-    with the paper's lower bound (None where the paper states none or we have no
-    evaluation); ``lowest_std`` marks the formulation with the lowest std of final-gate
-    success in its scenario.
+    (mean, min, max and population std over seeds), as does ``mean_lap_time`` (the
+    same statistics over the runs that finished a lap; None where none did);
+    ``convergence_iteration`` is :func:`gates_convergence` on ``metrics.jsonl``;
+    ``paper`` is the paper's claim (:mod:`experiments.paper_numbers`).
+    ``meets_paper_success`` compares the seed mean with the paper's lower bound
+    (None where the paper states none or we have no evaluation); ``lowest_std`` marks
+    the formulation with the lowest std of final-gate success in its scenario.
     """
     rows = []
     for scenario in ordered([*eval_by_scenario, *metrics_by_scenario], SCENARIOS):
@@ -638,6 +639,9 @@ def results_rows(
             mine = [r for r in runs if r["reward"] == f]
             success = _stats([r["final_gate_success"] for r in mine])
             gates = _stats([r["mean_gates_passed"] for r in mine])
+            laps = _stats(
+                [r["mean_lap_time"] for r in mine if r.get("mean_lap_time") is not None]
+            )
             iterations, gp, seeds = seed_curves(metrics, "gates_passed", f)
             paper = claim(scenario, f)
             meets = None
@@ -652,6 +656,7 @@ def results_rows(
                     "episodes": ev.get("episodes"),
                     "final_gate_success": success,
                     "mean_gates_passed": gates,
+                    "mean_lap_time": laps,
                     "convergence_iteration": (
                         convergence_iteration(iterations, gp.mean(axis=0))
                         if gp.size
@@ -691,11 +696,13 @@ def results_table(
 
     Columns: scenario, formulation, number of seeds, final-gate success in % (mean
     [min, max] over seeds), its std over seeds (``*`` marks the lowest in the scenario),
-    mean gates passed (of G), the iteration at which gates passed converges (the rule
-    of :func:`convergence_iteration` on the seed mean of ``gates_passed``; "not
-    converged" when nothing was learned), then the paper's final-gate claim, whether
-    our mean meets it, and the paper's convergence epoch. "n/s": not stated by the
-    paper; "n/a": no artifact to compute it from.
+    mean gates passed (of G), the lap time in seconds (mean [min, max] over the seeds
+    whose deterministic policy finished a lap; "-" where none did), the iteration at
+    which gates passed converges (the rule of :func:`convergence_iteration` on the
+    seed mean of ``gates_passed``; "not converged" when nothing was learned), then
+    the paper's final-gate claim, whether our mean meets it, and the paper's
+    convergence epoch. "n/s": not stated by the paper; "n/a": no artifact to
+    compute it from.
     """
     header = [
         "Scenario",
@@ -704,6 +711,7 @@ def results_table(
         "Final-gate success % mean [min, max]",
         "Std (pp)",
         "Gates passed",
+        "Lap time (s)",
         "Converged at iter",
         "Paper: final gate",
         "Meets",
@@ -720,6 +728,13 @@ def results_table(
             success = f"{_pct(s['mean'])} [{_pct(s['min'])}, {_pct(s['max'])}]"
             std = _pct(s["std"]) + (" *" if row["lowest_std"] else "")
         gates = "n/a" if g is None else f"{g['mean']:.2f} / {row['num_gates']}"
+        lap = row["mean_lap_time"]
+        if s is None:
+            lap_time = "n/a"
+        elif lap is None:
+            lap_time = "-"
+        else:
+            lap_time = f"{lap['mean']:.2f} [{lap['min']:.2f}, {lap['max']:.2f}]"
         if row["last_iteration"] is None:
             conv = "n/a"
         elif row["convergence_iteration"] is None:
@@ -739,6 +754,7 @@ def results_table(
             success,
             std,
             gates,
+            lap_time,
             conv,
             paper_success,
             meets,
@@ -750,7 +766,9 @@ def results_table(
         f"Converged at: first iteration from which the seed mean of `gates_passed`, "
         f"smoothed by a centred moving average of half width "
         f"{CONVERGENCE_HALF_WINDOW}, stays within {100 * CONVERGENCE_TOL:.0f}% of its "
-        f"final smoothed value. Spread is min-max over seeds; std is over seeds in "
+        f"final smoothed value. Lap time: each run's mean over the evaluation's "
+        f"finished laps, then mean [min, max] over the seeds that finished one. "
+        f"Spread is min-max over seeds; std is over seeds in "
         f"percentage points (* lowest in the scenario). n/s: not stated by the paper; "
         f"n/a: no artifact.",
     ]

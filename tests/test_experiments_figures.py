@@ -61,7 +61,8 @@ def eval_json(scenario, per_gate):
                 "final_gate_success": rates[-1],
                 "mean_gates_passed": float(sum(rates)),
                 "collision_rate": 1.0 - rates[-1],
-                "mean_lap_time": 9.5,
+                # no lap, no lap time (evaluate.py writes None)
+                "mean_lap_time": 9.0 + seed / 10 if rates[-1] > 0 else None,
             }
         )
     formulations = {}
@@ -318,6 +319,8 @@ def test_results_table_every_cell_and_paper_numbers(tmp_path):
     assert "n/s" in hard["nonfuzzy"]
     # Lowest std over seeds: nonfuzzy (spread 0.02 vs 0.04, 0.06) is starred.
     assert " *" in hard["nonfuzzy"] and " *" not in hard["mamdani"]
+    # lap times 9.5, 9.8, 10.6 s for seeds 5, 8, 16
+    assert "| 9.97 [9.50, 10.60] |" in easy_mamdani
 
     rows = fg.results_rows(evals, metrics)
     row = next(
@@ -331,6 +334,7 @@ def test_results_table_every_cell_and_paper_numbers(tmp_path):
     assert row["num_gates"] == 6 and row["seeds"] == [5, 8, 16]
     assert row["meets_paper_success"] is False
     assert row["final_gate_success"]["min"] == pytest.approx(0.92)
+    assert row["mean_lap_time"]["max"] == pytest.approx(10.6)
     json.dumps(rows)  # table.json is written from these rows
 
 
@@ -341,6 +345,14 @@ def test_results_table_partial_artifacts():
     hard = next(ln for ln in table.splitlines() if ln.startswith("| hard | sugeno"))
     assert easy.count("n/a") == 1  # no metrics: convergence only
     assert "n/a" in hard and "| - |" in hard  # no eval: success, std, gates
+    # no seed finished a lap: no lap time, the rest of the row as before
+    for run in evals["easy"]["runs"]:
+        if run["reward"] == "sugeno":
+            run["mean_lap_time"] = None
+    table = fg.results_table({"easy": evals["easy"]}, {})
+    header = table.splitlines()[0].split(" | ")
+    easy = next(ln for ln in table.splitlines() if ln.startswith("| easy | sugeno"))
+    assert easy.split(" | ")[header.index("Lap time (s)")] == "-"
 
 
 # ---------------------------------------------------------------- trajectories
