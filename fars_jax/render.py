@@ -274,11 +274,12 @@ def _add_trail(scene: mujoco.MjvScene, qpos: np.ndarray) -> None:
 
 # ---------------------------------------------------------------- evaluation episodes
 def record_eval_episodes(
-    trainer: Any, state: Any, eval_episodes: int, seed: int, first: int
+    trainer: Any, state: Any, eval_episodes: int, seed: int, first: int, start: int = 0
 ) -> list[dict[str, np.ndarray]]:
-    """Fly the first ``first`` of ``fars-eval``'s ``eval_episodes`` episodes for
-    ``seed`` (its keys, ``split(PRNGKey(seed), eval_episodes)``; its deterministic
-    policy; its end of an episode: done or the lap complete) with the JAX env.
+    """Fly ``first`` of ``fars-eval``'s ``eval_episodes`` episodes for ``seed``, from
+    episode ``start`` on (its keys, ``split(PRNGKey(seed), eval_episodes)``; its
+    deterministic policy; its end of an episode: done or the lap complete) with the
+    JAX env.
 
     Returns per episode: ``qpos`` (T + 1, 7), ``gates_passed`` (T + 1,), ``track``
     (NpTrack), ``collision`` (bool), ``lap_steps`` (int, -1 if no lap).
@@ -288,7 +289,8 @@ def record_eval_episodes(
 
     env = trainer.env_for(state)
     policy = trainer.policy(state, deterministic=True)
-    keys = jax.random.split(jax.random.PRNGKey(seed), eval_episodes)[:first]
+    keys = jax.random.split(jax.random.PRNGKey(seed), eval_episodes)
+    keys = keys[start : start + first]
 
     def run(keys):
         s0 = jax.vmap(env.reset)(keys)
@@ -398,10 +400,11 @@ def eval_video(
     iteration: int | None = None,
     width: int | None = None,
     height: int | None = None,
+    start: int = 0,
 ) -> tuple[Path, list[dict[str, Any]]]:
-    """Render the first ``videos`` of fars-eval's episodes of each run (or ``run``)
-    into one video, and beside it FILE.json saying which (run, episode, outcome);
-    returns (path, those rows).
+    """Render ``videos`` of fars-eval's episodes of each run (or ``run``), from
+    episode ``start`` on, into one video, and beside it FILE.json saying which (run,
+    episode, outcome); returns (path, those rows).
 
     Raises:
         fars_jax.export.ExportError (a ValueError): bad folder, run or path.
@@ -419,6 +422,12 @@ def eval_video(
             f"--video {videos} must be in 1..--episodes ({episodes}): the videos are "
             "episodes of that evaluation"
         )
+    if not 0 <= start <= episodes - videos:
+        raise ExportError(
+            f"--video-from {start} with --video {videos} must be in "
+            f"0..{episodes - videos}: the episodes {start}..{start + videos - 1} "
+            f"must be among the evaluation's {episodes} (--episodes)"
+        )
     check_writable(out)
     gif = out.suffix == ".gif"
     width = width or (480 if gif else 640)
@@ -435,7 +444,8 @@ def eval_video(
         r = loaded.spec.runs[i]
         state = select_run(loaded.states, i)
         for e, rec in enumerate(
-            record_eval_episodes(loaded.trainer, state, episodes, seed, videos)
+            record_eval_episodes(loaded.trainer, state, episodes, seed, videos, start),
+            start=start,
         ):
             label = (
                 f"run {i} {r['reward']}/seed{r['seed']}  episode {e} (eval seed {seed})"

@@ -110,15 +110,17 @@ def test_video_shows_fars_evals_episodes(trained, tmp_path, eval_outcomes):
     import imageio.v3 as iio
 
     out = tmp_path / "v.gif"
-    args = ["--video", "2", "--episodes", str(EPISODES), "--seed", str(SEED)]
+    # episodes 1 and 2 of the evaluation (--video-from 1), fars-eval's own
+    args = ["--video", "2", "--video-from", "1", "--episodes", str(EPISODES),
+            "--seed", str(SEED)]  # fmt: skip
     eval_main([str(trained), *args, "--run", "1", "--camera", "top", "--out", str(out)])
     frames = iio.imread(out)
     assert frames.ndim == 4 and frames.shape[1:] == (270, 480, 3) and len(frames) > 2
     clips = json.loads(out.with_suffix(".json").read_text())["clips"]
-    assert [(c["run"], c["episode"]) for c in clips] == [(1, 0), (1, 1)]
+    assert [(c["run"], c["episode"]) for c in clips] == [(1, 1), (1, 2)]
     gates, collision = eval_outcomes.gates_passed[1], eval_outcomes.collision[1]
-    assert [c["gates_passed"] for c in clips] == gates[:2].tolist()
-    assert [c["collision"] for c in clips] == collision[:2].tolist()
+    assert [c["gates_passed"] for c in clips] == gates[1:3].tolist()
+    assert [c["collision"] for c in clips] == collision[1:3].tolist()
 
 
 def _bad_inputs(trained, tmp_path):
@@ -155,6 +157,16 @@ def test_bad_input_exits_2_with_one_line_writing_nothing(trained, tmp_path, caps
             msg = capsys.readouterr().err.strip()
             assert msg.startswith("error: ") and "\n" not in msg, msg
             assert want in msg, msg
+    # episodes past the evaluation's, and --video-from without --video
+    late = ["--video", "2", "--video-from", str(EPISODES - 1), "--episodes",
+            str(EPISODES), "--out", str(tmp_path / "v.gif")]  # fmt: skip
+    for argv, want in (
+        (late, f"--video-from {EPISODES - 1} with --video 2 must be in 0.."),
+        (["--video-from", "1"], "--run and --video-from select what a --video shows"),
+    ):
+        with pytest.raises(SystemExit) as err:
+            eval_main([str(trained), *argv])
+        assert err.value.code == 2 and want in capsys.readouterr().err, argv
     assert sorted(p.name for p in tmp_path.rglob("*")) == before
     assert not list(trained.glob("eval_video*"))
 

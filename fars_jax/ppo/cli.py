@@ -629,6 +629,14 @@ def eval_main(argv: Sequence[str] | None = None) -> None:
         help="instead of scoring, render the first N episodes of this evaluation "
         "(same --episodes/--seed: same tracks) of each run (fars_jax.render)",
     )
+    p.add_argument(
+        "--video-from",
+        type=int,
+        default=0,
+        metavar="E",
+        help="with --video: render episodes E..E+N-1 instead of the first N (a lap "
+        "named in an earlier video's FILE.json, say)",
+    )
     p.add_argument("--camera", choices=("chase", "top", "side"), default="chase")
     p.add_argument("--run", type=int, default=None, help="with --video: only run I")
     from fars_jax.env.scenarios import SCENARIOS
@@ -676,14 +684,15 @@ def eval_main(argv: Sequence[str] | None = None) -> None:
         try:
             out, rows = eval_video(
                 args.dir, args.video, args.out, args.camera, args.run,
-                args.episodes, args.seed, args.iteration,
+                args.episodes, args.seed, args.iteration, start=args.video_from,
             )  # fmt: skip
         except ValueError as err:  # ExportError, RenderError: bad input, no OpenGL
             _fail(str(err))
         print(f"wrote {out} ({len(rows)} episodes)", file=sys.stderr)
         return
-    if args.run is not None:
-        p.error("--run selects the run of a --video; fars-eval scores every run")
+    if args.run is not None or args.video_from:
+        p.error("--run and --video-from select what a --video shows; fars-eval scores "
+                "every episode of every run")
     if not args.distributed:
         _score(args)
         return
