@@ -1,9 +1,10 @@
 """Race videos rendered with MuJoCo's own renderer (``mujoco.Renderer``).
 
-``fars-eval DIR --video N [--camera chase|top|side] [--out FILE.mp4|.gif]`` renders the
-first N episodes of the evaluation that ``fars-eval DIR --episodes E --seed S`` scores
-(the same keys, so the same tracks and starts; episode i of a video is episode i of
-``eval.json``'s run row), with the gates coloured as in the paper's Fig. 4 (passed
+``fars-eval DIR --video N [--video-from F] [--camera chase|top|side] [--out
+FILE.mp4|.gif]`` renders N episodes, from episode F on (default 0), of the evaluation
+that ``fars-eval DIR --episodes E --seed S`` scores (the same keys, so the same tracks
+and starts; a clip's episode index, in FILE.json, is its episode in that evaluation),
+with the gates coloured as in the paper's Fig. 4 (passed
 green, active yellow, pending red) and an overlay: run, episode, time, speed, gates.
 
 Offscreen rendering needs a headless OpenGL: ``MUJOCO_GL=egl`` (NVIDIA, or Mesa's
@@ -274,9 +275,9 @@ def _add_trail(scene: mujoco.MjvScene, qpos: np.ndarray) -> None:
 
 # ---------------------------------------------------------------- evaluation episodes
 def record_eval_episodes(
-    trainer: Any, state: Any, eval_episodes: int, seed: int, first: int, start: int = 0
+    trainer: Any, state: Any, eval_episodes: int, seed: int, count: int, start: int = 0
 ) -> list[dict[str, np.ndarray]]:
-    """Fly ``first`` of ``fars-eval``'s ``eval_episodes`` episodes for ``seed``, from
+    """Fly ``count`` of ``fars-eval``'s ``eval_episodes`` episodes for ``seed``, from
     episode ``start`` on (its keys, ``split(PRNGKey(seed), eval_episodes)``; its
     deterministic policy; its end of an episode: done or the lap complete) with the
     JAX env.
@@ -290,7 +291,7 @@ def record_eval_episodes(
     env = trainer.env_for(state)
     policy = trainer.policy(state, deterministic=True)
     keys = jax.random.split(jax.random.PRNGKey(seed), eval_episodes)
-    keys = keys[start : start + first]
+    keys = keys[start : start + count]
 
     def run(keys):
         s0 = jax.vmap(env.reset)(keys)
