@@ -34,6 +34,8 @@
 # extend:NAME:ITERS continues every run of the scenario's protocol folder to ITERS
 # iterations (fars-train --from) into $WORK/extended/NAME, then evaluates it and draws
 # its figures (the iteration budget a bar needs).
+# policies:NAME scores the scenario's protocol runs' mean action and samples beside
+# their mode (fars-eval --policy mean|sample: results/NAME/eval_mean.json, eval_sample.json).
 # video:NAME renders the scenario's best run's first evaluation episode as a GIF
 # (fars-eval --video 1 --camera chase; video_NAME.gif, the README's).
 # study is the whole protocol as one program (experiments.paper --one-program, its
@@ -216,6 +218,17 @@ for step in ${STEPS:-easy probe:easy hard probe:hard medium probe:medium bench:s
       python3 -m experiments.paper --results "$WORK/extended" --scenarios \$sc \
         --stages eval,figures 2>&1 | grep --line-buffered -v -E "warp|^\s*\$"
       echo "extend \$sc to \$its exit \${PIPESTATUS[0]} after \$(( \$(date +%s) - t0 ))s" ;;
+    policies:*)
+      # the policy's mean action and samples beside its mode: fars-eval --policy
+      # mean|sample on the scenario's protocol folder (results/NAME/eval_mean.json,
+      # eval_sample.json, in results.tgz)
+      sc=\${step#policies:}
+      for pol in mean sample; do
+        [ -f "$WORK/results/\$sc/eval_\$pol.json" ] && continue
+        python3 -c "from fars_jax.ppo.cli import eval_main; eval_main()" \
+          "$WORK/results/\$sc" --policy \$pol 2>&1 | grep --line-buffered -v -E "warp|^\s*\$" | tail -4
+        echo "eval --policy \$pol \$sc exit \${PIPESTATUS[0]} after \$(( \$(date +%s) - t0 ))s"
+      done ;;
     probe:*)
       sc=\${step#probe:}
       [ -f "$WORK/probe_\$sc.txt" ] && continue

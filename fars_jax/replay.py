@@ -352,6 +352,11 @@ def _reference(p: argparse.ArgumentParser, args: argparse.Namespace) -> dict:
         runs, seed, episodes = ev["runs"], int(ev["seed"]), int(ev["episodes"])
     except (json.JSONDecodeError, KeyError, TypeError, ValueError) as err:
         p.error(f"--against {args.against} is not a fars-eval eval.json ({err})")
+    if ev.get("policy", "mode") != "mode":  # files before the key scored the mode
+        p.error(
+            f"--against {args.against} scored the policy's {ev['policy']}; the replay "
+            "flies its mode: give the folder's eval.json"
+        )
     meta = read_metadata(args.policy)
     run = int(meta["run_index"])
     if run >= len(runs) or (runs[run]["reward"], runs[run]["seed"]) != (

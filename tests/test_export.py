@@ -199,3 +199,9 @@ def test_replay_against_an_eval_json_prints_the_gap(trained, exported, capsys):
     with pytest.raises(SystemExit):
         replay_main([str(exported[1]), "--against", str(bad)])
     assert "is not the policy's" in capsys.readouterr().err
+    # fars-eval --policy sample scored sampled actions; the replay flies the mode
+    bad.write_text(json.dumps({**json.loads(out.read_text()), "policy": "sample"}))
+    with pytest.raises(SystemExit) as exit_info:
+        replay_main([str(exported[1]), "--against", str(bad)])
+    assert exit_info.value.code == 2
+    assert "scored the policy's sample" in capsys.readouterr().err

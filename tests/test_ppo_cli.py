@@ -85,6 +85,42 @@ def test_eval_writes_valid_json(trained, capsys):
     assert "final gate" in capsys.readouterr().out
 
 
+def test_eval_policies_score_the_mode_mean_and_samples(trained, capsys):
+    from fars_jax.ppo.evaluate import END_REASONS, evaluate_runs
+    from fars_jax.ppo.run import load_run
+
+    eval_main([str(trained), "--episodes", "4", "--policy", "sample"])
+    result = json.loads((trained / "eval_sample.json").read_text())
+    assert result["policy"] == "sample" and result["episodes"] == 4
+    assert json.loads((trained / "eval.json").read_text())["policy"] == "mode"
+    loaded = load_run(trained)
+    sampled = evaluate_runs(loaded.trainer, loaded.states, 4, policy="sample")
+    mode = evaluate_runs(loaded.trainer, loaded.states, 4)
+    # each episode draws its own noise: two batches of 2 fly the same episodes
+    halves = evaluate_runs(loaded.trainer, loaded.states, 4, batch_size=2,
+                           policy="sample")  # fmt: skip
+    for name in ("gates_passed", "collision", "lap_steps", "end"):
+        np.testing.assert_array_equal(getattr(sampled, name), getattr(halves, name))
+    # the noise reaches the actions: the untrained policies' sampled flights end
+    # otherwise than their mode's
+    assert (sampled.end != mode.end).any()
+    for i, run in enumerate(result["runs"]):  # the file holds the sampled flights
+        assert run["end_rates"] == {
+            name: pytest.approx(np.mean(sampled.end[i] == j))
+            for j, name in enumerate(END_REASONS)
+        }
+    eval_main([str(trained), "--episodes", "4", "--policy", "mean"])
+    assert json.loads((trained / "eval_mean.json").read_text())["policy"] == "mean"
+    for args, says in (
+        (["--video", "1", "--policy", "sample"], "drop --policy sample"),
+        (["--policy", "median"], "invalid choice: 'median'"),
+    ):
+        with pytest.raises(SystemExit) as err:
+            eval_main([str(trained), *args])
+        assert err.value.code == 2
+        assert says in capsys.readouterr().err
+
+
 def test_eval_an_earlier_checkpoint_and_a_missing_one(trained, tmp_path, capsys):
     out = tmp_path / "eval1.json"
     eval_main([str(trained), "--episodes", "2", "--iteration", "1", "--out", str(out)])

@@ -593,8 +593,9 @@ def eval_main(argv: Sequence[str] | None = None) -> None:
     p = argparse.ArgumentParser(
         prog="fars-eval",
         description=(
-            "Evaluate every run of a fars-train folder deterministically on fresh "
-            "random tracks of its scenario; writes DIR/eval.json and prints a table."
+            "Evaluate every run of a fars-train folder on fresh random tracks of its "
+            "scenario (the deterministic policy, or --policy); writes DIR/eval.json "
+            "and prints a table."
         ),
         formatter_class=argparse.ArgumentDefaultsHelpFormatter,
     )
@@ -648,6 +649,18 @@ def eval_main(argv: Sequence[str] | None = None) -> None:
         help="score every run on this scenario's tracks instead of its own (how a "
         "policy transfers); default --out DIR/eval_<scenario>.json",
     )
+    from fars_jax.ppo.evaluate import EVAL_POLICIES
+
+    p.add_argument(
+        "--policy",
+        choices=EVAL_POLICIES,
+        default=EVAL_POLICIES[0],
+        help="the action scored: the distribution's mode (deterministic, the "
+        "protocol's), its mean (the stochastic policy's expected action) or a "
+        "sample (the actions training draws, a noise stream per episode); other "
+        "than mode, default --out DIR/eval_<policy>.json (with --scenario S: "
+        "eval_S_<policy>.json)",
+    )
     p.add_argument(
         "--force",
         action="store_true",
@@ -677,6 +690,8 @@ def eval_main(argv: Sequence[str] | None = None) -> None:
     if args.scenario is not None and args.video is not None:
         p.error("--scenario scores on other tracks; a --video flies the run's own")
     if args.video is not None:
+        if args.policy != EVAL_POLICIES[0]:
+            p.error(f"--video renders the policy's mode; drop --policy {args.policy}")
         if args.distributed:
             p.error("--video renders on one process; run it without --distributed")
         from fars_jax.render import eval_video
@@ -705,9 +720,12 @@ def eval_main(argv: Sequence[str] | None = None) -> None:
 
 def _eval_out(args: argparse.Namespace) -> Path:
     """Where fars-eval writes its scores: --out, else DIR/eval.json (with
-    --scenario S: DIR/eval_S.json)."""
-    name = "eval.json" if args.scenario is None else f"eval_{args.scenario}.json"
-    return args.out or args.dir / name
+    --scenario S: DIR/eval_S.json; --policy P other than mode adds _P)."""
+    from fars_jax.ppo.evaluate import EVAL_POLICIES
+
+    stem = "eval" if args.scenario is None else f"eval_{args.scenario}"
+    suffix = "" if args.policy == EVAL_POLICIES[0] else f"_{args.policy}"
+    return args.out or args.dir / f"{stem}{suffix}.json"
 
 
 def _on_scenario(scenario: str, spec, states):
@@ -797,6 +815,7 @@ def _score(args: argparse.Namespace) -> None:
         batch_size=args.batch_size,
         progress=share.leader,
         devices=devices,
+        policy=args.policy,
     )
     fields = [f.name for f in dataclasses.fields(EpisodeOutcomes)]
     gathered = share.gather([getattr(outcomes, name) for name in fields])
@@ -812,6 +831,7 @@ def _score(args: argparse.Namespace) -> None:
         "episodes": args.episodes,
         "iteration": iteration,
         "seed": args.seed,
+        "policy": args.policy,
         **summarize(
             outcomes,
             spec.runs,

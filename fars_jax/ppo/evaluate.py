@@ -1,4 +1,6 @@
-"""Deterministic evaluation of trained runs on fresh random tracks.
+"""Evaluation of trained runs on fresh random tracks: by default the deterministic
+policy (the distribution's mode, the protocol's), or its mean action, or samples of
+the stochastic policy training runs (`EVAL_POLICIES`).
 
 All runs of a folder and a batch of episodes are evaluated as one vmapped program. An
 episode ends at termination (crash, miss, leaving the arena), at the time limit, or
@@ -59,16 +61,79 @@ def end_reason(metrics: dict[str, jax.Array], finished: jax.Array) -> jax.Array:
     return jnp.where(finished, END_REASONS.index("lap"), code)
 
 
-def make_episode_fn(trainer: Trainer):
+EVAL_POLICIES: tuple[str, ...] = ("mode", "mean", "sample")
+"""Which action a run's policy takes in an evaluation (`fars-eval --policy`): the
+distribution's mode (Brax's deterministic policy, tanh of the Gaussian's mean; the
+protocol's), its mean (the expected action of the stochastic policy,
+`expected_action`), or a sample (the actions training draws, a noise stream per
+episode)."""
+
+NOISE_STREAM = 0x5EED
+"""Folded into an episode's key for its action noise (``policy="sample"``), so that
+the noise is independent of the track drawn from the same key."""
+
+QUADRATURE_NODES = 16
+"""Gauss-Hermite nodes per action dimension of `expected_action` (tanh-normal)."""
+
+
+def check_policy(policy: str) -> None:
+    """ValueError naming `EVAL_POLICIES` unless ``policy`` is one of them."""
+    if policy not in EVAL_POLICIES:
+        raise ValueError(
+            f"unknown evaluation policy {policy!r}; valid: {', '.join(EVAL_POLICIES)}"
+        )
+
+
+def expected_action(dist: Any, logits: jax.Array) -> jax.Array:
+    """E[clip(postprocess(x), -1, 1)] for x ~ ``dist.create_dist(logits)`` [..., A]:
+    the mean action of the stochastic policy, per (independent) dimension. For Brax's
+    tanh-normal a Gauss-Hermite sum (the clip is a no-op after tanh); for rl_games'
+    Gaussian (`gaussian.GaussianDistribution`, clipped by the env) the clipped
+    normal's closed form (the clip's kink defeats a quadrature)."""
+    from fars_jax.ppo.gaussian import GaussianDistribution
+
+    normal = dist.create_dist(logits)
+    loc, scale = normal.loc, normal.scale
+    if isinstance(dist, GaussianDistribution):
+        lo, hi = (-1.0 - loc) / scale, (1.0 - loc) / scale
+        cdf_lo, cdf_hi = jax.scipy.stats.norm.cdf(lo), jax.scipy.stats.norm.cdf(hi)
+        pdf_lo, pdf_hi = jax.scipy.stats.norm.pdf(lo), jax.scipy.stats.norm.pdf(hi)
+        inside = loc * (cdf_hi - cdf_lo) + scale * (pdf_lo - pdf_hi)
+        return inside - cdf_lo + (1.0 - cdf_hi)
+    nodes, weights = np.polynomial.hermite.hermgauss(QUADRATURE_NODES)
+    x = loc[..., None] + scale[..., None] * (np.sqrt(2.0) * nodes)
+    actions = jnp.clip(dist.postprocess(x), -1.0, 1.0)
+    return jnp.sum(actions * (weights / np.sqrt(np.pi)), axis=-1)
+
+
+def make_episode_fn(trainer: Trainer, policy: str = "mode"):
     """``(run_state, keys (E, 2)) -> (gates, collision, lap_steps, end)``, each (E,)
     (``end``: `END_REASONS` index).
 
     Pure and unbatched over runs (the caller vmaps); episodes are vmapped inside.
+    ``policy`` is one of `EVAL_POLICIES`; with ``"sample"`` step t of episode e draws
+    its action with ``fold_in(fold_in(keys[e], NOISE_STREAM), t)``: the same noise for
+    every run and for any batching of the episodes.
     """
+    check_policy(policy)
 
     def episodes(state: RunState, keys: jax.Array):
         env = trainer.env_for(state)
-        policy = trainer.policy(state, deterministic=True)
+        pi = trainer.policy(state, deterministic=policy != "sample")
+        fold_in = jax.vmap(jax.random.fold_in, in_axes=(0, None))
+
+        def act(obs: jax.Array, step: jax.Array) -> jax.Array:
+            if policy == "mode":  # no noise, one batched call
+                return pi(obs, jax.random.PRNGKey(0))[0]
+            if policy == "mean":
+                logits = trainer.networks.policy_network.apply(
+                    state.normalizer, state.params.policy, obs
+                )
+                dist = trainer.networks.parametric_action_distribution
+                return expected_action(dist, logits)
+            step_keys = fold_in(fold_in(keys, NOISE_STREAM), step)
+            return jax.vmap(lambda o, k: pi(o, k)[0])(obs, step_keys)
+
         env_state = jax.vmap(env.reset)(keys)
         num_gates = env_state.info["track"].num_gates
         n = keys.shape[0]
@@ -79,8 +144,7 @@ def make_episode_fn(trainer: Trainer):
 
         def body(carry):
             step, s, alive, gates, collided, lap, end = carry
-            action, _ = policy(s.obs, jax.random.PRNGKey(0))
-            s = jax.vmap(env.step)(s, action)
+            s = jax.vmap(env.step)(s, act(s.obs, step))
             g = s.metrics["gates_passed"].astype(jnp.int32)
             gates = jnp.where(alive, g, gates)
             finished = alive & (g >= num_gates)
@@ -114,6 +178,7 @@ def evaluate_runs(
     batch_size: int | None = None,
     progress: bool = False,
     devices: int = 1,
+    policy: str = "mode",
 ) -> EpisodeOutcomes:
     """Evaluate every stacked run on ``episodes`` fresh tracks, in batches.
 
@@ -128,6 +193,7 @@ def evaluate_runs(
             compilation).
         devices: spread the runs over this many local devices (padded with copies
             of the last run, dropped from the outcomes; `fars_jax.ppo.devices`).
+        policy: the action each run takes, one of `EVAL_POLICIES` (`make_episode_fn`).
     """
     import sys
     import time
@@ -137,7 +203,7 @@ def evaluate_runs(
     if batch_size is None:
         batch_size = episodes if jax.default_backend() != "cpu" else min(episodes, 512)
     num_runs = jax.tree.leaves(states)[0].shape[0]
-    per_runs = jax.vmap(make_episode_fn(trainer), in_axes=(0, None))
+    per_runs = jax.vmap(make_episode_fn(trainer, policy), in_axes=(0, None))
     if devices > 1:
         from jax.sharding import PartitionSpec as P
 
