@@ -228,12 +228,15 @@ def test_fars_eval_scenario_writes_eval_scenario_json_by_default():
 
     from fars_jax.ppo.cli import _eval_out
 
-    def out(**kw):
-        return _eval_out(argparse.Namespace(dir=Path("d"), **kw))
+    def out(policy="mode", **kw):
+        return _eval_out(argparse.Namespace(dir=Path("d"), policy=policy, **kw))
 
     assert out(out=None, scenario="medium") == Path("d/eval_medium.json")
     assert out(out=None, scenario=None) == Path("d/eval.json")
     assert out(out=Path("x.json"), scenario="hard") == Path("x.json")
+    # --policy other than the mode names its file after the policy
+    assert out("sample", out=None, scenario=None) == Path("d/eval_sample.json")
+    assert out("mean", out=None, scenario="hard") == Path("d/eval_hard_mean.json")
 
 
 def test_fars_eval_on_another_scenario_scores_the_runs_on_its_tracks(
