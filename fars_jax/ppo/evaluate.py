@@ -121,6 +121,7 @@ def make_episode_fn(trainer: Trainer, policy: str = "mode"):
         env = trainer.env_for(state)
         pi = trainer.policy(state, deterministic=policy != "sample")
         fold_in = jax.vmap(jax.random.fold_in, in_axes=(0, None))
+        noise = fold_in(keys, NOISE_STREAM) if policy == "sample" else None
 
         def act(obs: jax.Array, step: jax.Array) -> jax.Array:
             if policy == "mode":  # no noise, one batched call
@@ -131,8 +132,7 @@ def make_episode_fn(trainer: Trainer, policy: str = "mode"):
                 )
                 dist = trainer.networks.parametric_action_distribution
                 return expected_action(dist, logits)
-            step_keys = fold_in(fold_in(keys, NOISE_STREAM), step)
-            return jax.vmap(lambda o, k: pi(o, k)[0])(obs, step_keys)
+            return jax.vmap(lambda o, k: pi(o, k)[0])(obs, fold_in(noise, step))
 
         env_state = jax.vmap(env.reset)(keys)
         num_gates = env_state.info["track"].num_gates
