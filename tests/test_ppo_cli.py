@@ -85,14 +85,15 @@ def test_eval_writes_valid_json(trained, capsys):
     assert "final gate" in capsys.readouterr().out
 
 
-def test_eval_policies_score_the_mode_mean_and_samples(trained, capsys):
+def test_eval_policies_score_the_mode_mean_and_samples(trained, tmp_path, capsys):
     from fars_jax.ppo.evaluate import END_REASONS, evaluate_runs
     from fars_jax.ppo.run import load_run
 
     eval_main([str(trained), "--episodes", "4", "--policy", "sample"])
     result = json.loads((trained / "eval_sample.json").read_text())
     assert result["policy"] == "sample" and result["episodes"] == 4
-    assert json.loads((trained / "eval.json").read_text())["policy"] == "mode"
+    eval_main([str(trained), "--episodes", "4", "--out", str(tmp_path / "mode.json")])
+    assert json.loads((tmp_path / "mode.json").read_text())["policy"] == "mode"
     loaded = load_run(trained)
     sampled = evaluate_runs(loaded.trainer, loaded.states, 4, policy="sample")
     mode = evaluate_runs(loaded.trainer, loaded.states, 4)
