@@ -162,13 +162,14 @@ def _study_runs(folder: Path) -> list[tuple[str, str, str]]:
 
 
 def read_study(
-    folder: str | Path,
+    folder: str | Path, eval_name: str = "eval.json"
 ) -> tuple[dict[str, list[dict[str, Any]]], dict[str, dict[str, Any]]]:
     """A ``--sweep scenario=...`` folder as per-scenario folders would read:
     (metrics rows by scenario, eval.json by scenario), each run under its scenario
     with its group named without it (``mamdani [scenario=hard]`` -> ``mamdani``), so
     the figures and tables of a one-program study are those of one folder per
     scenario. Eval rows keep ``run_index``, their index in the folder's stacked runs.
+    ``eval_name``: the evaluation file read (``eval_sample.json``: that policy's).
     Missing files give empty mappings."""
     folder = Path(folder)
     runs = _study_runs(folder)
@@ -179,8 +180,8 @@ def read_study(
             scenario, row["reward"] = where[row["reward"]]
             metrics_by.setdefault(scenario, []).append(row)
     eval_by: dict[str, dict[str, Any]] = {}
-    if (folder / "eval.json").exists():
-        result = read_eval(folder / "eval.json")
+    if (folder / eval_name).exists():
+        result = read_eval(folder / eval_name)
         for i, row in enumerate(result["runs"]):
             scenario, inner = where[row["group"]]
             part = eval_by.setdefault(
@@ -614,6 +615,7 @@ def _stats(values: Sequence[float]) -> dict[str, float] | None:
 def results_rows(
     eval_by_scenario: Mapping[str, Mapping[str, Any]],
     metrics_by_scenario: Mapping[str, Sequence[Mapping[str, Any]]],
+    policy_evals: Mapping[str, Mapping[str, Mapping[str, Any]]] | None = None,
 ) -> list[dict[str, Any]]:
     """The table's data: one dict per (scenario, formulation) present in either input.
 
@@ -625,7 +627,11 @@ def results_rows(
     ``meets_paper_success`` compares the seed mean with the paper's lower bound
     (None where the paper states none or we have no evaluation); ``lowest_std`` marks
     the formulation with the lowest std of final-gate success in its scenario.
+    ``policy_evals`` maps another evaluation policy (``fars-eval --policy``) to its
+    ``eval_<policy>.json`` by scenario; each row's ``final_gate_success_by_policy``
+    holds the same statistics of those evaluations (None where it has none).
     """
+    policy_evals = policy_evals or {}
     rows = []
     for scenario in ordered([*eval_by_scenario, *metrics_by_scenario], SCENARIOS):
         ev = eval_by_scenario.get(scenario, {})
@@ -657,6 +663,16 @@ def results_rows(
                     "final_gate_success": success,
                     "mean_gates_passed": gates,
                     "mean_lap_time": laps,
+                    "final_gate_success_by_policy": {
+                        policy: _stats(
+                            [
+                                r["final_gate_success"]
+                                for r in by.get(scenario, {}).get("runs", [])
+                                if r["reward"] == f
+                            ]
+                        )
+                        for policy, by in policy_evals.items()
+                    },
                     "convergence_iteration": (
                         convergence_iteration(iterations, gp.mean(axis=0))
                         if gp.size
@@ -688,9 +704,15 @@ def _pct(x: float) -> str:
     return f"{100 * x:.1f}"
 
 
+def _pct_range(stats: Mapping[str, float]) -> str:
+    """``mean [min, max]`` of `_stats` in percent."""
+    return f"{_pct(stats['mean'])} [{_pct(stats['min'])}, {_pct(stats['max'])}]"
+
+
 def results_table(
     eval_by_scenario: Mapping[str, Mapping[str, Any]],
     metrics_by_scenario: Mapping[str, Sequence[Mapping[str, Any]]],
+    policy_evals: Mapping[str, Mapping[str, Mapping[str, Any]]] | None = None,
 ) -> str:
     """The results table in Markdown, ours beside the paper's (:func:`results_rows`).
 
@@ -702,13 +724,17 @@ def results_table(
     seed mean of ``gates_passed``; "not converged" when nothing was learned), then
     the paper's final-gate claim, whether our mean meets it, and the paper's
     convergence epoch. "n/s": not stated by the paper; "n/a": no artifact to
-    compute it from.
+    compute it from. After the final-gate success, one column per policy of
+    ``policy_evals`` (:func:`results_rows`): the final-gate success of the same runs
+    flown with that ``fars-eval --policy`` (mean [min, max]).
     """
+    policies = list(policy_evals or {})
     header = [
         "Scenario",
         "Formulation",
         "Seeds",
         "Final-gate success % mean [min, max]",
+        *(f"Final gate, {policy} actions %" for policy in policies),
         "Std (pp)",
         "Gates passed",
         "Lap time (s)",
@@ -718,15 +744,20 @@ def results_table(
         "Paper: converged at epoch",
     ]
     lines = ["| " + " | ".join(header) + " |", "|" + "---|" * len(header)]
-    for row in results_rows(eval_by_scenario, metrics_by_scenario):
+    for row in results_rows(eval_by_scenario, metrics_by_scenario, policy_evals):
         s = row["final_gate_success"]
         g = row["mean_gates_passed"]
         paper = claim(row["scenario"], row["formulation"])
         if s is None:
             success, std = "n/a", "n/a"
         else:
-            success = f"{_pct(s['mean'])} [{_pct(s['min'])}, {_pct(s['max'])}]"
+            success = _pct_range(s)
             std = _pct(s["std"]) + (" *" if row["lowest_std"] else "")
+        by_policy = [
+            "n/a" if (x := row["final_gate_success_by_policy"][policy]) is None
+            else _pct_range(x)
+            for policy in policies
+        ]  # fmt: skip
         gates = "n/a" if g is None else f"{g['mean']:.2f} / {row['num_gates']}"
         lap = row["mean_lap_time"]
         if s is None:
@@ -752,6 +783,7 @@ def results_table(
             row["formulation"],
             str(len(row["seeds"])),
             success,
+            *by_policy,
             std,
             gates,
             lap_time,

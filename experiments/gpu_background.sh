@@ -35,7 +35,8 @@
 # iterations (fars-train --from) into $WORK/extended/NAME, then evaluates it and draws
 # its figures (the iteration budget a bar needs).
 # policies:NAME scores the scenario's protocol runs' mean action and samples beside
-# their mode (fars-eval --policy mean|sample: results/NAME/eval_mean.json, eval_sample.json).
+# their mode (experiments.paper --policies mode,mean,sample --stages eval,figures:
+# results/NAME/eval_mean.json, eval_sample.json, and their columns in the table).
 # video:NAME renders the scenario's best run's first evaluation episode as a GIF
 # (fars-eval --video 1 --camera chase; video_NAME.gif, the README's).
 # study is the whole protocol as one program (experiments.paper --one-program, its
@@ -219,16 +220,14 @@ for step in ${STEPS:-easy probe:easy hard probe:hard medium probe:medium bench:s
         --stages eval,figures 2>&1 | grep --line-buffered -v -E "warp|^\s*\$"
       echo "extend \$sc to \$its exit \${PIPESTATUS[0]} after \$(( \$(date +%s) - t0 ))s" ;;
     policies:*)
-      # the policy's mean action and samples beside its mode: fars-eval --policy
-      # mean|sample on the scenario's protocol folder (results/NAME/eval_mean.json,
-      # eval_sample.json, in results.tgz)
+      # the policy's mean action and samples beside its mode: the protocol's eval
+      # and figures stages with --policies (results/NAME/eval_mean.json,
+      # eval_sample.json, in results.tgz; the table gains their columns)
       sc=\${step#policies:}
-      for pol in mean sample; do
-        [ -f "$WORK/results/\$sc/eval_\$pol.json" ] && continue
-        python3 -c "from fars_jax.ppo.cli import eval_main; eval_main()" \
-          "$WORK/results/\$sc" --policy \$pol 2>&1 | grep --line-buffered -v -E "warp|^\s*\$" | tail -4
-        echo "eval --policy \$pol \$sc exit \${PIPESTATUS[0]} after \$(( \$(date +%s) - t0 ))s"
-      done ;;
+      python3 -m experiments.paper --results "$WORK/results" --scenarios \$sc \
+        --stages eval,figures --policies mode,mean,sample 2>&1 \
+        | grep --line-buffered -v -E "warp|^\s*\$"
+      echo "policies \$sc exit \${PIPESTATUS[0]} after \$(( \$(date +%s) - t0 ))s" ;;
     probe:*)
       sc=\${step#probe:}
       [ -f "$WORK/probe_\$sc.txt" ] && continue

@@ -33,7 +33,9 @@ same command again:
   other seeds, formulations, iterations, preset or env count than those asked for is
   an error (exit 2): use another ``--results`` or remove the folder. ``--set`` and
   ``--env`` items (passed to fars-train) count as settings; a resumed run keeps its own.
-- eval: ``RESULTS/<scenario>/eval.json`` exists.
+- eval: ``RESULTS/<scenario>/eval.json`` exists (with ``--policies mode,sample``
+  also ``eval_sample.json``, a column of the table: the runs flown with sampled
+  actions, ``fars-eval --policy sample``).
 - trajectories: ``RESULTS/<scenario>/trajectories.npz`` exists (the figure is redrawn
   from it; delete it to fly the policy again). Curves, per-gate plots and the table are
   cheap and always redrawn.
@@ -115,6 +117,9 @@ class Protocol:
     one_program: bool = False
     """Train every scenario's runs as ONE fars-train program (``--sweep
     scenario=...``) into ``RESULTS/study``, evaluate them in one fars-eval."""
+    policies: tuple[str, ...] = ("mode",)
+    """``fars-eval --policy`` of each evaluation, the mode first (``eval.json``, the
+    figures' and the table's); each other into ``eval_<policy>.json``, a column."""
 
     @property
     def units(self) -> tuple[str, ...]:
@@ -165,9 +170,11 @@ class Protocol:
             argv += ["--sweep", item]
         return argv
 
-    def eval_argv(self, scenario: str) -> list[str]:
-        """``fars-eval`` arguments for one scenario."""
+    def eval_argv(self, scenario: str, policy: str = "mode") -> list[str]:
+        """``fars-eval`` arguments for one scenario and evaluation policy."""
         argv = [str(self.run_dir(scenario)), "--episodes", str(self.episodes)]
+        if policy != "mode":
+            argv += ["--policy", policy]
         return argv + (["--devices", self.devices] if self.devices else [])
 
     def train_request(self) -> dict[str, Any]:
@@ -348,6 +355,14 @@ def build_parser() -> argparse.ArgumentParser:
         "Hard with Easy or Medium needs --env contacts=analytic",
     )
     parser.add_argument(
+        "--policies",
+        type=lambda text: tuple(x.strip() for x in text.split(",") if x.strip()),
+        default=("mode",),
+        help="comma-separated fars-eval --policy values to evaluate each run with "
+        "(mode, mean, sample); the mode is always evaluated (eval.json), each other "
+        "into eval_<policy>.json and a column of the table (default: mode)",
+    )
+    parser.add_argument(
         "--env-preset",
         default=None,
         help="a named set of --env overrides applied first (fars-train "
@@ -384,6 +399,12 @@ def parse_args(argv: Sequence[str] | None = None) -> Protocol:
             parse_env_overrides(ns.env_overrides)
         if ns.one_program:
             _check_one_program(ns.scenarios, ns.env_overrides)
+        from fars_jax.ppo.evaluate import EVAL_POLICIES, check_policy
+
+        for policy in ns.policies:
+            check_policy(policy)
+        # the mode first, always: the figures and the table read eval.json
+        ns.policies = tuple(x for x in EVAL_POLICIES if x in {"mode", *ns.policies})
         if ns.shard is not None:
             from fars_jax.ppo.shard_envs import SHARD_MODES
 
@@ -409,6 +430,7 @@ def parse_args(argv: Sequence[str] | None = None) -> Protocol:
         shard=ns.shard,
         sweeps=tuple(ns.sweeps),
         one_program=ns.one_program,
+        policies=ns.policies,
     )
 
 
@@ -489,18 +511,20 @@ def write_table(
     out: Path,
     eval_by: Mapping[str, Mapping[str, Any]],
     metrics_by: Mapping[str, Sequence[Mapping[str, Any]]],
+    policy_evals: Mapping[str, Mapping[str, Mapping[str, Any]]] | None = None,
 ) -> str:
     """Writes the results table: ``out/table.md`` and ``out/table.json`` (its rows and
-    the convergence rule); returns the Markdown."""
+    the convergence rule); ``policy_evals``: the other evaluation policies' files by
+    scenario (`experiments.figures.results_rows`). Returns the Markdown."""
     from experiments import figures as fg
 
-    table = fg.results_table(eval_by, metrics_by)
+    table = fg.results_table(eval_by, metrics_by, policy_evals)
     out.mkdir(parents=True, exist_ok=True)
     (out / "table.md").write_text(table)
     write_json(
         out / "table.json",
         {
-            "rows": fg.results_rows(eval_by, metrics_by),
+            "rows": fg.results_rows(eval_by, metrics_by, policy_evals),
             "convergence_rule": {
                 "metric": "seed mean of gates_passed",
                 "smoothing": "centred moving average",
@@ -638,40 +662,57 @@ def stage_train(p: Protocol, scenario: str, train: CliRunner, timings: Timings) 
 def stage_eval(
     p: Protocol, scenario: str, evaluate: CliRunner, timings: Timings
 ) -> int:
+    """fars-eval of one scenario with each of ``p.policies`` (the mode first);
+    returns the first failing exit code, else 0."""
+    for policy in p.policies:
+        rc = _evaluate_with(p, scenario, policy, evaluate, timings)
+        if rc:
+            return rc
+    return 0
+
+
+def eval_file(policy: str) -> str:
+    """The file fars-eval writes for ``policy``: ``eval.json`` for the mode,
+    ``eval_<policy>.json`` for the others (fars-eval's own default names)."""
+    return "eval.json" if policy == "mode" else f"eval_{policy}.json"
+
+
+def _evaluate_with(
+    p: Protocol, scenario: str, policy: str, evaluate: CliRunner, timings: Timings
+) -> int:
     run_dir = p.run_dir(scenario)
-    out = run_dir / "eval.json"
+    out = run_dir / eval_file(policy)
+    what = f"{scenario} eval" + ("" if policy == "mode" else f" --policy {policy}")
+    stage = "eval" if policy == "mode" else f"eval_{policy}"
     if out.exists():
         try:
             episodes = _read_json(out).get("episodes")
         except json.JSONDecodeError:
-            log(
-                f"{scenario} eval: {out} is not valid JSON (cut short?), evaluating"
-                " again"
-            )
+            log(f"{what}: {out} is not valid JSON (cut short?), evaluating again")
             out.unlink()
         else:
             note = "" if episodes == p.episodes else f" (with {episodes} episodes)"
-            log(f"{scenario} eval: done already{note} ({out}), skipped")
+            log(f"{what}: done already{note} ({out}), skipped")
             return 0
     if not (run_dir / "config.json").exists():
-        log(f"{scenario} eval: no trained run in {run_dir}; run the train stage first")
+        log(f"{what}: no trained run in {run_dir}; run the train stage first")
         return 1
-    argv = p.eval_argv(scenario)
-    log(f"{scenario} eval: fars-eval {' '.join(argv)}")
+    argv = p.eval_argv(scenario, policy)
+    log(f"{what}: fars-eval {' '.join(argv)}")
     start = time.perf_counter()
     rc = evaluate(argv) or 0
     seconds = time.perf_counter() - start
     if rc != 0:
-        log(f"{scenario} eval: fars-eval exited {rc} after {seconds:.1f} s")
+        log(f"{what}: fars-eval exited {rc} after {seconds:.1f} s")
         return rc
     if not out.exists():
-        log(f"{scenario} eval: fars-eval exited 0 but wrote no {out}")
+        log(f"{what}: fars-eval exited 0 but wrote no {out}")
         return 1
-    timings.record(scenario, "eval", seconds)
+    timings.record(scenario, stage, seconds)
     wall = _read_json(out).get("wall_s")
     if isinstance(wall, int | float):
-        timings.record(scenario, "eval_loop", wall)
-    log(f"{scenario} eval: done in {seconds:.1f} s")
+        timings.record(scenario, f"{stage}_loop", wall)
+    log(f"{what}: done in {seconds:.1f} s")
     return 0
 
 
@@ -720,15 +761,24 @@ def stage_figures(
 
     metrics_by: dict[str, list[dict[str, Any]]] = {}
     eval_by: dict[str, dict[str, Any]] = {}
+    # the other policies' evaluations, by policy then scenario (table columns)
+    policy_evals: dict[str, dict[str, dict[str, Any]]] = {
+        policy: {} for policy in p.policies if policy != "mode"
+    }
     study = p.run_dir(STUDY)
     if p.one_program and (study / "config.json").exists():
         metrics_by, eval_by = fg.read_study(study)
+        for policy, by in policy_evals.items():
+            by.update(fg.read_study(study, eval_file(policy))[1])
     for scenario in [] if p.one_program else SCENARIOS:
         run_dir = p.run_dir(scenario)
         if (run_dir / "metrics.jsonl").exists():
             metrics_by[scenario] = fg.read_metrics(run_dir / "metrics.jsonl")
         if (run_dir / "eval.json").exists():
             eval_by[scenario] = fg.read_eval(run_dir / "eval.json")
+        for policy, by in policy_evals.items():
+            if (run_dir / eval_file(policy)).exists():
+                by[scenario] = fg.read_eval(run_dir / eval_file(policy))
     if not metrics_by and not eval_by:
         log(
             f"figures: no metrics.jsonl or eval.json under {p.results}, nothing to draw"
@@ -771,7 +821,7 @@ def stage_figures(
         save(fg.training_curves(metrics_by), "training_curves_all.png")
     if len(eval_by) > 1:
         save(fg.per_gate_success(eval_by), "per_gate_all.png")
-    table = write_table(p.results, eval_by, metrics_by)
+    table = write_table(p.results, eval_by, metrics_by, policy_evals)
     log(f"figures: table {p.results / 'table.md'}\n{table}")
     if eval_by:
         from experiments import run_outcomes as ro

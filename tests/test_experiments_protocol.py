@@ -94,8 +94,10 @@ class FakeCli:
         run_dir = Path(argv[0])
         config = json.loads((run_dir / "config.json").read_text())
         runs = []
+        policy = _opt(argv, "--policy", "mode")
         for i, run in enumerate(config["runs"]):
-            final = 0.5 + 0.01 * i
+            # another policy's flights lap less: the table must show which is which
+            final = 0.5 + 0.01 * i - (0.0 if policy == "mode" else 0.25)
             scenario = run.get("sweep", {}).get("scenario", config["scenario"])
             gates = NUM_GATES[scenario]
             group = run["reward"]
@@ -119,8 +121,9 @@ class FakeCli:
             "episodes": episodes,
             "wall_s": 0.75,
         }
-        (run_dir / "eval.json").write_text(
-            json.dumps({**result, "runs": runs, "formulations": {}})
+        name = "eval.json" if policy == "mode" else f"eval_{policy}.json"
+        (run_dir / name).write_text(
+            json.dumps({**result, "policy": policy, "runs": runs, "formulations": {}})
         )
         return None  # an entry point may return None for success
 
@@ -274,6 +277,54 @@ def test_one_program_trains_and_evaluates_every_scenario_once(tmp_path, capsys):
     }
     assert run(tmp_path, FakeCli(), "--one-program", "--env", "contacts=analytic") == 0
     assert capsys.readouterr().out.count("skipped") == 2
+
+
+def test_policies_evaluate_each_run_again_into_a_column_of_the_table(tmp_path, capsys):
+    """--policies sample: fars-eval --policy sample after the mode, per scenario (and
+    per study), into eval_sample.json; the table gains that policy's column."""
+    fake = FakeCli()
+    assert run(tmp_path, fake, "--policies", "sample") == 0
+    assert fake.eval_calls == [
+        [str(tmp_path / s), "--episodes", "16", *extra]
+        for s in ("easy", "medium")
+        for extra in ([], ["--policy", "sample"])
+    ]
+    table = (tmp_path / "table.md").read_text()
+    header = table.splitlines()[0]
+    assert header.index("mean [min, max]") < header.index("Final gate, sample actions")
+    # easy mamdani: runs 0 and 1 of 4, mode 50.0 and 51.0 %, samples 25 points less
+    assert "| easy | mamdani | 2 | 50.5 [50.0, 51.0] | 25.5 [25.0, 26.0] |" in table
+    rows = json.loads((tmp_path / "table.json").read_text())["rows"]
+    assert rows[0]["final_gate_success_by_policy"]["sample"]["mean"] == pytest.approx(
+        0.255
+    )
+    timings = json.loads((tmp_path / "timings.json").read_text())
+    assert {"eval_sample", "eval_sample_loop"} <= set(timings["easy"])
+    # done work is skipped, each policy's evaluation on its own
+    (tmp_path / "medium" / "eval_sample.json").unlink()
+    again = FakeCli()
+    assert run(tmp_path, again, "--policies", "mode,sample") == 0
+    assert again.eval_calls == [
+        [str(tmp_path / "medium"), "--episodes", "16", "--policy", "sample"]
+    ]
+    # a one-program study splits eval_sample.json by scenario as it does eval.json
+    study = tmp_path / "study"
+    fake = FakeCli()
+    args = ("--one-program", "--env", "contacts=analytic", "--policies", "sample")
+    assert run(study, fake, *args) == 0
+    assert len(fake.eval_calls) == 2
+    table = (study / "table.md").read_text()
+    assert "| medium | sugeno | 2 |" in table and "scenario=" not in table
+    assert "n/a" not in table.split("| medium | sugeno | 2 |")[1].split("|")[2]
+    with pytest.raises(SystemExit) as err:
+        paper.parse_args(["--policies", "mode,median"])
+    assert err.value.code == 2
+    assert "unknown evaluation policy 'median'; valid: mode, mean, sample" in (
+        capsys.readouterr().err
+    )
+    assert paper.parse_args(["--policies", "sample,mean"]).policies == (
+        "mode", "mean", "sample"
+    )  # fmt: skip
 
 
 def test_one_program_of_different_gate_sizes_needs_analytic_contacts(capsys):
