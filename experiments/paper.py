@@ -672,9 +672,11 @@ def stage_eval(
 
 
 def eval_file(policy: str) -> str:
-    """The file fars-eval writes for ``policy``: ``eval.json`` for the mode,
-    ``eval_<policy>.json`` for the others (fars-eval's own default names)."""
-    return "eval.json" if policy == "mode" else f"eval_{policy}.json"
+    """The file fars-eval writes for ``policy`` (``eval.json`` for the mode,
+    ``eval_<policy>.json`` for the others: `fars_jax.ppo.evaluate.eval_file_name`)."""
+    from fars_jax.ppo.evaluate import eval_file_name
+
+    return eval_file_name(policy)
 
 
 def _evaluate_with(

@@ -721,11 +721,9 @@ def eval_main(argv: Sequence[str] | None = None) -> None:
 def _eval_out(args: argparse.Namespace) -> Path:
     """Where fars-eval writes its scores: --out, else DIR/eval.json (with
     --scenario S: DIR/eval_S.json; --policy P other than mode adds _P)."""
-    from fars_jax.ppo.evaluate import EVAL_POLICIES
+    from fars_jax.ppo.evaluate import eval_file_name
 
-    stem = "eval" if args.scenario is None else f"eval_{args.scenario}"
-    suffix = "" if args.policy == EVAL_POLICIES[0] else f"_{args.policy}"
-    return args.out or args.dir / f"{stem}{suffix}.json"
+    return args.out or args.dir / eval_file_name(args.policy, args.scenario)
 
 
 def _on_scenario(scenario: str, spec, states):

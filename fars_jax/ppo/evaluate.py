@@ -76,6 +76,13 @@ QUADRATURE_NODES = 16
 """Gauss-Hermite nodes per action dimension of `expected_action` (tanh-normal)."""
 
 
+def eval_file_name(policy: str = EVAL_POLICIES[0], scenario: str | None = None) -> str:
+    """The file fars-eval writes into a run folder: ``eval.json``; ``eval_S.json``
+    for another scenario S; a policy other than the mode adds ``_<policy>``."""
+    stem = "eval" if scenario is None else f"eval_{scenario}"
+    return f"{stem}{'' if policy == EVAL_POLICIES[0] else f'_{policy}'}.json"
+
+
 def check_policy(policy: str) -> None:
     """ValueError naming `EVAL_POLICIES` unless ``policy`` is one of them."""
     if policy not in EVAL_POLICIES:
