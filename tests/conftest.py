@@ -11,6 +11,11 @@ import os
 import tempfile
 
 os.environ.setdefault("JAX_PLATFORMS", "cpu")
+# The suite is XLA-compile bound and its programs are tiny: LLVM's expensive passes
+# buy nothing there. JAX's testing switch (backend optimisation level 0, those passes
+# off) cut the tiny fars-train's wall from 92 to 54 s on the 2-core CPU; set before
+# jax is imported, and inherited by every subprocess a test starts.
+os.environ.setdefault("JAX_DISABLE_MOST_OPTIMIZATIONS", "1")
 
 import jax  # noqa: E402
 import pytest  # noqa: E402
