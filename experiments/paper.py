@@ -671,19 +671,13 @@ def stage_eval(
     return 0
 
 
-def eval_file(policy: str) -> str:
-    """The file fars-eval writes for ``policy`` (``eval.json`` for the mode,
-    ``eval_<policy>.json`` for the others: `fars_jax.ppo.evaluate.eval_file_name`)."""
-    from fars_jax.ppo.evaluate import eval_file_name
-
-    return eval_file_name(policy)
-
-
 def _evaluate_with(
     p: Protocol, scenario: str, policy: str, evaluate: CliRunner, timings: Timings
 ) -> int:
+    from fars_jax.ppo.evaluate import eval_file_name
+
     run_dir = p.run_dir(scenario)
-    out = run_dir / eval_file(policy)
+    out = run_dir / eval_file_name(policy)
     what = f"{scenario} eval" + ("" if policy == "mode" else f" --policy {policy}")
     stage = "eval" if policy == "mode" else f"eval_{policy}"
     if out.exists():
@@ -760,27 +754,27 @@ def stage_figures(
     trajectories: TrajectoriesFn | str | None = None,
 ) -> int:
     from experiments import figures as fg
+    from fars_jax.ppo.evaluate import eval_file_name
 
     metrics_by: dict[str, list[dict[str, Any]]] = {}
-    eval_by: dict[str, dict[str, Any]] = {}
-    # the other policies' evaluations, by policy then scenario (table columns)
-    policy_evals: dict[str, dict[str, dict[str, Any]]] = {
-        policy: {} for policy in p.policies if policy != "mode"
+    # every policy's evaluations (the mode's first), by policy then scenario
+    evals: dict[str, dict[str, dict[str, Any]]] = {
+        policy: {} for policy in dict.fromkeys(("mode", *p.policies))
     }
     study = p.run_dir(STUDY)
     if p.one_program and (study / "config.json").exists():
-        metrics_by, eval_by = fg.read_study(study)
-        for policy, by in policy_evals.items():
-            by.update(fg.read_study(study, eval_file(policy))[1])
+        metrics_by = fg.read_study(study)[0]
+        for policy, by in evals.items():
+            by.update(fg.read_study(study, eval_file_name(policy))[1])
     for scenario in [] if p.one_program else SCENARIOS:
         run_dir = p.run_dir(scenario)
         if (run_dir / "metrics.jsonl").exists():
             metrics_by[scenario] = fg.read_metrics(run_dir / "metrics.jsonl")
-        if (run_dir / "eval.json").exists():
-            eval_by[scenario] = fg.read_eval(run_dir / "eval.json")
-        for policy, by in policy_evals.items():
-            if (run_dir / eval_file(policy)).exists():
-                by[scenario] = fg.read_eval(run_dir / eval_file(policy))
+        for policy, by in evals.items():
+            if (run_dir / eval_file_name(policy)).exists():
+                by[scenario] = fg.read_eval(run_dir / eval_file_name(policy))
+    eval_by = evals.pop("mode")  # the protocol's; the others are table columns
+    policy_evals = evals
     if not metrics_by and not eval_by:
         log(
             f"figures: no metrics.jsonl or eval.json under {p.results}, nothing to draw"
