@@ -161,26 +161,33 @@ def _study_runs(folder: Path) -> list[tuple[str, str, str]]:
     return out
 
 
-def read_study(
-    folder: str | Path, eval_name: str = "eval.json"
-) -> tuple[dict[str, list[dict[str, Any]]], dict[str, dict[str, Any]]]:
-    """A ``--sweep scenario=...`` folder as per-scenario folders would read:
-    (metrics rows by scenario, eval.json by scenario), each run under its scenario
-    with its group named without it (``mamdani [scenario=hard]`` -> ``mamdani``), so
-    the figures and tables of a one-program study are those of one folder per
-    scenario. Eval rows keep ``run_index``, their index in the folder's stacked runs.
-    ``eval_name``: the evaluation file read (``eval_sample.json``: that policy's).
-    Missing files give empty mappings."""
+def _study_groups(folder: Path) -> dict[str, tuple[str, str]]:
+    """A scenario sweep's group in the folder -> (its scenario, its group within it)."""
+    return {group: (scenario, inner) for scenario, group, inner in _study_runs(folder)}
+
+
+def read_study_metrics(folder: str | Path) -> dict[str, list[dict[str, Any]]]:
+    """A ``--sweep scenario=...`` folder's metrics rows by scenario (`read_study`);
+    empty without metrics.jsonl."""
     folder = Path(folder)
-    runs = _study_runs(folder)
-    where = {group: (scenario, inner) for scenario, group, inner in runs}
     metrics_by: dict[str, list[dict[str, Any]]] = {}
     if (folder / "metrics.jsonl").exists():
+        where = _study_groups(folder)
         for row in read_metrics(folder / "metrics.jsonl"):
             scenario, row["reward"] = where[row["reward"]]
             metrics_by.setdefault(scenario, []).append(row)
+    return metrics_by
+
+
+def read_study_eval(
+    folder: str | Path, eval_name: str = "eval.json"
+) -> dict[str, dict[str, Any]]:
+    """A ``--sweep scenario=...`` folder's evaluation ``eval_name`` by scenario
+    (`read_study`); empty without that file."""
+    folder = Path(folder)
     eval_by: dict[str, dict[str, Any]] = {}
     if (folder / eval_name).exists():
+        where = _study_groups(folder)
         result = read_eval(folder / eval_name)
         for i, row in enumerate(result["runs"]):
             scenario, inner = where[row["group"]]
@@ -192,7 +199,20 @@ def read_study(
         for group, summary in result["formulations"].items():
             scenario, inner = where[group]
             eval_by[scenario]["formulations"][inner] = summary
-    return metrics_by, eval_by
+    return eval_by
+
+
+def read_study(
+    folder: str | Path, eval_name: str = "eval.json"
+) -> tuple[dict[str, list[dict[str, Any]]], dict[str, dict[str, Any]]]:
+    """A ``--sweep scenario=...`` folder as per-scenario folders would read:
+    (metrics rows by scenario, eval.json by scenario), each run under its scenario
+    with its group named without it (``mamdani [scenario=hard]`` -> ``mamdani``), so
+    the figures and tables of a one-program study are those of one folder per
+    scenario. Eval rows keep ``run_index``, their index in the folder's stacked runs.
+    ``eval_name``: the evaluation file read (``eval_sample.json``: that policy's).
+    Missing files give empty mappings."""
+    return read_study_metrics(folder), read_study_eval(folder, eval_name)
 
 
 def ordered(names: Iterable[str], order: Sequence[str]) -> list[str]:

@@ -763,9 +763,9 @@ def stage_figures(
     }
     study = p.run_dir(STUDY)
     if p.one_program and (study / "config.json").exists():
-        metrics_by = fg.read_study(study)[0]
+        metrics_by = fg.read_study_metrics(study)
         for policy, by in evals.items():
-            by.update(fg.read_study(study, eval_file_name(policy))[1])
+            by.update(fg.read_study_eval(study, eval_file_name(policy)))
     for scenario in [] if p.one_program else SCENARIOS:
         run_dir = p.run_dir(scenario)
         if (run_dir / "metrics.jsonl").exists():
