@@ -33,9 +33,10 @@ same command again:
   other seeds, formulations, iterations, preset or env count than those asked for is
   an error (exit 2): use another ``--results`` or remove the folder. ``--set`` and
   ``--env`` items (passed to fars-train) count as settings; a resumed run keeps its own.
-- eval: ``RESULTS/<scenario>/eval.json`` exists (with ``--policies mode,sample``
-  also ``eval_sample.json``, a column of the table: the runs flown with sampled
-  actions, ``fars-eval --policy sample``).
+- eval: ``RESULTS/<scenario>/eval.json`` exists (with ``--policies mode,mean,sample``
+  also ``eval_mean.json`` and ``eval_sample.json``, columns of the table: the runs
+  flown with their mean action and with sampled actions, both in one ``fars-eval
+  --policy mean,sample`` call after the mode's).
 - trajectories: ``RESULTS/<scenario>/trajectories.npz`` exists (the figure is redrawn
   from it; delete it to fly the policy again). Curves, per-gate plots and the table are
   cheap and always redrawn.
@@ -170,11 +171,14 @@ class Protocol:
             argv += ["--sweep", item]
         return argv
 
-    def eval_argv(self, scenario: str, policy: str = "mode") -> list[str]:
-        """``fars-eval`` arguments for one scenario and evaluation policy."""
+    def eval_argv(
+        self, scenario: str, policies: Sequence[str] = ("mode",)
+    ) -> list[str]:
+        """``fars-eval`` arguments for one scenario and its evaluation policies (one
+        call scores them all, one compiled program)."""
         argv = [str(self.run_dir(scenario)), "--episodes", str(self.episodes)]
-        if policy != "mode":
-            argv += ["--policy", policy]
+        if tuple(policies) != ("mode",):
+            argv += ["--policy", ",".join(policies)]
         return argv + (["--devices", self.devices] if self.devices else [])
 
     def train_request(self) -> dict[str, Any]:
@@ -662,38 +666,52 @@ def stage_train(p: Protocol, scenario: str, train: CliRunner, timings: Timings) 
 def stage_eval(
     p: Protocol, scenario: str, evaluate: CliRunner, timings: Timings
 ) -> int:
-    """fars-eval of one scenario with each of ``p.policies`` (the mode first);
-    returns the first failing exit code, else 0."""
-    for policy in p.policies:
-        rc = _evaluate_with(p, scenario, policy, evaluate, timings)
-        if rc:
-            return rc
-    return 0
+    """fars-eval of one scenario: the mode alone (``eval.json``, whose time is the
+    table's), then every other policy of ``p.policies`` not yet evaluated, together
+    in one fars-eval call; returns the first failing exit code, else 0."""
+    rc = _evaluate_with(p, scenario, p.policies[:1], evaluate, timings)
+    if rc or len(p.policies) == 1:
+        return rc
+    return _evaluate_with(p, scenario, p.policies[1:], evaluate, timings)
 
 
 def _evaluate_with(
-    p: Protocol, scenario: str, policy: str, evaluate: CliRunner, timings: Timings
+    p: Protocol,
+    scenario: str,
+    policies: Sequence[str],
+    evaluate: CliRunner,
+    timings: Timings,
 ) -> int:
+    """One fars-eval call for those of ``policies`` whose file is missing (timings
+    under ``eval`` for the mode, else ``eval_<policy>[+<policy>...]``)."""
     from fars_jax.ppo.evaluate import eval_file_name
 
     run_dir = p.run_dir(scenario)
-    out = run_dir / eval_file_name(policy)
-    what = f"{scenario} eval" + ("" if policy == "mode" else f" --policy {policy}")
-    stage = "eval" if policy == "mode" else f"eval_{policy}"
-    if out.exists():
+    missing = []
+    for policy in policies:
+        out = run_dir / eval_file_name(policy)
+        what = f"{scenario} eval" + ("" if policy == "mode" else f" --policy {policy}")
+        if not out.exists():
+            missing.append(policy)
+            continue
         try:
             episodes = _read_json(out).get("episodes")
         except json.JSONDecodeError:
             log(f"{what}: {out} is not valid JSON (cut short?), evaluating again")
             out.unlink()
+            missing.append(policy)
         else:
             note = "" if episodes == p.episodes else f" (with {episodes} episodes)"
             log(f"{what}: done already{note} ({out}), skipped")
-            return 0
+    if not missing:
+        return 0
+    named = ",".join(missing)
+    what = f"{scenario} eval" + ("" if missing == ["mode"] else f" --policy {named}")
+    stage = "eval" if missing == ["mode"] else "eval_" + "+".join(missing)
     if not (run_dir / "config.json").exists():
         log(f"{what}: no trained run in {run_dir}; run the train stage first")
         return 1
-    argv = p.eval_argv(scenario, policy)
+    argv = p.eval_argv(scenario, missing)
     log(f"{what}: fars-eval {' '.join(argv)}")
     start = time.perf_counter()
     rc = evaluate(argv) or 0
@@ -701,11 +719,13 @@ def _evaluate_with(
     if rc != 0:
         log(f"{what}: fars-eval exited {rc} after {seconds:.1f} s")
         return rc
-    if not out.exists():
-        log(f"{what}: fars-eval exited 0 but wrote no {out}")
+    outs = [run_dir / eval_file_name(policy) for policy in missing]
+    absent = [str(out) for out in outs if not out.exists()]
+    if absent:
+        log(f"{what}: fars-eval exited 0 but wrote no {', '.join(absent)}")
         return 1
     timings.record(scenario, stage, seconds)
-    wall = _read_json(out).get("wall_s")
+    wall = _read_json(outs[0]).get("wall_s")
     if isinstance(wall, int | float):
         timings.record(scenario, f"{stage}_loop", wall)
     log(f"{what}: done in {seconds:.1f} s")

@@ -229,7 +229,7 @@ def test_fars_eval_scenario_writes_eval_scenario_json_by_default():
     from fars_jax.ppo.cli import _eval_out
 
     def out(policy="mode", **kw):
-        return _eval_out(argparse.Namespace(dir=Path("d"), policy=policy, **kw))
+        return _eval_out(argparse.Namespace(dir=Path("d"), **kw), policy)
 
     assert out(out=None, scenario="medium") == Path("d/eval_medium.json")
     assert out(out=None, scenario=None) == Path("d/eval.json")

@@ -93,8 +93,13 @@ class FakeCli:
         self.eval_calls.append(list(argv))
         run_dir = Path(argv[0])
         config = json.loads((run_dir / "config.json").read_text())
+        for policy in _opt(argv, "--policy", "mode").split(","):
+            self._write_eval(run_dir, config, argv, policy)
+        return None  # an entry point may return None for success
+
+    @staticmethod
+    def _write_eval(run_dir, config, argv, policy):
         runs = []
-        policy = _opt(argv, "--policy", "mode")
         for i, run in enumerate(config["runs"]):
             # another policy's flights lap less: the table must show which is which
             final = 0.5 + 0.01 * i - (0.0 if policy == "mode" else 0.25)
@@ -125,7 +130,6 @@ class FakeCli:
         (run_dir / name).write_text(
             json.dumps({**result, "policy": policy, "runs": runs, "formulations": {}})
         )
-        return None  # an entry point may return None for success
 
     def trajectories(self, run_dir, run_index=0, num_tracks=4, seed=0):
         self.traj_calls.append((run_dir, run_index, num_tracks, seed))
@@ -300,13 +304,18 @@ def test_policies_evaluate_each_run_again_into_a_column_of_the_table(tmp_path, c
     )
     timings = json.loads((tmp_path / "timings.json").read_text())
     assert {"eval_sample", "eval_sample_loop"} <= set(timings["easy"])
-    # done work is skipped, each policy's evaluation on its own
+    # done work is skipped, each policy's evaluation on its own; the policies
+    # still missing after the mode's go into one fars-eval call
     (tmp_path / "medium" / "eval_sample.json").unlink()
     again = FakeCli()
-    assert run(tmp_path, again, "--policies", "mode,sample") == 0
+    assert run(tmp_path, again, "--policies", "mode,sample,mean") == 0
     assert again.eval_calls == [
-        [str(tmp_path / "medium"), "--episodes", "16", "--policy", "sample"]
+        [str(tmp_path / "easy"), "--episodes", "16", "--policy", "mean"],
+        [str(tmp_path / "medium"), "--episodes", "16", "--policy", "mean,sample"],
     ]
+    timings = json.loads((tmp_path / "timings.json").read_text())
+    assert {"eval_mean+sample", "eval_mean+sample_loop"} <= set(timings["medium"])
+    assert "Final gate, mean actions %" in (tmp_path / "table.md").read_text()
     # a one-program study splits eval_sample.json by scenario as it does eval.json
     study = tmp_path / "study"
     fake = FakeCli()

@@ -86,18 +86,20 @@ def test_eval_writes_valid_json(trained, capsys):
 
 
 def test_eval_policies_score_the_mode_mean_and_samples(trained, tmp_path, capsys):
-    from fars_jax.ppo.evaluate import END_REASONS, evaluate_runs
+    from fars_jax.ppo.evaluate import END_REASONS, evaluate_policies, evaluate_runs
     from fars_jax.ppo.run import load_run
 
-    eval_main([str(trained), "--episodes", "4", "--policy", "sample"])
+    # two policies, one call (one compiled program): a file each
+    eval_main([str(trained), "--episodes", "4", "--policy", "sample,mean"])
     result = json.loads((trained / "eval_sample.json").read_text())
     assert result["policy"] == "sample" and result["episodes"] == 4
-    eval_main([str(trained), "--episodes", "4", "--out", str(tmp_path / "mode.json")])
-    assert json.loads((tmp_path / "mode.json").read_text())["policy"] == "mode"
+    assert result["scored_with"] == ["sample", "mean"]
+    assert json.loads((trained / "eval_mean.json").read_text())["policy"] == "mean"
     loaded = load_run(trained)
-    sampled = evaluate_runs(loaded.trainer, loaded.states, 4, policy="sample")
-    mode = evaluate_runs(loaded.trainer, loaded.states, 4)
-    # each episode draws its own noise: two batches of 2 fly the same episodes
+    both = evaluate_policies(loaded.trainer, loaded.states, 4, ("mode", "sample"))
+    sampled, mode = both["sample"], both["mode"]
+    # each episode draws its own noise: two batches of 2 of the sample-only program
+    # fly the same episodes as the two-policy program's batch of 4
     halves = evaluate_runs(loaded.trainer, loaded.states, 4, batch_size=2,
                            policy="sample")  # fmt: skip
     for name in ("gates_passed", "collision", "lap_steps", "end"):
@@ -110,11 +112,21 @@ def test_eval_policies_score_the_mode_mean_and_samples(trained, tmp_path, capsys
             name: pytest.approx(np.mean(sampled.end[i] == j))
             for j, name in enumerate(END_REASONS)
         }
-    eval_main([str(trained), "--episodes", "4", "--policy", "mean"])
-    assert json.loads((trained / "eval_mean.json").read_text())["policy"] == "mean"
+    # the mode in the two-policy program flies as the mode alone (eval.json's)
+    eval_main([str(trained), "--episodes", "4", "--out", str(tmp_path / "mode.json")])
+    alone = json.loads((tmp_path / "mode.json").read_text())
+    assert alone["policy"] == "mode" and "scored_with" not in alone
+    assert [r["end_rates"] for r in alone["runs"]] == [
+        {name: pytest.approx(np.mean(mode.end[i] == j))
+         for j, name in enumerate(END_REASONS)}
+        for i in range(len(alone["runs"]))
+    ]  # fmt: skip
     for args, says in (
         (["--video", "1", "--policy", "sample"], "drop --policy sample"),
         (["--policy", "median"], "invalid choice: 'median'"),
+        (["--policy", "mode,mode"], "names a policy twice"),
+        (["--policy", "mode,mean", "--out", "x.json"], "drop --out"),
+        (["--episodes", "4", "--policy", "sample,mean"], "eval_sample.json exists"),
     ):
         with pytest.raises(SystemExit) as err:
             eval_main([str(trained), *args])

@@ -653,11 +653,12 @@ def eval_main(argv: Sequence[str] | None = None) -> None:
 
     p.add_argument(
         "--policy",
-        choices=EVAL_POLICIES,
         default=EVAL_POLICIES[0],
+        metavar="|".join(EVAL_POLICIES),
         help="the action scored: the distribution's mode (deterministic, the "
         "protocol's), its mean (the stochastic policy's expected action) or a "
-        "sample (the actions training draws, a noise stream per episode); other "
+        "sample (the actions training draws, a noise stream per episode); a comma "
+        "list scores each on the same tracks with one compiled program. Other "
         "than mode, default --out DIR/eval_<policy>.json (with --scenario S: "
         "eval_S_<policy>.json)",
     )
@@ -683,6 +684,16 @@ def eval_main(argv: Sequence[str] | None = None) -> None:
         "command on every process with " + ENV_HELP,
     )
     args = p.parse_args(argv)
+    args.policies = tuple(x for x in args.policy.split(",") if x)
+    bad = [x for x in args.policies if x not in EVAL_POLICIES]
+    if bad or not args.policies:
+        p.error(f"--policy: invalid choice: {args.policy!r} (choose from "
+                f"{', '.join(EVAL_POLICIES)}, or a comma list of them)")
+    if len(set(args.policies)) != len(args.policies):
+        p.error(f"--policy: {args.policy!r} names a policy twice")
+    if args.out is not None and len(args.policies) > 1 and args.video is None:
+        p.error("--out names one file; with several --policy values each goes to "
+                "DIR/eval_<policy>.json (drop --out)")
     if args.episodes < 1:
         p.error(f"--episodes must be >= 1, got {args.episodes}")
     if args.batch_size is not None and args.batch_size < 1:
@@ -690,7 +701,7 @@ def eval_main(argv: Sequence[str] | None = None) -> None:
     if args.scenario is not None and args.video is not None:
         p.error("--scenario scores on other tracks; a --video flies the run's own")
     if args.video is not None:
-        if args.policy != EVAL_POLICIES[0]:
+        if args.policies != EVAL_POLICIES[:1]:
             p.error(f"--video renders the policy's mode; drop --policy {args.policy}")
         if args.distributed:
             p.error("--video renders on one process; run it without --distributed")
@@ -718,12 +729,12 @@ def eval_main(argv: Sequence[str] | None = None) -> None:
         _score(args)
 
 
-def _eval_out(args: argparse.Namespace) -> Path:
-    """Where fars-eval writes its scores: --out, else DIR/eval.json (with
-    --scenario S: DIR/eval_S.json; --policy P other than mode adds _P)."""
+def _eval_out(args: argparse.Namespace, policy: str) -> Path:
+    """Where fars-eval writes ``policy``'s scores: --out, else DIR/eval.json (with
+    --scenario S: DIR/eval_S.json; a policy other than mode adds _<policy>)."""
     from fars_jax.ppo.evaluate import eval_file_name
 
-    return args.out or args.dir / eval_file_name(args.policy, args.scenario)
+    return args.out or args.dir / eval_file_name(policy, args.scenario)
 
 
 def _on_scenario(scenario: str, spec, states):
@@ -763,13 +774,13 @@ def _eval_inputs(args: argparse.Namespace):
         trainer, inputs = build(spec)
         like = jax.eval_shape(trainer.init_runs, *inputs)
         return spec, trainer, like, message["iteration"]
-    out = _eval_out(args)
     try:
-        if out.exists() and not args.force:
-            raise ValueError(
-                f"{out} exists (an earlier evaluation); pass --force to replace it or "
-                "--out another file"
-            )
+        for out in (_eval_out(args, policy) for policy in args.policies):
+            if out.exists() and not args.force:
+                raise ValueError(
+                    f"{out} exists (an earlier evaluation); pass --force to replace "
+                    "it or --out another file"
+                )
         loaded = load_run(args.dir, iteration=args.iteration)
     except (CheckpointError, ValueError) as err:
         publish("eval", {"error": str(err)})  # a no-op on one process
@@ -791,7 +802,7 @@ def _score(args: argparse.Namespace) -> None:
     from fars_jax.ppo.distributed import Share
     from fars_jax.ppo.evaluate import (
         EpisodeOutcomes,
-        evaluate_runs,
+        evaluate_policies,
         format_table,
         summarize,
     )
@@ -805,48 +816,52 @@ def _score(args: argparse.Namespace) -> None:
     if args.scenario is not None:
         trainer, states = _on_scenario(args.scenario, spec, states)
     t0 = time.perf_counter()
-    outcomes = evaluate_runs(
+    by_policy = evaluate_policies(
         trainer,
         states,
         args.episodes,
+        args.policies,
         seed=args.seed,
         batch_size=args.batch_size,
         progress=share.leader,
         devices=devices,
-        policy=args.policy,
     )
     fields = [f.name for f in dataclasses.fields(EpisodeOutcomes)]
-    gathered = share.gather([getattr(outcomes, name) for name in fields])
-    outcomes = EpisodeOutcomes(**dict(zip(fields, gathered, strict=True)))
+    for policy, outcomes in by_policy.items():
+        gathered = share.gather([getattr(outcomes, name) for name in fields])
+        by_policy[policy] = EpisodeOutcomes(**dict(zip(fields, gathered, strict=True)))
     wall = time.perf_counter() - t0
     if not share.leader:
         return
     trained_on = [run_scenario(spec, r) for r in spec.runs]
     scenarios = [args.scenario or sc for sc in trained_on]
-    result = {
-        "scenario": spec.scenario if args.scenario is None else args.scenario,
-        **({} if args.scenario is None else {"trained_on": trained_on}),
-        "episodes": args.episodes,
-        "iteration": iteration,
-        "seed": args.seed,
-        "policy": args.policy,
-        **summarize(
-            outcomes,
-            spec.runs,
-            [SCENARIOS[sc].num_gates for sc in scenarios],
-            float(trainer.env.dt),
-            scenarios,
-        ),
-        "wall_s": wall,
-    }
-    out = _eval_out(args)
-    out.write_text(json.dumps(result, indent=2) + "\n")
-    print(format_table(result))
-    print(
-        f"wrote {out} ({args.episodes} episodes x {len(spec.runs)} runs "
-        f"in {wall:.1f}s, {share.processes} process(es))",
-        file=sys.stderr,
-    )
+    for policy, outcomes in by_policy.items():
+        result = {
+            "scenario": spec.scenario if args.scenario is None else args.scenario,
+            **({} if args.scenario is None else {"trained_on": trained_on}),
+            "episodes": args.episodes,
+            "iteration": iteration,
+            "seed": args.seed,
+            "policy": policy,
+            **summarize(
+                outcomes,
+                spec.runs,
+                [SCENARIOS[sc].num_gates for sc in scenarios],
+                float(trainer.env.dt),
+                scenarios,
+            ),
+            # the evaluation's wall time, shared by the policies it scored together
+            "wall_s": wall,
+            **({} if len(by_policy) == 1 else {"scored_with": list(by_policy)}),
+        }
+        out = _eval_out(args, policy)
+        out.write_text(json.dumps(result, indent=2) + "\n")
+        print(format_table(result))
+        print(
+            f"wrote {out} ({args.episodes} episodes x {len(spec.runs)} runs, policy "
+            f"{policy}, in {wall:.1f}s, {share.processes} process(es))",
+            file=sys.stderr,
+        )
 
 
 if __name__ == "__main__":

@@ -113,33 +113,51 @@ def expected_action(dist: Any, logits: jax.Array) -> jax.Array:
     return jnp.sum(actions * (weights / np.sqrt(np.pi)), axis=-1)
 
 
-def make_episode_fn(trainer: Trainer, policy: str = "mode"):
-    """``(run_state, keys (E, 2)) -> (gates, collision, lap_steps, end)``, each (E,)
-    (``end``: `END_REASONS` index).
+def make_episode_fn(trainer: Trainer, policies: Sequence[str] = ("mode",)):
+    """``(run_state, keys (E, 2), which ()) -> (gates, collision, lap_steps, end)``,
+    each (E,) (``end``: `END_REASONS` index), flown with ``policies[which]``.
 
-    Pure and unbatched over runs (the caller vmaps); episodes are vmapped inside.
-    ``policy`` is one of `EVAL_POLICIES`; with ``"sample"`` step t of episode e draws
-    its action with ``fold_in(fold_in(keys[e], NOISE_STREAM), t)``: the same noise for
-    every run and for any batching of the episodes.
+    Pure and unbatched over runs (the caller vmaps, ``which`` unbatched); episodes are
+    vmapped inside. ``policies`` are `EVAL_POLICIES`; with several, the action is a
+    `jax.lax.switch` on the traced ``which``, so one compiled program scores them all
+    (with one, no switch: the program of that policy alone). With ``"sample"`` step t
+    of episode e draws its action with ``fold_in(fold_in(keys[e], NOISE_STREAM), t)``:
+    the same noise for every run and for any batching of the episodes.
     """
-    check_policy(policy)
+    if not policies:
+        raise ValueError(
+            f"no evaluation policy given; valid: {', '.join(EVAL_POLICIES)}"
+        )
+    for policy in policies:
+        check_policy(policy)
 
-    def episodes(state: RunState, keys: jax.Array):
+    def episodes(state: RunState, keys: jax.Array, which: jax.Array):
         env = trainer.env_for(state)
-        pi = trainer.policy(state, deterministic=policy != "sample")
+        mode_pi = trainer.policy(state, deterministic=True)
+        sample_pi = trainer.policy(state, deterministic=False)
         fold_in = jax.vmap(jax.random.fold_in, in_axes=(0, None))
-        noise = fold_in(keys, NOISE_STREAM) if policy == "sample" else None
+        noise = fold_in(keys, NOISE_STREAM)
+
+        def mode(obs: jax.Array, step: jax.Array) -> jax.Array:
+            return mode_pi(obs, jax.random.PRNGKey(0))[0]  # no noise, one batched call
+
+        def mean(obs: jax.Array, step: jax.Array) -> jax.Array:
+            logits = trainer.networks.policy_network.apply(
+                state.normalizer, state.params.policy, obs
+            )
+            dist = trainer.networks.parametric_action_distribution
+            return expected_action(dist, logits)
+
+        def sample(obs: jax.Array, step: jax.Array) -> jax.Array:
+            return jax.vmap(lambda o, k: sample_pi(o, k)[0])(obs, fold_in(noise, step))
+
+        by_name = {"mode": mode, "mean": mean, "sample": sample}
+        branches = [by_name[p] for p in policies]
 
         def act(obs: jax.Array, step: jax.Array) -> jax.Array:
-            if policy == "mode":  # no noise, one batched call
-                return pi(obs, jax.random.PRNGKey(0))[0]
-            if policy == "mean":
-                logits = trainer.networks.policy_network.apply(
-                    state.normalizer, state.params.policy, obs
-                )
-                dist = trainer.networks.parametric_action_distribution
-                return expected_action(dist, logits)
-            return jax.vmap(lambda o, k: pi(o, k)[0])(obs, fold_in(noise, step))
+            if len(branches) == 1:
+                return branches[0](obs, step)
+            return jax.lax.switch(which, branches, obs, step)
 
         env_state = jax.vmap(env.reset)(keys)
         num_gates = env_state.info["track"].num_gates
@@ -187,12 +205,31 @@ def evaluate_runs(
     devices: int = 1,
     policy: str = "mode",
 ) -> EpisodeOutcomes:
-    """Evaluate every stacked run on ``episodes`` fresh tracks, in batches.
+    """`evaluate_policies` with the one ``policy``: its `EpisodeOutcomes`."""
+    return evaluate_policies(
+        trainer, states, episodes, (policy,), seed, batch_size, progress, devices
+    )[policy]
+
+
+def evaluate_policies(
+    trainer: Trainer,
+    states: RunState,
+    episodes: int,
+    policies: Sequence[str] = ("mode",),
+    seed: int = 1_000_003,
+    batch_size: int | None = None,
+    progress: bool = False,
+    devices: int = 1,
+) -> dict[str, EpisodeOutcomes]:
+    """Evaluate every stacked run on ``episodes`` fresh tracks with each of
+    ``policies``, in batches, one compiled program for all of them.
 
     Args:
         trainer: built for the run folder's environment and config.
         states: stacked RunState, leading axis = runs.
-        episodes: episodes per run; every run sees the same tracks (paired comparison).
+        episodes: episodes per run; every run sees the same tracks (paired comparison),
+            and every policy too.
+        policies: distinct `EVAL_POLICIES` (`make_episode_fn`).
         seed: seed of the evaluation tracks (independent of the training keys).
         batch_size: episodes per compiled call (default: all at once on a GPU, 512
             on CPU).
@@ -200,52 +237,61 @@ def evaluate_runs(
             compilation).
         devices: spread the runs over this many local devices (padded with copies
             of the last run, dropped from the outcomes; `fars_jax.ppo.devices`).
-        policy: the action each run takes, one of `EVAL_POLICIES` (`make_episode_fn`).
+
+    Returns:
+        {policy: EpisodeOutcomes}, in the order of ``policies``.
     """
     import sys
     import time
 
     if episodes < 1:
         raise ValueError(f"episodes must be >= 1, got {episodes}")
+    policies = tuple(policies)
+    if len(set(policies)) != len(policies):
+        raise ValueError(f"evaluation policies repeat: {', '.join(policies)}")
     if batch_size is None:
         batch_size = episodes if jax.default_backend() != "cpu" else min(episodes, 512)
     num_runs = jax.tree.leaves(states)[0].shape[0]
-    per_runs = jax.vmap(make_episode_fn(trainer, policy), in_axes=(0, None))
+    per_runs = jax.vmap(make_episode_fn(trainer, policies), in_axes=(0, None, None))
     if devices > 1:
         from jax.sharding import PartitionSpec as P
 
         from fars_jax.ppo import devices as dev
 
         states, mesh = dev.spread_runs(states, devices)
-        fn = jax.jit(dev.over_runs(per_runs, mesh, in_specs=(P(dev.AXIS), P())))
+        fn = jax.jit(dev.over_runs(per_runs, mesh, in_specs=(P(dev.AXIS), P(), P())))
     else:
         fn = jax.jit(per_runs)
     keys = jax.random.split(jax.random.PRNGKey(seed), episodes)
-    out: list[tuple[np.ndarray, ...]] = []
+    result: dict[str, EpisodeOutcomes] = {}
     t0 = time.perf_counter()
-    for start in range(0, episodes, batch_size):
-        batch = keys[start : start + batch_size]
-        if batch.shape[0] < batch_size:  # pad to one compiled shape, then trim
-            pad = jnp.repeat(batch[-1:], batch_size - batch.shape[0], axis=0)
-            batch_padded = jnp.concatenate([batch, pad])
-        else:
-            batch_padded = batch
-        res = jax.device_get(fn(states, batch_padded))
-        out.append(tuple(np.asarray(r)[:num_runs, : batch.shape[0]] for r in res))
-        if progress:
-            done = min(start + batch_size, episodes)
-            print(
-                f"evaluated {done}/{episodes} episodes of {num_runs} run(s) "
-                f"({time.perf_counter() - t0:.0f} s)",
-                file=sys.stderr,
-                flush=True,
-            )
-    gates, collided, lap, end = (
-        np.concatenate(parts, axis=1) for parts in zip(*out, strict=True)
-    )
-    return EpisodeOutcomes(
-        gates_passed=gates, collision=collided, lap_steps=lap, end=end
-    )
+    for which, policy in enumerate(policies):
+        out: list[tuple[np.ndarray, ...]] = []
+        for start in range(0, episodes, batch_size):
+            batch = keys[start : start + batch_size]
+            if batch.shape[0] < batch_size:  # pad to one compiled shape, then trim
+                pad = jnp.repeat(batch[-1:], batch_size - batch.shape[0], axis=0)
+                batch_padded = jnp.concatenate([batch, pad])
+            else:
+                batch_padded = batch
+            res = jax.device_get(fn(states, batch_padded, jnp.int32(which)))
+            out.append(tuple(np.asarray(r)[:num_runs, : batch.shape[0]] for r in res))
+            if progress:
+                done = min(start + batch_size, episodes)
+                named = "" if len(policies) == 1 else f", policy {policy}"
+                print(
+                    f"evaluated {done}/{episodes} episodes of {num_runs} run(s){named} "
+                    f"({time.perf_counter() - t0:.0f} s)",
+                    file=sys.stderr,
+                    flush=True,
+                )
+        gates, collided, lap, end = (
+            np.concatenate(parts, axis=1) for parts in zip(*out, strict=True)
+        )
+        result[policy] = EpisodeOutcomes(
+            gates_passed=gates, collision=collided, lap_steps=lap, end=end
+        )
+    return result
 
 
 def run_group(run: dict[str, Any]) -> str:
