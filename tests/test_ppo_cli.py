@@ -123,8 +123,8 @@ def test_eval_policies_score_the_mode_mean_and_samples(trained, tmp_path, capsys
     ]  # fmt: skip
     for args, says in (
         (["--video", "1", "--policy", "sample"], "drop --policy sample"),
-        (["--policy", "median"], "invalid choice: 'median'"),
-        (["--policy", "mode,mode"], "names a policy twice"),
+        (["--policy", "median"], "--policy: unknown median; valid: mode"),
+        (["--policy", "mode,mode"], "--policy has duplicates: mode,mode"),
         (["--policy", "mode,mean", "--out", "x.json"], "drop --out"),
         (["--episodes", "4", "--policy", "sample,mean"], "eval_sample.json exists"),
     ):

@@ -684,13 +684,12 @@ def eval_main(argv: Sequence[str] | None = None) -> None:
         "command on every process with " + ENV_HELP,
     )
     args = p.parse_args(argv)
-    args.policies = tuple(x for x in args.policy.split(",") if x)
-    bad = [x for x in args.policies if x not in EVAL_POLICIES]
-    if bad or not args.policies:
-        p.error(f"--policy: invalid choice: {args.policy!r} (choose from "
-                f"{', '.join(EVAL_POLICIES)}, or a comma list of them)")
-    if len(set(args.policies)) != len(args.policies):
-        p.error(f"--policy: {args.policy!r} names a policy twice")
+    from fars_jax.ppo.run import parse_list
+
+    try:
+        args.policies = parse_list(args.policy, str, "policy", EVAL_POLICIES)
+    except ValueError as err:
+        p.error(str(err))
     if args.out is not None and len(args.policies) > 1 and args.video is None:
         p.error("--out names one file; with several --policy values each goes to "
                 "DIR/eval_<policy>.json (drop --out)")
