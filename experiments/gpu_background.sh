@@ -42,7 +42,8 @@
 # video:NAME renders the scenario's best run's first evaluation episode as a GIF
 # (fars-eval --video 1 --camera chase; video_NAME.gif, the README's).
 # study is the whole protocol as one program (experiments.paper --one-program, its
-# PROTO_ARGS; Hard with Easy and Medium needs contacts=analytic) into $WORK/study.
+# PROTO_ARGS then STUDY_ARGS, e.g. STUDY_ARGS="--env decimation=2" for a candidate
+# default set; Hard with Easy and Medium needs contacts=analytic) into $WORK/study.
 # sweepbench trains the 15-run protocol program and a 16-run sweep program
 # (Hard, SWEEPBENCH_ITERS iterations, default 20) into $WORK/sweepbench for timings.json.
 # screen:NAME is python -m experiments.screen (train the variants in one program,
@@ -60,7 +61,8 @@
 # Usage (repo root): OUT=dir WAIT_S=540 bash experiments/gpu_background.sh start|collect
 # Knobs: WORK (default /tmp/fars), STEPS, BENCH_ARGS, ABLATE_SCENARIO (default hard;
 # AB_SCENARIO, default easy, for mjx_contacts),
-# PROTO_ARGS (extra flags, e.g. for a CPU dry run), PACK_S (default 60).
+# PROTO_ARGS (extra flags, e.g. for a CPU dry run), STUDY_ARGS (the study step's
+# flags after PROTO_ARGS), PACK_S (default 60).
 set -u
 mode=${1:?usage: gpu_background.sh start|collect}
 OUT=${OUT:-results/gpu}; WORK=${WORK:-/tmp/fars}; WAIT_S=${WAIT_S:-540}
@@ -180,7 +182,7 @@ for step in ${STEPS:-easy probe:easy hard probe:hard medium probe:medium bench:s
       # 45 runs, one fars-train, one fars-eval) into $WORK/study, beside the
       # per-scenario steps' three programs
       python3 -m experiments.paper --one-program --results "$WORK/study" \
-        ${PROTO_ARGS:-} 2>&1 | grep --line-buffered -v -E "warp|^\s*\$"
+        ${PROTO_ARGS:-} ${STUDY_ARGS:-} 2>&1 | grep --line-buffered -v -E "warp|^\s*\$"
       echo "study exit \${PIPESTATUS[0]} after \$(( \$(date +%s) - t0 ))s" ;;
     sweepbench)
       # issue 13: the 16-run sweep program (2 rewards x 2 seeds x vd 0/5 x vd_progress 0/4)
