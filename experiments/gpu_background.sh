@@ -30,7 +30,8 @@
 # the same 400 iterations then covering twice the simulated time and the discount
 # 0.99 a 2 s horizon; discount995: that horizon alone at 100 Hz, --set discount=0.995;
 # horizon: 50 Hz's discount and GAE horizons in seconds at 100 Hz, --set
-# discount=0.995 --set gae_lambda=0.975;
+# discount=0.995 --set gae_lambda=0.975; held_action: 50 Hz with 100 Hz's horizons in
+# seconds, --env decimation=2 --set discount=0.98 --set gae_lambda=0.9025;
 # value_norm: rl_games' value normalisation, --set value_normalization=true;
 # entropy0: no entropy bonus, rl_games' IsaacLab quadcopter's, --set entropy_cost=0).
 # extend:NAME:ITERS continues every run of the scenario's protocol folder to ITERS
@@ -153,9 +154,10 @@ for step in ${STEPS:-easy probe:easy hard probe:hard medium probe:medium bench:s
         decimation2) change="--env decimation=2" ;;
         discount995) change="--set discount=0.995" ;;
         horizon) change="--set discount=0.995 --set gae_lambda=0.975" ;;
+        held_action) change="--env decimation=2 --set discount=0.98 --set gae_lambda=0.9025" ;;
         value_norm) change="--set value_normalization=true" ;;
         entropy0) change="--set entropy_cost=0" ;;
-        *) echo "unknown ablation '\$name'; valid: vd_potential vd_closing norm_fixed no_norm kl_stop mjx_contacts monotone no_pump fuzzy_grid gaussian kl016 clip5 decimation2 discount995 horizon value_norm entropy0"; continue ;;
+        *) echo "unknown ablation '\$name'; valid: vd_potential vd_closing norm_fixed no_norm kl_stop mjx_contacts monotone no_pump fuzzy_grid gaussian kl016 clip5 decimation2 discount995 horizon held_action value_norm entropy0"; continue ;;
       esac
       # the change after PROTO_ARGS: a later --env of the same field wins
       sc=${ABLATE_SCENARIO:-hard}; [ \$name = mjx_contacts ] && sc=${AB_SCENARIO:-easy}
