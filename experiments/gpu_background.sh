@@ -2,8 +2,9 @@
 # The session's GPU work as ONE detached job on a lent machine, so that it outlives a
 # single device call (10 min) without being cut by SIGINT and resumed (each resume
 # pays a compilation):
-#   start    copy the tree to $WORK/src (later calls may re-send the tree; the job
-#            keeps running the copy), launch the job with setsid, wait WAIT_S
+#   start    check STEPS (an unknown step: exit 2, nothing written or launched), copy
+#            the tree to $WORK/src (later calls may re-send the tree; the job keeps
+#            running the copy), launch the job with setsid, wait WAIT_S
 #   collect  wait up to WAIT_S for the job, packing what exists into $OUT every
 #            PACK_S seconds (a call cut at its limit still returns the last pack)
 # The job runs STEPS in order (default "easy probe:easy hard probe:hard medium
@@ -68,6 +69,71 @@ set -u
 mode=${1:?usage: gpu_background.sh start|collect}
 OUT=${OUT:-results/gpu}; WORK=${WORK:-/tmp/fars}; WAIT_S=${WAIT_S:-540}
 PACK_S=${PACK_S:-60}
+STEPS=${STEPS:-easy probe:easy hard probe:hard medium probe:medium bench:step,fuzzy bench:ppo}
+SCENARIOS="easy medium hard"
+SCREENS="entry payment"
+# ablate:NAME's one change each (what each tests: the header above); the job script
+# gets this table verbatim (declare -p), so the names are defined once
+declare -A ABLATIONS=(
+  [vd_potential]="--env vd_mode=potential"
+  [vd_closing]="--env vd_speed=closing"
+  [norm_fixed]="--set obs_norm_iterations=100"
+  [no_norm]="--set normalize_observations=false"
+  [kl_stop]="--set kl_stop=0.012"
+  [mjx_contacts]="--env contacts=mjx"
+  [monotone]="--rewards mamdani,sugeno --sweep rules=monotone"
+  [no_pump]="--rewards mamdani,sugeno --env vd_retreat=1"
+  [fuzzy_grid]="--rewards mamdani,sugeno --sweep rules=paper,monotone --sweep vd_retreat=0,1"
+  [gaussian]="--set policy_distribution=normal"
+  [kl016]="--set kl_target=0.016"
+  [clip5]="--set obs_norm_clip=5"
+  [decimation2]="--env decimation=2"
+  [discount995]="--set discount=0.995"
+  [horizon]="--set discount=0.995 --set gae_lambda=0.975"
+  [held_action]="--env decimation=2 --set discount=0.98 --set gae_lambda=0.9025"
+  [value_norm]="--set value_normalization=true"
+  [entropy0]="--set entropy_cost=0"
+)
+
+# one_of WORD LIST: whether WORD is a word of the space-separated LIST
+one_of() { case " $2 " in *" $1 "*) return 0 ;; esac; return 1; }
+
+# step_error STEP: why STEP is not a step of this script (empty when it is one);
+# checked before anything is written or launched, so a typo costs no GPU time
+step_error() {
+  local step=$1 name sc its
+  case $step in
+    bench:?*|study|sweepbench) ;;
+    ablate:*)
+      name=${step#ablate:}
+      [[ -v ABLATIONS[$name] ]] || \
+        echo "unknown ablation '$name'; valid: $(printf '%s\n' "${!ABLATIONS[@]}" | sort | paste -sd " ")" ;;
+    screen:*)
+      one_of "${step#screen:}" "$SCREENS" || \
+        echo "unknown screen '${step#screen:}'; valid: $SCREENS" ;;
+    extend:*)
+      sc=${step#extend:}; its=${sc#*:}; sc=${sc%%:*}
+      one_of "$sc" "$SCENARIOS" && [[ $its =~ ^[1-9][0-9]*$ ]] || \
+        echo "extend needs SCENARIO:ITERATIONS (SCENARIO one of $SCENARIOS), got '${step#extend:}'" ;;
+    policies:*|video:*|probe:*)
+      one_of "${step#*:}" "$SCENARIOS" || \
+        echo "unknown scenario '${step#*:}' in '$step'; valid: $SCENARIOS" ;;
+    *)
+      for sc in ${step//,/ }; do
+        one_of "$sc" "$SCENARIOS" || { echo "unknown step '$step'; a step is a scenario ($SCENARIOS, or a comma list of them), study, sweepbench, bench:SECTIONS, ablate:NAME, screen:NAME, extend:SCENARIO:ITERATIONS, policies:SCENARIO, video:SCENARIO or probe:SCENARIO"; break; }
+      done ;;
+  esac
+}
+
+one_of "$mode" "start collect" || { echo "unknown mode '$mode'; valid: start, collect" >&2; exit 2; }
+if [ "$mode" = start ]; then
+  bad=0
+  for step in $STEPS; do
+    why=$(step_error "$step")
+    [ -n "$why" ] && { echo "gpu_background.sh: STEPS: $why" >&2; bad=1; }
+  done
+  [ $bad -eq 0 ] || { echo "nothing started; fix STEPS and run start again" >&2; exit 2; }
+fi
 mkdir -p "$OUT" "$WORK"
 begin=$(date +%s)
 
@@ -83,7 +149,7 @@ pack() {
   # comes back is each evaluated run's policy as fars-export .npz (weights and
   # normaliser, ~100 KB a run), which the C replay needs, and the Easy checkpoint
   # (dropped by the call if too large).
-  for sc in easy medium hard study; do
+  for sc in $SCENARIOS study; do
     src="$WORK/results/$sc"; [ "$sc" = study ] && src="$WORK/study/study"
     [ -f "$src/eval.json" ] || continue
     [ -f "$OUT/policies_$sc.tgz" ] && continue
@@ -123,10 +189,11 @@ case "$mode" in
       cp -r fars_jax experiments assets pyproject.toml "$WORK/src/"
       cat > "$WORK/job.sh" <<EOF
 cd "$WORK/src"
+$(declare -p ABLATIONS)
 export PYTHONPATH="$WORK/src:\${PYTHONPATH:-}"
 echo "job start \$(date -u +%FT%TZ)"
 python3 -c "import jax, mujoco; print('jax', jax.__version__, 'mujoco', mujoco.__version__, jax.devices())"
-for step in ${STEPS:-easy probe:easy hard probe:hard medium probe:medium bench:step,fuzzy bench:ppo}; do
+for step in $STEPS; do
   t0=\$(date +%s)
   case \$step in
     bench:*)
@@ -138,27 +205,7 @@ for step in ${STEPS:-easy probe:easy hard probe:hard medium probe:medium bench:s
       echo "bench \$sec exit \$? after \$(( \$(date +%s) - t0 ))s" ;;
     ablate:*)
       name=\${step#ablate:}
-      case \$name in
-        vd_potential) change="--env vd_mode=potential" ;;
-        vd_closing) change="--env vd_speed=closing" ;;
-        norm_fixed) change="--set obs_norm_iterations=100" ;;
-        no_norm) change="--set normalize_observations=false" ;;
-        kl_stop) change="--set kl_stop=0.012" ;;
-        mjx_contacts) change="--env contacts=mjx" ;;
-        monotone) change="--rewards mamdani,sugeno --sweep rules=monotone" ;;
-        no_pump) change="--rewards mamdani,sugeno --env vd_retreat=1" ;;
-        fuzzy_grid) change="--rewards mamdani,sugeno --sweep rules=paper,monotone --sweep vd_retreat=0,1" ;;
-        gaussian) change="--set policy_distribution=normal" ;;
-        kl016) change="--set kl_target=0.016" ;;
-        clip5) change="--set obs_norm_clip=5" ;;
-        decimation2) change="--env decimation=2" ;;
-        discount995) change="--set discount=0.995" ;;
-        horizon) change="--set discount=0.995 --set gae_lambda=0.975" ;;
-        held_action) change="--env decimation=2 --set discount=0.98 --set gae_lambda=0.9025" ;;
-        value_norm) change="--set value_normalization=true" ;;
-        entropy0) change="--set entropy_cost=0" ;;
-        *) echo "unknown ablation '\$name'; valid: vd_potential vd_closing norm_fixed no_norm kl_stop mjx_contacts monotone no_pump fuzzy_grid gaussian kl016 clip5 decimation2 discount995 horizon held_action value_norm entropy0"; continue ;;
-      esac
+      change=\${ABLATIONS[\$name]}
       # the change after PROTO_ARGS: a later --env of the same field wins
       sc=${ABLATE_SCENARIO:-hard}; [ \$name = mjx_contacts ] && sc=${AB_SCENARIO:-easy}
       python3 -m experiments.paper --results "$WORK/ablations/\$name" \
@@ -172,7 +219,7 @@ for step in ${STEPS:-easy probe:easy hard probe:hard medium probe:medium bench:s
       case \$name in
         entry) change="--rewards nonfuzzy --seeds 5,8,16 --env miss_ends_episode=0 --sweep entry_offset=1,0" ;;
         payment) change="--rewards mamdani,sugeno --seeds 5,8 ${PAY_SWEEP:---sweep vd=0,1,5 --sweep vd_progress=0,4} --exclude vd=0.0,vd_progress=0.0" ;;
-        *) echo "unknown screen '\$name'; valid: entry payment"; continue ;;
+        *) echo "unknown screen '\$name'; valid: $SCREENS"; continue ;;
       esac
       [ -f "$WORK/screens/\$name/selected_args.txt" ] || \
         python3 -m experiments.screen --out "$WORK/screens/\$name" \$its \$change \$prev \
@@ -257,7 +304,6 @@ EOF
     fi
     ;;
   collect) ;;
-  *) echo "unknown mode '$mode'; valid: start, collect" >&2; exit 2 ;;
 esac
 
 last=0
