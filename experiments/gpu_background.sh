@@ -219,7 +219,6 @@ for step in $STEPS; do
       case \$name in
         entry) change="--rewards nonfuzzy --seeds 5,8,16 --env miss_ends_episode=0 --sweep entry_offset=1,0" ;;
         payment) change="--rewards mamdani,sugeno --seeds 5,8 ${PAY_SWEEP:---sweep vd=0,1,5 --sweep vd_progress=0,4} --exclude vd=0.0,vd_progress=0.0" ;;
-        *) echo "unknown screen '\$name'; valid: $SCREENS"; continue ;;
       esac
       [ -f "$WORK/screens/\$name/selected_args.txt" ] || \
         python3 -m experiments.screen --out "$WORK/screens/\$name" \$its \$change \$prev \
