@@ -2,12 +2,13 @@
 
     python docs/data/2026-12-21-cpu-rate-per-second/plot.py   (repo root; matplotlib)
 
-Reads every mode evaluation (``policy`` "mode", or no ``policy`` in older files) (``eval.json``) of the CPU control-rate screens listed in
-FOLDERS with the ``config.json`` beside it, and draws each run's final-gate success
-against the iteration (left) and against the seconds each env has flown (right:
-iteration x horizon x control period, the same for every run at 100 Hz and twice as
-many at 50 Hz; 50 Hz with its own horizons is in the table only). Writes ``docs/img/2026-12-21-cpu-rate-per-second.png`` and prints the
-points as a table (``points.md`` beside this file holds its output).
+Reads every mode evaluation (``eval.json``: ``policy`` "mode", or none in older
+files) of the CPU control-rate screens in FOLDERS, with the ``config.json`` beside
+it, and draws each run's final-gate success against the iteration (left) and
+against the seconds each env has flown (right: iteration x horizon x control
+period; 50 Hz flies twice 100 Hz's seconds an iteration). 50 Hz with its own
+horizons is in the table only. Writes ``docs/img/2026-12-21-cpu-rate-per-second.png``
+and prints the points as a table (``points.md`` beside this file holds it).
 """
 
 from __future__ import annotations
@@ -80,7 +81,9 @@ def points() -> list[dict]:
                         "reward": run["reward"],
                         "seed": run["seed"],
                         "iteration": ev["iteration"],
-                        "seconds": ev["iteration"] * config["train"]["horizon"] * period,
+                        "seconds": ev["iteration"]
+                        * config["train"]["horizon"]
+                        * period,
                         "laps": 100.0 * run["final_gate_success"],
                     }
                 )
@@ -126,10 +129,20 @@ def main() -> int:
     pts = points()
     print("| scenario | variant | run | iteration | seconds flown per env | laps |")
     print("|---|---|---|---|---|---|")
-    for p in sorted(pts, key=lambda p: (SCENARIOS.index(p["scenario"]), p["variant"],
-                                        p["reward"], p["seed"], p["iteration"])):
-        print(f"| {p['scenario']} | {p['variant']} | {p['reward']} {p['seed']} | "
-              f"{p['iteration']} | {p['seconds']:.0f} | {p['laps']:.1f}% |")
+    for p in sorted(
+        pts,
+        key=lambda p: (
+            SCENARIOS.index(p["scenario"]),
+            p["variant"],
+            p["reward"],
+            p["seed"],
+            p["iteration"],
+        ),
+    ):
+        print(
+            f"| {p['scenario']} | {p['variant']} | {p['reward']} {p['seed']} | "
+            f"{p['iteration']} | {p['seconds']:.0f} | {p['laps']:.1f}% |"
+        )
     out = ROOT / "docs" / "img" / "2026-12-21-cpu-rate-per-second.png"
     figure(pts).savefig(out, dpi=110)
     print(f"wrote {out.relative_to(ROOT)}", file=sys.stderr)
