@@ -16,7 +16,8 @@
 # python -m fars_jax.ppo.kl_probe on every run of that scenario's latest checkpoint
 # (checkpoints stay on the machine; this brings back what they say about the KL);
 # ablate:NAME is the protocol on ABLATE_SCENARIO (default hard) with one change, into
-# $WORK/ablations/NAME (vd_potential: --env vd_mode=potential; vd_closing: --env
+# $WORK/ablations/NAME (vd_potential: R paid as a potential alone, --env vd_potential=5
+# --env vd_progress=0; vd_closing: --env
 # vd_speed=closing; norm_fixed: --set obs_norm_iterations=100; no_norm: --set
 # normalize_observations=false; kl_stop: --set kl_stop=0.012; mjx_contacts: --env
 # contacts=mjx, the same-seed A/B of the two contact paths when PROTO_ARGS picks analytic;
@@ -75,7 +76,7 @@ SCREENS="entry payment"
 # ablate:NAME's one change each (what each tests: the header above); the job script
 # gets this table verbatim (declare -p), so the names are defined once
 declare -A ABLATIONS=(
-  [vd_potential]="--env vd_mode=potential"
+  [vd_potential]="--env vd_potential=5 --env vd_progress=0"
   [vd_closing]="--env vd_speed=closing"
   [norm_fixed]="--set obs_norm_iterations=100"
   [no_norm]="--set normalize_observations=false"

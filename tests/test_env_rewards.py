@@ -106,6 +106,20 @@ def test_reward_terms_each_way_of_paying_vd(idx):
         RewardWeights().for_vd_mode("pfbrs")
 
 
+def test_vd_mode_potential_needs_a_per_step_weight_to_move():
+    from fars_jax.env.racing import make_config
+
+    # with the defaults (vd = 0, R paid per metre) the shortcut would change nothing
+    with pytest.raises(ValueError, match="vd is 0"):
+        make_config(vd_mode="potential")
+    cfg = make_config(vd_mode="potential", vd=5.0, vd_progress=0.0)
+    w = cfg.weights.for_vd_mode(cfg.vd_mode)
+    assert (w.vd, w.vd_potential, w.vd_progress) == (0.0, 5.0, 0.0)
+    # flat weights and drone fields reach the config together with its own fields
+    cfg = make_config(decimation=2, gate=12.0, mass=1.0)
+    assert (cfg.decimation, cfg.weights.gate, cfg.drone.mass) == (2, 12.0, 1.0)
+
+
 def test_reward_terms_events_scale_with_weights():
     geo = _geometry(passed=True, terminated=True, hovering=True)
     t = reward_terms(1, RewardWeights(gate=20.0, die=3.0, final=1.0), geo, DT)

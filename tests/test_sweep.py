@@ -167,6 +167,9 @@ def test_bad_sweeps_are_refused_with_the_valid_fields(tmp_path, capsys):
         (["--sweep", "rules=paper,zigzag"], "unknown rule table"),
         (["--sweep", "mf.distance.close.1=0.1,0.2"], "unknown term"),
         (["--set", "kl_stop=none", "--sweep", "kl_stop=0.1,0.2"], "is off"),
+        (["--env", "vd_mode=potential", "--env", "vd=5", "--sweep", "vd=1,2"],
+         "sweep vd_potential instead"),
+        (["--env", "vd_mode=potential"], "vd is 0 (the defaults pay R per metre"),
         (["--fuzzy-spec", str(tmp_path / "missing.json")], "cannot read"),
     ]:
         out = tmp_path / "never"

@@ -192,6 +192,12 @@ def check_sweep(spec: SweepSpec) -> None:
     from fars_jax.env import make
 
     env = make(spec.scenario, spec.rewards[0], **spec.env_overrides)
+    if env.config.vd_mode == "potential" and "vd" in spec.sweep:
+        # a swept value lands on the traced weights after the shortcut has run
+        raise ValueError(
+            "--sweep vd with vd_mode=potential would sweep the per-step weight the "
+            "shortcut has moved away: sweep vd_potential instead"
+        )
     run_parameters(spec, _base_params(spec, env))
 
 
