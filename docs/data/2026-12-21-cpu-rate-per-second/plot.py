@@ -121,7 +121,7 @@ def figure(pts: list[dict]) -> Figure:
             ax.set_ylabel("final-gate success %")
             ax.set_ylim(-3, 103)
             ax.grid(alpha=0.3)
-        axes[r, 1].legend(fontsize="x-small", ncol=2)
+        axes[r, 0].legend(fontsize="x-small", ncol=2, loc="best")
     return fig
 
 
