@@ -232,7 +232,8 @@ def make_config(**overrides: Any) -> EnvConfig:
     gamma) and DroneParams fields may be given flat, e.g. make_config(gate=12.0).
 
     Raises:
-        ValueError: for an unknown key; the message lists the valid ones.
+        ValueError: for an unknown key (the message lists the valid ones), or
+        settings EnvConfig refuses (e.g. vd_mode=potential with vd = 0).
     """
     env_fields = {f.name for f in dataclasses.fields(EnvConfig)}
     w_fields = {f.name for f in dataclasses.fields(RewardWeights)}
