@@ -51,3 +51,45 @@ def test_an_unknown_mode_exits_2_before_writing(tmp_path):
     assert done.returncode == 2
     assert "unknown mode 'begin'; valid: start, collect" in done.stderr
     assert not (tmp_path / "work").exists()
+
+
+def _ablations() -> dict[str, str]:
+    """The script's ABLATIONS table: name -> its flags."""
+    import re
+
+    text = SCRIPT.read_text()
+    block = text[text.index("declare -A ABLATIONS=(") : text.index("\n)\n")]
+    return dict(re.findall(r'\[(\w+)\]="([^"]*)"', block))
+
+
+def test_every_ablation_parses_and_changes_what_the_run_trains():
+    """Each ablate:NAME is the protocol plus its flags: they must be valid fars-train
+    flags, and each must train something other than the protocol (vd_mode=potential
+    once moved a weight of 0 and trained the control under another name)."""
+    import dataclasses
+    import shlex
+
+    from fars_jax.env.racing import make_config
+    from fars_jax.ppo.cli import _spec_from_args, _train_parser
+
+    protocol = ["--scenario", "hard", "--rewards", "nonfuzzy,mamdani,sugeno",
+                "--seeds", "5,8", "--preset", "paper",
+                "--env", "contacts=analytic"]  # fmt: skip
+
+    def trains(flags: str) -> tuple:
+        parser = _train_parser()
+        args = parser.parse_args([*protocol, *shlex.split(flags), "--out", "x"])
+        spec = _spec_from_args(args, parser)  # validates, or exits 2
+        cfg = make_config(**spec.env_overrides)
+        paid = cfg.weights.for_vd_mode(cfg.vd_mode)
+        env = dataclasses.replace(cfg, vd_mode="per_step", weights=paid)
+        return repr(env), repr(spec.train), spec.rewards, repr(spec.sweep)
+
+    table = _ablations()
+    assert {"held_action", "decimation2", "vd_potential", "fuzzy_grid"} <= set(table)
+    control = trains("")
+    seen = {control: "the protocol"}
+    for name, flags in table.items():
+        what = trains(flags)
+        assert what not in seen, f"ablate:{name} trains what {seen.get(what)} trains"
+        seen[what] = f"ablate:{name}"
