@@ -1,5 +1,6 @@
 """experiments/gpu_background.sh checks its STEPS before it writes or launches
-anything: a typo found on the lent machine would cost scarce GPU time."""
+anything, and each of its ablations is a real change to the protocol: a typo or a
+no-op found on the lent machine would cost scarce GPU time."""
 
 from __future__ import annotations
 
