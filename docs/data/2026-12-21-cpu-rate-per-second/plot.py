@@ -18,6 +18,7 @@ import sys
 from pathlib import Path
 
 from matplotlib.figure import Figure
+from matplotlib.lines import Line2D
 
 ROOT = Path(__file__).resolve().parents[3]
 DATA = ROOT / "docs" / "data"
@@ -115,14 +116,19 @@ def figure(pts: list[dict]) -> Figure:
                     color=COLOURS[which],
                     marker=MARKERS[reward],
                     alpha=0.8,
-                    label=f"{which}, {reward} {seed}",
                 )
             ax.set_title(f"{scenario}: mode's laps against {label}")
             ax.set_xlabel(label)
             ax.set_ylabel("final-gate success %")
             ax.set_ylim(-3, 103)
             ax.grid(alpha=0.3)
-        axes[r, 0].legend(fontsize="x-small", ncol=2, loc="best")
+    # one legend: colour = control, marker = formulation (a line per run and seed)
+    handles = [Line2D([], [], color=c, lw=2, label=v) for v, c in COLOURS.items()]
+    handles += [
+        Line2D([], [], color="grey", marker=m, ls="", label=f)
+        for f, m in MARKERS.items()
+    ]
+    fig.legend(handles=handles, loc="outside lower center", ncol=len(handles))
     return fig
 
 
