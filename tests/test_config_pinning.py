@@ -66,3 +66,16 @@ def test_a_recorded_field_this_version_lacks_is_a_clear_error():
 def test_explicit_overrides_win_over_the_record():
     recorded = resolved_env_items({"vd_progress": 2.0})
     assert pinned_overrides(recorded, {"vd_progress": 8.0}) == {"vd_progress": 8.0}
+
+
+def test_a_folder_of_the_per_step_defaults_with_vd_mode_potential_still_loads():
+    # trained when vd = 5 was the default: the shortcut moved it, and the folder's
+    # recorded vd is pinned, so the refusal of a no-op shortcut (check_sweep) does
+    # not stop it loading
+    data = _written(SPEC)
+    data["env"] = {"contacts": "analytic", "vd_mode": "potential"}
+    data["env_resolved"].update(vd_mode="potential", vd=5.0, vd_progress=0.0)
+    loaded = SweepSpec.from_dict(data)
+    cfg = make_config(**loaded.env_overrides)
+    w = cfg.weights.for_vd_mode(cfg.vd_mode)
+    assert (w.vd, w.vd_potential, w.vd_progress) == (0.0, 5.0, 0.0)

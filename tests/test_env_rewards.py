@@ -108,10 +108,14 @@ def test_reward_terms_each_way_of_paying_vd(idx):
 
 def test_vd_mode_potential_needs_a_per_step_weight_to_move():
     from fars_jax.env.racing import make_config
+    from fars_jax.ppo.config import PPOConfig
+    from fars_jax.ppo.run import SweepSpec, check_sweep
 
     # with the defaults (vd = 0, R paid per metre) the shortcut would change nothing
+    spec = SweepSpec("easy", ("mamdani",), (0,), PPOConfig(num_envs=8),
+                     {"vd_mode": "potential"})  # fmt: skip
     with pytest.raises(ValueError, match="vd is 0"):
-        make_config(vd_mode="potential")
+        check_sweep(spec)
     cfg = make_config(vd_mode="potential", vd=5.0, vd_progress=0.0)
     w = cfg.weights.for_vd_mode(cfg.vd_mode)
     assert (w.vd, w.vd_potential, w.vd_progress) == (0.0, 5.0, 0.0)

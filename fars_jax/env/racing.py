@@ -185,16 +185,6 @@ class EnvConfig:
             raise ValueError(
                 "drone must be a DroneParams (set its fields flat: mass=1)"
             )
-        vd = self.weights.vd
-        if self.vd_mode == "potential" and _is_number(vd) and float(vd) == 0.0:
-            # the shortcut moves the per-step weight; with none there it would train
-            # the defaults (R paid per metre) under another name
-            raise ValueError(
-                "vd_mode=potential moves the per-step weight vd to vd_potential, but "
-                "vd is 0 (the defaults pay R per metre, vd_progress): give it a weight "
-                "(--env vd_mode=potential --env vd=5 --env vd_progress=0) or set "
-                "--env vd_potential=W directly"
-            )
 
     def params(
         self,
@@ -232,8 +222,7 @@ def make_config(**overrides: Any) -> EnvConfig:
     gamma) and DroneParams fields may be given flat, e.g. make_config(gate=12.0).
 
     Raises:
-        ValueError: for an unknown key (the message lists the valid ones), or
-        settings EnvConfig refuses (e.g. vd_mode=potential with vd = 0).
+        ValueError: for an unknown key; the message lists the valid ones.
     """
     env_fields = {f.name for f in dataclasses.fields(EnvConfig)}
     w_fields = {f.name for f in dataclasses.fields(RewardWeights)}
@@ -252,18 +241,12 @@ def make_config(**overrides: Any) -> EnvConfig:
     for k, v in {**w_kw, **d_kw}.items():
         if not _is_number(v):
             raise ValueError(f"{k} must be a number, got {v!r}")
-    # weights and drone first: EnvConfig checks them together with its own fields
-    weights = env_kw.pop("weights", RewardWeights())
-    drone = env_kw.pop("drone", quadrotor.DroneParams())
-    if not isinstance(weights, RewardWeights) or not isinstance(
-        drone, quadrotor.DroneParams
-    ):
-        return EnvConfig(**env_kw, weights=weights, drone=drone)  # its own message
-    return EnvConfig(
-        **env_kw,
-        weights=weights.replace(**w_kw),
-        drone=dataclasses.replace(drone, **d_kw),
-    )
+    cfg = EnvConfig(**env_kw)
+    if w_kw:
+        cfg = dataclasses.replace(cfg, weights=cfg.weights.replace(**w_kw))
+    if d_kw:
+        cfg = dataclasses.replace(cfg, drone=dataclasses.replace(cfg.drone, **d_kw))
+    return cfg
 
 
 def check_scenario_mix(scenarios: Sequence[str], contacts: str) -> None:

@@ -192,13 +192,33 @@ def check_sweep(spec: SweepSpec) -> None:
     from fars_jax.env import make
 
     env = make(spec.scenario, spec.rewards[0], **spec.env_overrides)
-    if env.config.vd_mode == "potential" and "vd" in spec.sweep:
-        # a swept value lands on the traced weights after the shortcut has run
+    _check_vd_mode(env.config, spec.sweep)
+    run_parameters(spec, _base_params(spec, env))
+
+
+def _check_vd_mode(config: Any, sweep: dict[str, tuple[Any, ...]]) -> None:
+    """Refuses a run whose ``vd_mode=potential`` shortcut would move nothing.
+
+    The shortcut moves the per-step weight ``vd`` to ``vd_potential``: with ``vd``
+    0 (the defaults pay R per metre) it would train the defaults under another name,
+    and a swept ``vd`` lands on the traced weights after it has run. Checked where a
+    run is asked for, not in EnvConfig: a folder trained when ``vd`` was 5 by default
+    still loads (its recorded ``vd`` is pinned after its overrides are read).
+    """
+    if config.vd_mode != "potential":
+        return
+    if float(config.weights.vd) == 0.0:
+        raise ValueError(
+            "vd_mode=potential moves the per-step weight vd to vd_potential, but "
+            "vd is 0 (the defaults pay R per metre, vd_progress): give it a weight "
+            "(--env vd_mode=potential --env vd=5 --env vd_progress=0) or set "
+            "--env vd_potential=W directly"
+        )
+    if "vd" in sweep:
         raise ValueError(
             "--sweep vd with vd_mode=potential would sweep the per-step weight the "
             "shortcut has moved away: sweep vd_potential instead"
         )
-    run_parameters(spec, _base_params(spec, env))
 
 
 def _base_params(spec: SweepSpec, env: Any) -> Any:
