@@ -10,15 +10,18 @@ Measures, in one process on the current device, side by side:
 3. the fuzzy r_vd reward for ``num_envs`` (distance, speed) pairs,
 4. the PPO update alone (samples/s),
 5. end-to-end training iterations for 1 run and for ``--runs`` vmapped runs (the env
-   with ``--contacts``),
+   with ``--contacts``, as in 6),
+6. (``--sections rate``, not in the default) end-to-end iterations of ``--runs`` runs
+   at 100 Hz and at 50 Hz control (``decimation`` 1 and 2, the env otherwise as in 5):
+   what the control rate costs an iteration and a second flown,
 
 and prints each ratio to its floor: env.step against mjx.step, and end-to-end against
 rollout (env.step x horizon) plus update. Each timing is the best of ``--repeats``
 calls after a warm-up call, with ``block_until_ready``.
 
-``--sections step,fuzzy,ppo`` picks which of step (1 + 2), fuzzy (3) and ppo (4 + 5) to
-time (all by default); ``step`` alone answers "what does the env add to MJX" in well
-under a minute on a GPU.
+``--sections step,fuzzy,ppo,rate`` picks which of step (1 + 2), fuzzy (3), ppo (4 + 5)
+and rate (6) to time (step, fuzzy and ppo by default); ``step`` alone answers "what does
+the env add to MJX" in well under a minute on a GPU.
 """
 
 from __future__ import annotations
@@ -35,8 +38,15 @@ from typing import Any
 import jax
 import jax.numpy as jnp
 
-SECTIONS: tuple[str, ...] = ("step", "fuzzy", "ppo")
-"""What ``run`` can time: mjx.step vs env.step, the fuzzy reward, the PPO loop."""
+SECTIONS: tuple[str, ...] = ("step", "fuzzy", "ppo", "rate")
+"""What ``run`` can time: mjx.step vs env.step, the fuzzy reward, the PPO loop, the
+PPO loop at two control rates."""
+
+DEFAULT_SECTIONS: tuple[str, ...] = ("step", "fuzzy", "ppo")
+"""What ``run`` times unless told: all but rate (two more compiled programs)."""
+
+RATE_DECIMATIONS: tuple[int, ...] = (1, 2)
+"""The rate section's `EnvConfig.decimation` values: 100 Hz and IsaacLab's 50 Hz."""
 
 
 def check_sections(sections: tuple[str, ...]) -> None:
@@ -72,7 +82,7 @@ def run(
     iterations: int = 5,
     repeats: int = 3,
     log: Callable[[str], None] = lambda line: None,
-    sections: tuple[str, ...] = SECTIONS,
+    sections: tuple[str, ...] = DEFAULT_SECTIONS,
     profile_dir: str | None = None,
     contacts: str = "mjx",
 ) -> dict[str, Any]:
@@ -80,8 +90,8 @@ def run(
     entry per timed part, ratios, and ``meta``); ``log`` gets a line per part. With
     ``profile_dir`` (and the ppo section), one chunk of one run is traced there with
     ``jax.profiler`` after it is timed (``python -m fars_jax.trace_summary DIR``).
-    ``contacts`` is the ppo section's `EnvConfig.contacts` (the step section times
-    both)."""
+    ``contacts`` is the ppo and rate sections' `EnvConfig.contacts` (the step
+    section times both)."""
     check_sections(sections)
     from fars_jax.env import AutoReset, make
     from fars_jax.ppo.config import preset
@@ -103,11 +113,11 @@ def run(
         )
     if "fuzzy" in sections:
         _fuzzy_timings(results, num_envs, steps, repeats, log)
+    cfg = preset(
+        "paper", num_envs=num_envs, horizon=horizon, chunk_iterations=iterations
+    )
     if "ppo" in sections:
         # 4 + 5. PPO: update alone and whole iterations, 1 run and `runs` runs
-        cfg = preset(
-            "paper", num_envs=num_envs, horizon=horizon, chunk_iterations=iterations
-        )
         ppo_env = make(scenario, "mamdani", contacts=contacts)
         trainer = Trainer(cfg, ppo_env, train_wrapper=AutoReset)
         for num_runs in sorted({1, runs}):
@@ -120,6 +130,15 @@ def run(
                 f"floor ratio {p['ratio_end_to_end_to_floor']:.2f}, "
                 f"compile {p['chunk_compile_s']:.1f}s"
             )
+    if "rate" in sections:
+        results["rate"] = r = _rate_timings(
+            cfg, scenario, contacts, runs, iterations, repeats
+        )
+        log(
+            f"rate: {runs} run(s) at decimation 2 "
+            f"x{r['ratio_iteration_2_to_1']:.2f} of decimation 1 an iteration, "
+            f"x{r['ratio_second_flown_2_to_1']:.2f} a second flown"
+        )
     return results
 
 
@@ -237,17 +256,67 @@ def _fuzzy_timings(results, num_envs, steps, repeats, log) -> None:
         log(f"fuzzy {method} {t / steps * 1e3:.4f} ms/call")
 
 
+def _bench_runs(trainer, num_runs: int):
+    """``num_runs`` fresh run states, the formulations in turn (a fixed key)."""
+    from fars_jax.env import REWARDS
+
+    rkeys = jax.random.split(jax.random.PRNGKey(4), num_runs)
+    ridx = jnp.arange(num_runs, dtype=jnp.int32) % len(REWARDS)
+    return trainer.init_runs(rkeys, ridx)
+
+
+def _iteration_timing(
+    trainer, states, iterations: int, repeats: int, profile_dir: str | None = None
+) -> tuple[float, float]:
+    """(seconds an iteration, compile seconds) of ``trainer.run_chunk`` over
+    ``states``, best of ``repeats`` chunks of ``iterations``; with ``profile_dir``,
+    one more chunk call is traced there."""
+    chunk, compile_s = _timed_compile(trainer.run_chunk, states, iterations)
+    t_chunk = _best_time(lambda: chunk(states), repeats)
+    if profile_dir is not None:
+        with jax.profiler.trace(profile_dir, create_perfetto_trace=True):
+            jax.block_until_ready(chunk(states))
+    return t_chunk / iterations, compile_s
+
+
+def _rate_timings(
+    cfg, scenario: str, contacts: str, runs: int, iterations: int, repeats: int
+) -> dict:
+    """End-to-end iterations of ``runs`` vmapped runs at each of RATE_DECIMATIONS,
+    the same program otherwise. A decimation-2 iteration flies twice the seconds
+    (``horizon`` decisions, each held for two physics steps), so its cost per second
+    flown is half its cost per iteration."""
+    from fars_jax.env import AutoReset, make
+    from fars_jax.ppo.train import Trainer
+
+    out: dict[str, Any] = {"runs": runs, "contacts": contacts}
+    for dec in RATE_DECIMATIONS:
+        env = make(scenario, "mamdani", contacts=contacts, decimation=dec)
+        trainer = Trainer(cfg, env, train_wrapper=AutoReset)
+        per_iter, compile_s = _iteration_timing(
+            trainer, _bench_runs(trainer, runs), iterations, repeats
+        )
+        out[f"decimation_{dec}"] = {
+            "iteration_s": per_iter,
+            "chunk_compile_s": compile_s,
+            "control_hz": 1.0 / env.dt,
+            "seconds_flown_per_iteration": runs * cfg.batch_size * env.dt,
+        }
+    one, two = out["decimation_1"], out["decimation_2"]
+    out["ratio_iteration_2_to_1"] = two["iteration_s"] / one["iteration_s"]
+    out["ratio_second_flown_2_to_1"] = (
+        two["iteration_s"] / two["seconds_flown_per_iteration"]
+    ) / (one["iteration_s"] / one["seconds_flown_per_iteration"])
+    return out
+
+
 def _ppo_timings(
     trainer, num_runs: int, iterations: int, repeats: int, profile_dir: str | None
 ) -> dict:
     """Update alone, rollout alone and whole chunks of ``num_runs`` vmapped runs;
     with ``profile_dir``, one more chunk call is traced there."""
-    from fars_jax.env import REWARDS
-
     cfg = trainer.config
-    rkeys = jax.random.split(jax.random.PRNGKey(4), num_runs)
-    ridx = jnp.arange(num_runs, dtype=jnp.int32) % len(REWARDS)
-    states = trainer.init_runs(rkeys, ridx)
+    states = _bench_runs(trainer, num_runs)
 
     def rollout_only(s):
         return trainer._rollout(s, s.key)[3]
@@ -269,13 +338,10 @@ def _ppo_timings(
         )
     )
     t_roll = _best_time(lambda: roll(states), repeats)
-    chunk, compile_s = _timed_compile(trainer.run_chunk, states, iterations)
-    t_chunk = _best_time(lambda: chunk(states), repeats)
-    if profile_dir is not None:
-        with jax.profiler.trace(profile_dir, create_perfetto_trace=True):
-            jax.block_until_ready(chunk(states))
+    per_iter, compile_s = _iteration_timing(
+        trainer, states, iterations, repeats, profile_dir
+    )
     samples = num_runs * cfg.batch_size
-    per_iter = t_chunk / iterations
     floor = t_roll + t_update
     return {
         "runs": num_runs,
@@ -357,6 +423,20 @@ def format_results(r: dict[str, Any]) -> str:
             f" chunk compile {p['chunk_compile_s']:.1f}s;"
             f" 400 iterations would take {p['projected_paper_run_s']:.1f}s",
         ]
+    rate = r.get("rate")
+    if rate is not None:
+        lines.append(f"PPO, {rate['runs']} run(s), by control rate:")
+        for dec in RATE_DECIMATIONS:
+            d = rate[f"decimation_{dec}"]
+            lines.append(
+                f"  decimation {dec} ({d['control_hz']:.0f} Hz) "
+                f"{d['iteration_s'] * 1e3:8.1f} ms/iter, compile "
+                f"{d['chunk_compile_s']:.1f}s"
+            )
+        lines.append(
+            f"  decimation 2 / 1: x{rate['ratio_iteration_2_to_1']:.2f} an iteration,"
+            f" x{rate['ratio_second_flown_2_to_1']:.2f} a second flown"
+        )
     return "\n".join(lines)
 
 
@@ -385,8 +465,9 @@ def main(argv: list[str] | None = None) -> None:
     )
     p.add_argument(
         "--sections",
-        default=",".join(SECTIONS),
-        help=f"comma-separated subset of {','.join(SECTIONS)} (default: all)",
+        default=",".join(DEFAULT_SECTIONS),
+        help=f"comma-separated subset of {','.join(SECTIONS)} (default: "
+        f"{','.join(DEFAULT_SECTIONS)})",
     )
     p.add_argument("--out", default=None, help="also write the results as JSON here")
     p.add_argument(
@@ -400,7 +481,8 @@ def main(argv: list[str] | None = None) -> None:
         "--contacts",
         default=EnvConfig().contacts,
         choices=list(CONTACT_MODELS),
-        help="EnvConfig.contacts of the ppo section (the step section times both)",
+        help="EnvConfig.contacts of the ppo and rate sections (the step section "
+        "times both)",
     )
     a = p.parse_args(argv)
     sections = tuple(x for x in a.sections.split(",") if x)

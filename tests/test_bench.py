@@ -54,7 +54,31 @@ def test_bench_sections_subset_and_bad_name(tmp_path, capsys):
         bench.main(["--sections", "step,gpu"])
     assert err.value.code == 2
     msg = capsys.readouterr().err
-    assert "'gpu'" in msg and "step,fuzzy,ppo" in msg
+    assert "'gpu'" in msg and "step,fuzzy,ppo,rate" in msg
+
+
+def test_bench_rate_section_times_both_control_rates(tmp_path, capsys):
+    out = tmp_path / "bench.json"
+    bench.main(
+        [
+            "--num-envs", "4", "--horizon", "2", "--runs", "1", "--iterations", "1",
+            "--repeats", "1", "--sections", "rate", "--out", str(out),
+        ]
+    )  # fmt: skip
+    r = json.loads(out.read_text())
+    assert set(r) == {"meta", "rate"}  # not the ppo section's programs
+    rate = r["rate"]
+    one, two = rate["decimation_1"], rate["decimation_2"]
+    assert (one["control_hz"], two["control_hz"]) == pytest.approx((100.0, 50.0))
+    # 1 run x 4 envs x 2 decisions, 0.01 s or 0.02 s each
+    assert one["seconds_flown_per_iteration"] == pytest.approx(0.08)
+    assert two["seconds_flown_per_iteration"] == pytest.approx(0.16)
+    ratio = two["iteration_s"] / one["iteration_s"]
+    assert rate["ratio_iteration_2_to_1"] == pytest.approx(ratio)
+    assert rate["ratio_second_flown_2_to_1"] == pytest.approx(ratio / 2)
+    captured = capsys.readouterr()
+    assert captured.err.count("bench: rate:") == 1
+    assert "decimation 2 (50 Hz)" in captured.out and "a second flown" in captured.out
 
 
 def test_bench_profile_needs_the_ppo_section(capsys):
