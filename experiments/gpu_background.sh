@@ -74,6 +74,7 @@ PACK_S=${PACK_S:-60}
 STEPS=${STEPS:-easy probe:easy hard probe:hard medium probe:medium bench:step,fuzzy bench:ppo}
 SCENARIOS="easy medium hard"
 SCREENS="entry payment"
+BENCH_SECTIONS="step fuzzy ppo rate"  # fars_jax.bench.SECTIONS (a test keeps them equal)
 # ablate:NAME's one change each (what each tests: the header above); the job script
 # gets this table verbatim (declare -p), so the names are defined once
 declare -A ABLATIONS=(
@@ -105,7 +106,12 @@ one_of() { case " $2 " in *" $1 "*) return 0 ;; esac; return 1; }
 step_error() {
   local step=$1 name sc its
   case $step in
-    bench:?*|study|sweepbench) ;;
+    study|sweepbench) ;;
+    bench:*)
+      for name in $(echo "${step#bench:}" | tr , ' '); do
+        one_of "$name" "$BENCH_SECTIONS" || echo "unknown bench section '$name' in '$step'; valid: $BENCH_SECTIONS"
+      done
+      [ -n "${step#bench:}" ] || echo "bench needs SECTIONS, a comma list of: $BENCH_SECTIONS" ;;
     ablate:*)
       name=${step#ablate:}
       [[ -v ABLATIONS[$name] ]] || \

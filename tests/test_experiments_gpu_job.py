@@ -31,6 +31,8 @@ def _start(tmp_path: pathlib.Path, steps: str, mode: str = "start"):
         ("extend:harder:800", "extend needs SCENARIO:ITERATIONS"),
         ("video:Hard", "unknown scenario 'Hard' in 'video:Hard'"),
         ("easy,hardd", "unknown step 'easy,hardd'"),
+        ("bench:step,rte", "unknown bench section 'rte' in 'bench:step,rte'"),
+        ("bench:", "bench needs SECTIONS"),
     ],
 )
 def test_a_bad_step_exits_2_naming_it_and_writes_nothing(tmp_path, steps, message):
@@ -52,6 +54,15 @@ def test_an_unknown_mode_exits_2_before_writing(tmp_path):
     assert done.returncode == 2
     assert "unknown mode 'begin'; valid: start, collect" in done.stderr
     assert not (tmp_path / "work").exists()
+
+
+def test_the_scripts_bench_sections_are_the_benchmarks():
+    import re
+
+    from fars_jax.bench import SECTIONS
+
+    listed = re.search(r'^BENCH_SECTIONS="([^"]*)"', SCRIPT.read_text(), re.M)
+    assert listed is not None and tuple(listed.group(1).split()) == SECTIONS
 
 
 def _ablations() -> dict[str, str]:
