@@ -429,7 +429,7 @@ def format_results(r: dict[str, Any]) -> str:
         for dec in RATE_DECIMATIONS:
             d = rate[f"decimation_{dec}"]
             lines.append(
-                f"  decimation {dec} ({d['control_hz']:.0f} Hz) "
+                f"  decimation {dec} ({d['control_hz']:3.0f} Hz) "
                 f"{d['iteration_s'] * 1e3:8.1f} ms/iter, compile "
                 f"{d['chunk_compile_s']:.1f}s"
             )

@@ -78,7 +78,7 @@ def test_bench_rate_section_times_both_control_rates(tmp_path, capsys):
     assert rate["ratio_second_flown_2_to_1"] == pytest.approx(ratio / 2)
     captured = capsys.readouterr()
     assert captured.err.count("bench: rate:") == 1
-    assert "decimation 2 (50 Hz)" in captured.out and "a second flown" in captured.out
+    assert "decimation 2 ( 50 Hz)" in captured.out and "a second flown" in captured.out
 
 
 def test_bench_profile_needs_the_ppo_section(capsys):
