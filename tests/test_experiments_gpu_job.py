@@ -6,6 +6,7 @@ from __future__ import annotations
 
 import os
 import pathlib
+import re
 import subprocess
 
 import pytest
@@ -57,8 +58,6 @@ def test_an_unknown_mode_exits_2_before_writing(tmp_path):
 
 
 def test_the_scripts_bench_sections_are_the_benchmarks():
-    import re
-
     from fars_jax.bench import SECTIONS
 
     listed = re.search(r'^BENCH_SECTIONS="([^"]*)"', SCRIPT.read_text(), re.M)
@@ -67,8 +66,6 @@ def test_the_scripts_bench_sections_are_the_benchmarks():
 
 def _ablations() -> dict[str, str]:
     """The script's ABLATIONS table: name -> its flags."""
-    import re
-
     text = SCRIPT.read_text()
     block = text[text.index("declare -A ABLATIONS=(") : text.index("\n)\n")]
     return dict(re.findall(r'\[(\w+)\]="([^"]*)"', block))
