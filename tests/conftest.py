@@ -16,6 +16,11 @@ os.environ.setdefault("JAX_PLATFORMS", "cpu")
 # off) cut the tiny fars-train's wall from 92 to 54 s on the 2-core CPU; set before
 # jax is imported, and inherited by every subprocess a test starts.
 os.environ.setdefault("JAX_DISABLE_MOST_OPTIMIZATIONS", "1")
+# XLA:CPU's fusion emitters (MLIR, the default) take twice as long to compile the tiny
+# trainer chunk as the classic LLVM emitters (14 against 27-36 s on the 2-core CPU, the
+# same metrics); the suite runs its programs a few times, so compilation is what counts.
+TEST_XLA_FLAGS = "--xla_cpu_use_fusion_emitters=false"
+os.environ["XLA_FLAGS"] = f"{os.environ.get('XLA_FLAGS', '')} {TEST_XLA_FLAGS}".strip()
 
 import jax  # noqa: E402
 import pytest  # noqa: E402
@@ -145,7 +150,8 @@ def run_on_forced_devices(script: str, *args: str, devices: int, timeout: int = 
     env = {
         **os.environ,
         "JAX_PLATFORMS": "cpu",
-        "XLA_FLAGS": f"--xla_force_host_platform_device_count={devices}",
+        "XLA_FLAGS": f"{TEST_XLA_FLAGS} "
+        f"--xla_force_host_platform_device_count={devices}",
     }
     return subprocess.run(
         [sys.executable, "-c", script, *args],
