@@ -20,7 +20,10 @@ os.environ.setdefault("JAX_DISABLE_MOST_OPTIMIZATIONS", "1")
 # trainer chunk as the classic LLVM emitters (14 against 27-36 s on the 2-core CPU, the
 # same metrics); the suite runs its programs a few times, so compilation is what counts.
 TEST_XLA_FLAGS = "--xla_cpu_use_fusion_emitters=false"
-os.environ["XLA_FLAGS"] = f"{os.environ.get('XLA_FLAGS', '')} {TEST_XLA_FLAGS}".strip()
+# once: pytest-xdist's workers import this again with the controller's environment
+_flags = os.environ.get("XLA_FLAGS", "")
+if TEST_XLA_FLAGS not in _flags.split():
+    os.environ["XLA_FLAGS"] = f"{_flags} {TEST_XLA_FLAGS}".strip()
 
 import jax  # noqa: E402
 import pytest  # noqa: E402
