@@ -11,8 +11,9 @@
 # probe:medium bench:step,fuzzy bench:ppo": the protocol first, the benchmarks last):
 # bench:SECTIONS is python -m fars_jax.bench --sections SECTIONS at 2048 envs (ppo: 1
 # and 15 runs, plus a profile of one 1-run chunk; rate: 15 runs at 100 and 50 Hz
-# control) into bench_<sections>.json; a
-# scenario name is python -m experiments.paper --scenarios NAME, which ends with the
+# control) into bench_<sections, commas as _>.json (bench_step_fuzzy.json); a
+# scenario name (or a comma list of them) is python -m experiments.paper --scenarios
+# NAME, which ends with the
 # figures and the table, so a job cut short has drawn what it finished; probe:NAME is
 # python -m fars_jax.ppo.kl_probe on every run of that scenario's latest checkpoint
 # (checkpoints stay on the machine; this brings back what they say about the KL);

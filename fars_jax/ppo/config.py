@@ -99,8 +99,8 @@ class PPOConfig:
     """Normalised observations are clipped to +-this (None: no clip). Without it, a
     feature constant so far (running std at its 1e-6 floor) enters the networks as
     ~1e6 the first time it changes: the racing env's phase flag does at the first lap,
-    and on the H200 sweep the KL jumped to 1e3-1e14 in exactly that iteration in 11 of
-    the 14 runs that lapped (docs/RESULTS_ARCHIVE_2026-12-13.md)."""
+    and on the H200 sweep the KL first passed 1e3 (up to 1e14) in that iteration in
+    11 of the 14 runs that lapped (docs/RESULTS_ARCHIVE_2026-12-13.md)."""
     obs_norm_iterations: int | None = None
     """The normaliser's statistics are updated in the first this-many iterations only,
     then fixed (rsl_rl's ``until``; None: always updated). On the H200 sweep the
