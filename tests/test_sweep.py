@@ -197,7 +197,7 @@ def cli_sweep(tmp_path_factory):
     train_main(
         [
             "--out", str(out), "--no-progress", "--scenario", "easy",
-            "--rewards", "mamdani", "--seeds", "1", "--num-envs", "4",
+            "--rewards", "mamdani", "--seeds", "1,2", "--num-envs", "4",
             "--horizon", "4", "--iterations", "2", "--chunk", "1",
             "--checkpoint-every", "1",
             "--set", "update_epochs=1", "--set", "num_minibatches=1",
@@ -215,9 +215,11 @@ def test_sweep_cli_writes_variants_everywhere(cli_sweep):
     config = json.loads((cli_sweep / "config.json").read_text())
     assert [r["variant_label"] for r in config["runs"]] == [
         "rules=paper",
+        "rules=paper",
         "rules=monotone",
-    ]
-    assert sorted(r["variant"] for r in _rows(cli_sweep)) == [0, 0, 1, 1]
+        "rules=monotone",
+    ]  # seeds inner
+    assert sorted(r["variant"] for r in _rows(cli_sweep)) == [0] * 4 + [1] * 4
 
 
 def test_branch_continues_a_run_exactly_and_under_a_variant(
@@ -230,10 +232,23 @@ def test_branch_continues_a_run_exactly_and_under_a_variant(
     # no change: iteration 2 of the branch is iteration 2 of the source, bit for bit
     want = [r for r in _rows(cli_sweep) if r["iteration"] == 2]
     got = _rows(same)
-    assert [r["iteration"] for r in got] == [2, 2]
+    assert [r["iteration"] for r in got] == [2] * 4
     for a, b in zip(want, got, strict=True):
         for key in ("reward/total", "loss/total", "kl", "learning_rate"):
             assert a[key] == b[key], key
+    # --seeds picks some of the runs: seed 2 of each variant, as it went on in the
+    # source (a smaller program: equal to float rounding, not bit for bit)
+    some = tmp_path / "some"
+    train_main(["--from", f"{cli_sweep}:1", "--out", str(some), "--no-progress",
+                "--seeds", "2"])  # fmt: skip
+    config = json.loads((some / "config.json").read_text())
+    assert config["seeds"] == [2] and config["branched_from"]["runs"] == [1, 3]
+    want2 = [r for r in want if r["seed"] == 2]
+    got2 = _rows(some)
+    assert [(r["seed"], r["variant"]) for r in got2] == [(2, 0), (2, 1)]
+    for a, b in zip(want2, got2, strict=True):
+        for key in ("reward/total", "loss/total", "learning_rate"):
+            assert b[key] == pytest.approx(a[key], rel=1e-4, abs=1e-6), key
     # under a variant: each source run continues under each new value
     var = tmp_path / "var"
     train_main(
@@ -242,14 +257,16 @@ def test_branch_continues_a_run_exactly_and_under_a_variant(
     )  # fmt: skip
     config = json.loads((var / "config.json").read_text())
     assert config["branched_from"] == {"dir": str(cli_sweep), "iteration": 2,
-                                       "runs": [0, 0, 1, 1]}  # fmt: skip
+                                       "runs": [0, 1, 0, 1, 2, 3, 2, 3]}  # fmt: skip
     assert config["env"] == {"miss_ends_episode": 0}
-    assert [r["iteration"] for r in _rows(var)] == [3] * 4
+    assert [r["iteration"] for r in _rows(var)] == [3] * 8
     for args, message in [
         (["--iterations", "2"], "pass --iterations above it"),
         (["--num-envs", "8", "--iterations", "3"], "num_envs is 4"),
         (["--sweep", "rules=paper", "--iterations", "3"], "already swept"),
-        (["--seeds", "2", "--iterations", "3"], "keeps the source folder's"),
+        (["--seeds", "3", "--iterations", "3"], "seeds 3 not in the source folder"),
+        (["--reward", "sugeno", "--iterations", "3"], "rewards sugeno not in the"),
+        (["--scenario", "hard", "--iterations", "3"], "keeps the source folder's"),
         (["--set", "value_normalization=true", "--iterations", "3"],
          "trained in the other units"),
     ]:

@@ -130,7 +130,8 @@ def _train_parser() -> argparse.ArgumentParser:
         metavar="DIR[:ITERATION]",
         help="branch a run: continue DIR's runs (parameters, optimiser, normaliser; "
         "its latest or the given kept checkpoint) into --out under the --set/--env/"
-        "--sweep given here (the rest as in DIR); --iterations must exceed DIR's",
+        "--sweep given here (the rest as in DIR; --rewards/--seeds: only those of "
+        "its runs); --iterations must exceed DIR's",
     )
     p.add_argument(
         "--resume",
@@ -285,13 +286,46 @@ def _read_fuzzy_spec(path: Path | None) -> dict | None:
         raise ValueError(f"--fuzzy-spec: {err}") from err
 
 
-def _branch_spec(args: argparse.Namespace, parser, saved):
-    """The branch's SweepSpec: ``saved`` with this command's options on top."""
+def _branch_runs(
+    args: argparse.Namespace, saved, given: set[str]
+) -> tuple[tuple[str, ...], tuple[int, ...]]:
+    """The rewards and seeds a branch continues: the source's, or the subset that
+    ``--reward(s)`` / ``--seed(s)`` name (ValueError: one the source has not)."""
+    from fars_jax.env import REWARDS
+    from fars_jax.ppo.run import parse_list
+
+    rewards, seeds = saved.rewards, saved.seeds
+    if args.rewards or "reward" in given:
+        rewards = (
+            parse_list(args.rewards, str, "rewards", REWARDS)
+            if args.rewards
+            else (args.reward,)
+        )
+    if args.seeds or "seed" in given:
+        seeds = parse_list(args.seeds, int, "seeds") if args.seeds else (args.seed,)
+    for name, picked, have in (
+        ("rewards", rewards, saved.rewards),
+        ("seeds", seeds, saved.seeds),
+    ):
+        missing = [x for x in picked if x not in have]
+        if missing:
+            raise ValueError(
+                f"--from: {name} {', '.join(map(str, missing))} not in the source "
+                f"folder (its {name}: {', '.join(map(str, have))}); a branch "
+                "continues some or all of its runs"
+            )
+    return rewards, seeds
+
+
+def _branch_spec(args: argparse.Namespace, parser, saved, given: set[str]):
+    """The branch's SweepSpec: ``saved`` with this command's options on top
+    (``given``: the options on the command line)."""
     from fars_jax.env.racing import env_preset_items, parse_env_overrides
     from fars_jax.ppo.config import parse_overrides
     from fars_jax.ppo.run import check_sweep, parse_sweep
 
     try:
+        rewards, seeds = _branch_runs(args, saved, given)
         sizes = {
             "horizon": args.horizon,
             "iterations": args.iterations,
@@ -316,6 +350,8 @@ def _branch_spec(args: argparse.Namespace, parser, saved):
             )
         spec = dataclasses.replace(
             saved,
+            rewards=rewards,
+            seeds=seeds,
             train=train,
             env_overrides={**saved.env_overrides, **env},
             sweep={**saved.sweep, **sweep},
@@ -364,12 +400,12 @@ def _branch(args: argparse.Namespace, parser) -> None:
         _fail(f"--out {out} exists and is not empty; choose another folder")
     saved = _saved_spec(source_dir, "--from: ")
     given = _given(args, parser)
-    if {"scenario", "reward", "rewards", "seed", "seeds", "preset"} & given:
+    if {"scenario", "preset"} & given:
         _fail(
-            "--from keeps the source folder's scenario, rewards, seeds and preset; "
-            "change settings with --set/--env/--sweep"
+            "--from keeps the source folder's scenario and preset; change settings "
+            "with --set/--env/--sweep (--rewards/--seeds pick some of its runs)"
         )
-    spec = _branch_spec(args, parser, saved)
+    spec = _branch_spec(args, parser, saved, given)
     spec = _placed(args, spec, fresh=True)
     try:
         start = branch_folder(source_dir, iteration, spec, out)
