@@ -118,6 +118,21 @@ def main() -> int:
             best = min(reached.values())
             cells.append(", ".join(f for f, v in reached.items() if v == best) + f" ({best})")
         print(f"| {which} | {seed} | {cells[0]} | {cells[1]} |")
+    print()
+    print("| variant | formulation | runs | gates >= 4: reached, median | "
+          "laps >= 25%: reached, median |")  # fmt: skip
+    print("|---|---|---|---|---|")
+    for which in sorted({k[0] for k in table}):
+        for f in FORMULATIONS:
+            mine = [v for k, v in table.items() if k[0] == which and k[1] == f]
+            if not mine:
+                continue
+            cells = []
+            for col in (1, 2):
+                got = [v[col] for v in mine if v[col] is not None]
+                median = f"{np.median(got):.0f}" if got else "-"
+                cells.append(f"{len(got)} of {len(mine)}, {median}")
+            print(f"| {which} | {f} | {len(mine)} | {cells[0]} | {cells[1]} |")
     return 0
 
 

@@ -32,6 +32,7 @@ FOLDERS = [
     "2026-12-21-cpu-hard-100hz-seed1",
     "2026-12-21-cpu-hard-seed3-rate",
     "2026-12-21-cpu-hard-seed4-rate",
+    "2026-12-21-cpu-hard-seed5-rate",
     "2026-12-20-cpu-medium-rate-seeds23",
     "2026-12-21-cpu-medium-held-action-seed2",
     "2026-12-21-cpu-medium-held-action-seed3",
