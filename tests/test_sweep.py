@@ -265,6 +265,8 @@ def test_branch_continues_a_run_exactly_and_under_a_variant(
         (["--num-envs", "8", "--iterations", "3"], "num_envs is 4"),
         (["--sweep", "rules=paper", "--iterations", "3"], "already swept"),
         (["--seeds", "3", "--iterations", "3"], "seeds 3 not in the source folder"),
+        # the default's value, said: a pick (not "nothing said, all runs")
+        (["--seed", "0", "--iterations", "3"], "seeds 0 not in the source folder"),
         (["--reward", "sugeno", "--iterations", "3"], "rewards sugeno not in the"),
         (["--scenario", "hard", "--iterations", "3"], "keeps the source folder's"),
         (["--set", "value_normalization=true", "--iterations", "3"],

@@ -18,6 +18,18 @@ from collections.abc import Sequence
 from pathlib import Path
 
 EXIT_FAILED, EXIT_USAGE, EXIT_INTERRUPTED = 1, 2, 130
+DEFAULT_SCENARIO, DEFAULT_REWARD, DEFAULT_SEED = "easy", "mamdani", 0
+"""fars-train's run when --scenario, --reward(s), --seed(s) are not given."""
+
+
+class _DefaultsHelp(argparse.ArgumentDefaultsHelpFormatter):
+    """argparse's defaults in the help, but not "(default: None)": a None default
+    means "not given" here, and the help text says what then happens."""
+
+    def _get_help_string(self, action: argparse.Action) -> str | None:
+        if action.default is None:
+            return action.help
+        return super()._get_help_string(action)
 
 
 def _fail(message: str, code: int = EXIT_USAGE) -> None:
@@ -41,14 +53,21 @@ def _train_parser() -> argparse.ArgumentParser:
             "train as ONE vmapped program. Writes DIR/config.json, DIR/metrics.jsonl, "
             "DIR/tb/ (TensorBoard), DIR/checkpoints/ and DIR/timings.json."
         ),
-        formatter_class=argparse.ArgumentDefaultsHelpFormatter,
+        formatter_class=_DefaultsHelp,
     )
-    p.add_argument("--scenario", choices=list(SCENARIOS), default="easy")
+    # None, not the default value: a given option is one on the command line
+    # (--resume and --from tell "--reward mamdani" from nothing said)
+    p.add_argument(
+        "--scenario",
+        choices=list(SCENARIOS),
+        default=None,
+        help=f"track family (default: {DEFAULT_SCENARIO})",
+    )
     p.add_argument(
         "--reward",
         choices=list(REWARDS),
-        default="mamdani",
-        help="reward formulation (one run)",
+        default=None,
+        help=f"reward formulation (one run; default: {DEFAULT_REWARD})",
     )
     p.add_argument(
         "--rewards",
@@ -56,7 +75,12 @@ def _train_parser() -> argparse.ArgumentParser:
         help=f"comma list of formulations, from {','.join(REWARDS)}; "
         "overrides --reward",
     )
-    p.add_argument("--seed", type=int, default=0, help="seed (one run)")
+    p.add_argument(
+        "--seed",
+        type=int,
+        default=None,
+        help=f"seed (one run; default: {DEFAULT_SEED})",
+    )
     p.add_argument(
         "--seeds",
         default=None,
@@ -69,9 +93,14 @@ def _train_parser() -> argparse.ArgumentParser:
         default=None,
         help="hyperparameter preset (default: paper on a GPU, cpu otherwise)",
     )
-    p.add_argument("--num-envs", type=int, default=None)
-    p.add_argument("--horizon", type=int, default=None)
-    p.add_argument("--iterations", type=int, default=None)
+    for flag, what in (
+        ("--num-envs", "environments per run"),
+        ("--horizon", "steps per rollout"),
+        ("--iterations", "PPO iterations"),
+    ):
+        p.add_argument(
+            flag, type=int, default=None, help=f"{what} (default: the preset's)"
+        )
     p.add_argument(
         "--chunk",
         type=int,
@@ -239,9 +268,13 @@ def _spec_from_args(args: argparse.Namespace, parser: argparse.ArgumentParser):
         rewards = (
             parse_list(args.rewards, str, "rewards", REWARDS)
             if args.rewards
-            else (args.reward,)
+            else (args.reward or DEFAULT_REWARD,)
         )
-        seeds = parse_list(args.seeds, int, "seeds") if args.seeds else (args.seed,)
+        seeds = (
+            parse_list(args.seeds, int, "seeds")
+            if args.seeds
+            else (DEFAULT_SEED if args.seed is None else args.seed,)
+        )
         name = args.preset or ("cpu" if jax.default_backend() == "cpu" else "paper")
         overrides = {
             k: v
@@ -260,7 +293,7 @@ def _spec_from_args(args: argparse.Namespace, parser: argparse.ArgumentParser):
             env_preset_items(args.env_preset) + list(args.env_overrides)
         )
         spec = SweepSpec(
-            args.scenario,
+            args.scenario or DEFAULT_SCENARIO,
             rewards,
             seeds,
             config,
@@ -633,7 +666,7 @@ def eval_main(argv: Sequence[str] | None = None) -> None:
             "scenario (the deterministic policy, or --policy); writes DIR/eval.json "
             "and prints a table."
         ),
-        formatter_class=argparse.ArgumentDefaultsHelpFormatter,
+        formatter_class=_DefaultsHelp,
     )
     p.add_argument("dir", type=Path, help="a fars-train output folder")
     p.add_argument("--episodes", type=int, default=5000, help="episodes per run")
