@@ -259,22 +259,13 @@ def _follow(args: argparse.Namespace) -> None:
 def _spec_from_args(args: argparse.Namespace, parser: argparse.ArgumentParser):
     import jax
 
-    from fars_jax.env import REWARDS
     from fars_jax.env.racing import env_preset_items, parse_env_overrides
     from fars_jax.ppo.config import parse_overrides, preset
-    from fars_jax.ppo.run import SweepSpec, check_sweep, parse_list, parse_sweep
+    from fars_jax.ppo.run import SweepSpec, check_sweep, parse_sweep
 
     try:
-        rewards = (
-            parse_list(args.rewards, str, "rewards", REWARDS)
-            if args.rewards
-            else (args.reward or DEFAULT_REWARD,)
-        )
-        seeds = (
-            parse_list(args.seeds, int, "seeds")
-            if args.seeds
-            else (DEFAULT_SEED if args.seed is None else args.seed,)
-        )
+        rewards, seeds = _picked_runs(args)
+        rewards, seeds = rewards or (DEFAULT_REWARD,), seeds or (DEFAULT_SEED,)
         name = args.preset or ("cpu" if jax.default_backend() == "cpu" else "paper")
         overrides = {
             k: v
@@ -319,23 +310,34 @@ def _read_fuzzy_spec(path: Path | None) -> dict | None:
         raise ValueError(f"--fuzzy-spec: {err}") from err
 
 
-def _branch_runs(
-    args: argparse.Namespace, saved, given: set[str]
-) -> tuple[tuple[str, ...], tuple[int, ...]]:
-    """The rewards and seeds a branch continues: the source's, or the subset that
-    ``--reward(s)`` / ``--seed(s)`` name (ValueError: one the source has not)."""
+def _picked_runs(
+    args: argparse.Namespace,
+) -> tuple[tuple[str, ...] | None, tuple[int, ...] | None]:
+    """The rewards and seeds that ``--reward(s)`` / ``--seed(s)`` name (the plural
+    wins), None where neither is given (ValueError: an unknown reward, a bad list)."""
     from fars_jax.env import REWARDS
     from fars_jax.ppo.run import parse_list
 
-    rewards, seeds = saved.rewards, saved.seeds
-    if args.rewards or "reward" in given:
-        rewards = (
-            parse_list(args.rewards, str, "rewards", REWARDS)
-            if args.rewards
-            else (args.reward,)
-        )
-    if args.seeds or "seed" in given:
-        seeds = parse_list(args.seeds, int, "seeds") if args.seeds else (args.seed,)
+    rewards = (
+        parse_list(args.rewards, str, "rewards", REWARDS)
+        if args.rewards
+        else None if args.reward is None else (args.reward,)
+    )
+    seeds = (
+        parse_list(args.seeds, int, "seeds")
+        if args.seeds
+        else None if args.seed is None else (args.seed,)
+    )
+    return rewards, seeds
+
+
+def _branch_runs(
+    args: argparse.Namespace, saved
+) -> tuple[tuple[str, ...], tuple[int, ...]]:
+    """The rewards and seeds a branch continues: the source's, or the subset that
+    ``--reward(s)`` / ``--seed(s)`` name (ValueError: one the source has not)."""
+    rewards, seeds = _picked_runs(args)
+    rewards, seeds = rewards or saved.rewards, seeds or saved.seeds
     for name, picked, have in (
         ("rewards", rewards, saved.rewards),
         ("seeds", seeds, saved.seeds),
@@ -350,15 +352,14 @@ def _branch_runs(
     return rewards, seeds
 
 
-def _branch_spec(args: argparse.Namespace, parser, saved, given: set[str]):
-    """The branch's SweepSpec: ``saved`` with this command's options on top
-    (``given``: the options on the command line)."""
+def _branch_spec(args: argparse.Namespace, parser, saved):
+    """The branch's SweepSpec: ``saved`` with this command's options on top."""
     from fars_jax.env.racing import env_preset_items, parse_env_overrides
     from fars_jax.ppo.config import parse_overrides
     from fars_jax.ppo.run import check_sweep, parse_sweep
 
     try:
-        rewards, seeds = _branch_runs(args, saved, given)
+        rewards, seeds = _branch_runs(args, saved)
         sizes = {
             "horizon": args.horizon,
             "iterations": args.iterations,
@@ -438,7 +439,7 @@ def _branch(args: argparse.Namespace, parser) -> None:
             "--from keeps the source folder's scenario and preset; change settings "
             "with --set/--env/--sweep (--rewards/--seeds pick some of its runs)"
         )
-    spec = _branch_spec(args, parser, saved, given)
+    spec = _branch_spec(args, parser, saved)
     spec = _placed(args, spec, fresh=True)
     try:
         start = branch_folder(source_dir, iteration, spec, out)
