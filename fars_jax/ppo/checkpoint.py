@@ -33,11 +33,14 @@ class Checkpoints:
         # Under jax.distributed only process 0 opens a folder (docs/distributed.md):
         # orbax must not wait for the others at its barriers.
         alone = {jax.process_index()}
+        # Made here, not by orbax: newer orbax (0.12.x on the GPU machines) refuses
+        # create=True together with active_processes.
+        self.directory.mkdir(parents=True, exist_ok=True)
         self._manager = ocp.CheckpointManager(
             self.directory,
             options=ocp.CheckpointManagerOptions(
                 max_to_keep=max_to_keep,
-                create=True,
+                create=False,
                 enable_async_checkpointing=False,
                 multiprocessing_options=ocp.options.MultiprocessingOptions(
                     primary_host=jax.process_index(), active_processes=alone
