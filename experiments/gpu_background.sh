@@ -61,7 +61,9 @@
 # the last screen's choice appended (its flags). Done steps are skipped when the
 # job is started again on the same machine.
 # collect also brings back each evaluated scenario's policies as fars-export .npz
-# (policies_<scenario>.tgz with its config.json and eval.json: the C replay and videos).
+# (policies_<scenario>.tgz with its config.json and eval.json: the C replay and videos),
+# exported with the import path start recorded ($WORK/pythonpath), so a collect call
+# needs no wheels installed; a failed export is in export.log and packs nothing.
 # A machine is released after ~30 s idle: chain the calls at once.
 # Usage (repo root): OUT=dir WAIT_S=540 bash experiments/gpu_background.sh start|collect
 # Knobs: WORK (default /tmp/fars), STEPS, BENCH_ARGS, ABLATE_SCENARIO (default hard;
@@ -163,8 +165,11 @@ pack() {
     [ -f "$src/eval.json" ] || continue
     [ -f "$OUT/policies_$sc.tgz" ] && continue
     mkdir -p "$WORK/policies/$sc"
-    # one process for all runs (one JAX start-up)
-    python3 - "$src" "$WORK/policies/$sc" > /dev/null 2>&1 <<'PY'
+    # one process for all runs (one JAX start-up), with the job's PYTHONPATH: a
+    # collect call's shell need not have the wheels' path; a failure is logged to
+    # export.log and packs nothing, so the next pack tries again
+    PYTHONPATH="$(cat "$WORK/pythonpath" 2>/dev/null)" python3 - "$src" "$WORK/policies/$sc" \
+      >> "$WORK/export.log" 2>&1 <<'PY' || { echo "export $sc failed (export.log)"; continue; }
 import json, pathlib, sys
 from fars_jax.export import export_main
 run_dir, out = sys.argv[1], pathlib.Path(sys.argv[2])
@@ -175,6 +180,7 @@ PY
     cp "$src/config.json" "$src/eval.json" "$WORK/policies/$sc/"
     tar -C "$WORK/policies" -czf "$OUT/policies_$sc.tgz" "$sc"
   done
+  [ -f "$WORK/export.log" ] && cp "$WORK/export.log" "$OUT/"
   ck=$(ls -d "$WORK"/results/easy/checkpoints/[0-9]* 2>/dev/null | sort -t/ -k7 -n | tail -1)
   [ -n "$ck" ] && [ ! -f "$OUT/easy_checkpoint.tgz" ] && [ -f "$WORK/results/easy/eval.json" ] && \
     tar -C "$WORK/results/easy" -czf "$OUT/easy_checkpoint.tgz" config.json "checkpoints/$(basename "$ck")"
@@ -196,6 +202,8 @@ case "$mode" in
     else
       rm -rf "$WORK/src" && mkdir -p "$WORK/src"
       cp -r fars_jax experiments assets pyproject.toml "$WORK/src/"
+      # the job's import path, for collect's exports (a later call's shell may lack it)
+      echo "$WORK/src:${PYTHONPATH:-}" > "$WORK/pythonpath"
       cat > "$WORK/job.sh" <<EOF
 cd "$WORK/src"
 $(declare -p ABLATIONS)

@@ -102,3 +102,56 @@ def test_every_ablation_parses_and_changes_what_the_run_trains():
         what = trains(flags)
         assert what not in seen, f"ablate:{name} trains what {seen.get(what)} trains"
         seen[what] = f"ablate:{name}"
+
+
+
+def _collect(work: pathlib.Path, out: pathlib.Path, pythonpath: str):
+    """collect without waiting, from a shell whose PYTHONPATH is unset (as on a later
+    device call), `pythonpath` being what start recorded for the job."""
+    import sys
+
+    (work / "pythonpath").write_text(pythonpath + "\n")
+    env = {k: v for k, v in os.environ.items() if k != "PYTHONPATH"}
+    env.update(
+        PATH=f"{pathlib.Path(sys.executable).parent}:{os.environ['PATH']}",
+        WORK=str(work), OUT=str(out), WAIT_S="0", PACK_S="0",
+    )  # fmt: skip
+    return subprocess.run(
+        ["bash", str(SCRIPT), "collect"],
+        env=env, capture_output=True, text=True, timeout=300, cwd=work,
+    )  # fmt: skip
+
+
+def test_collect_exports_every_runs_policy_through_the_jobs_import_path(
+    tiny_trained_once, tmp_path
+):
+    """collect packs policies_<scenario>.tgz (each run's fars-export .npz, config,
+    eval) with the import path start recorded: the 2026-12-21 H100 job's collect
+    calls lacked the wheels' path and packed a policies_hard.tgz with no policy. A
+    failed export is logged and packs nothing, so the next pack tries again."""
+    import shutil
+    import tarfile
+
+    import numpy as np
+
+    work, out = tmp_path / "work", tmp_path / "out"
+    run = work / "results" / "easy"
+    shutil.copytree(tiny_trained_once, run)
+    (run / "eval.json").write_text("{}")  # collect exports evaluated runs only
+    stub = tmp_path / "stub" / "fars_jax"
+    stub.mkdir(parents=True)
+    (stub / "__init__.py").write_text("raise ImportError('the recorded path')\n")
+
+    done = _collect(work, out, str(stub.parent))
+    assert "export easy failed (export.log)" in done.stdout, done.stdout + done.stderr
+    assert "the recorded path" in (out / "export.log").read_text()
+    assert not (out / "policies_easy.tgz").exists()
+
+    done = _collect(work, out, str(ROOT))
+    assert "failed" not in done.stdout, (out / "export.log").read_text()
+    with tarfile.open(out / "policies_easy.tgz") as tgz:
+        assert {"easy/config.json", "easy/eval.json"} <= set(tgz.getnames())
+        tgz.extractall(tmp_path / "back", filter="data")
+    for i in range(4):  # TINY: 2 formulations x 2 seeds
+        with np.load(tmp_path / "back" / "easy" / f"run{i}.npz") as policy:
+            assert len(policy.files) > 2
