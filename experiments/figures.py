@@ -104,16 +104,10 @@ def _variant_groups(folder: Path) -> dict[tuple[str, int, int], str]:
     }
 
 
-def read_metrics(path: str | Path) -> list[dict[str, Any]]:
-    """Reads ``metrics.jsonl``: one dict per line.
-
-    A run killed mid-write can leave a truncated last line; that line is dropped. A
-    malformed line anywhere else raises ``ValueError`` naming it. In a sweep (rows with
-    ``variant``) each row's ``reward`` becomes its group, formulation and variant
-    (``mamdani [vd=2.0]``, from the folder's config.json), so every figure and table
-    treats each variant as its own formulation.
-    """
-    lines = Path(path).read_text().splitlines()
+def _jsonl_rows(path: Path) -> list[dict[str, Any]]:
+    """The rows of a ``metrics.jsonl``; a truncated last line is dropped, a malformed
+    line anywhere else raises ``ValueError`` naming it."""
+    lines = path.read_text().splitlines()
     rows = []
     for i, line in enumerate(lines):
         if not line.strip():
@@ -124,7 +118,61 @@ def read_metrics(path: str | Path) -> list[dict[str, Any]]:
             if i == len(lines) - 1:
                 break
             raise ValueError(f"{path}:{i + 1}: not JSON ({err})") from err
-    groups = _variant_groups(Path(path).parent)
+    return rows
+
+
+def _run_key(entry: Mapping[str, Any]) -> tuple[Any, int, Any]:
+    """(reward, seed, variant) of a config.json run or a metrics row: the run it is."""
+    return entry["reward"], int(entry["seed"]), entry.get("variant")
+
+
+def _with_history(folder: Path, rows: list[dict[str, Any]]) -> list[dict[str, Any]]:
+    """``rows`` after the rows of the runs ``folder`` was branched from (``fars-train
+    --from``, config.json's ``branched_from``) up to the branch iteration, each
+    relabelled as the branch run it became (a source run continued under several new
+    variants feeds each of them); the source's own history first. Unchanged when the
+    folder is no branch or its source is gone (curves then start at the branch)."""
+    config_path = folder / "config.json"
+    config = json.loads(config_path.read_text()) if config_path.exists() else {}
+    branch = config.get("branched_from")
+    if not branch:
+        return rows
+    source = Path(branch["dir"])
+    if not (source / "metrics.jsonl").exists() or not (source / "config.json").exists():
+        return rows
+    source_runs = json.loads((source / "config.json").read_text())["runs"]
+    by_run: dict[tuple[Any, int, Any], list[dict[str, Any]]] = {}
+    before = _with_history(source, _jsonl_rows(source / "metrics.jsonl"))
+    for row in before:
+        if row["iteration"] <= branch["iteration"]:
+            by_run.setdefault(_run_key(row), []).append(row)
+    history = []
+    for run, i in zip(config["runs"], branch["runs"], strict=True):
+        for row in by_run.get(_run_key(source_runs[i]), []):
+            row = {k: v for k, v in row.items() if k != "variant"}
+            row.update(reward=run["reward"], seed=run["seed"])
+            if "variant" in run:
+                row["variant"] = run["variant"]
+            history.append(row)
+    history.sort(key=lambda row: row["iteration"])  # stable: run order within one
+    return history + rows
+
+
+def read_metrics(path: str | Path) -> list[dict[str, Any]]:
+    """Reads ``metrics.jsonl``: one dict per line, a branch's history first.
+
+    A run killed mid-write can leave a truncated last line; that line is dropped. A
+    malformed line anywhere else raises ``ValueError`` naming it. A folder trained
+    with ``fars-train --from`` starts with its source's rows up to the branch
+    iteration (while the source folder is where config.json's ``branched_from`` says),
+    so its curves, milestones and convergence count from iteration 1. In a sweep (rows
+    with ``variant``) each row's ``reward`` becomes its group, formulation and variant
+    (``mamdani [vd=2.0]``, from the folder's config.json), so every figure and table
+    treats each variant as its own formulation.
+    """
+    folder = Path(path).parent
+    rows = _with_history(folder, _jsonl_rows(Path(path)))
+    groups = _variant_groups(folder)
     for row in rows:
         key = (row.get("reward"), int(row.get("seed", -1)), row.get("variant"))
         if row.get("variant") is not None and key in groups:

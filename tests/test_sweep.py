@@ -260,6 +260,7 @@ def test_branch_continues_a_run_exactly_and_under_a_variant(
                                        "runs": [0, 1, 0, 1, 2, 3, 2, 3]}  # fmt: skip
     assert config["env"] == {"miss_ends_episode": 0}
     assert [r["iteration"] for r in _rows(var)] == [3] * 8
+    _figures_read_a_branch_with_its_history(cli_sweep, same, some, var)
     for args, message in [
         (["--iterations", "2"], "pass --iterations above it"),
         (["--num-envs", "8", "--iterations", "3"], "num_envs is 4"),
@@ -277,6 +278,40 @@ def test_branch_continues_a_run_exactly_and_under_a_variant(
             train_main(["--from", str(cli_sweep), "--out", str(bad), *args])
         assert err.value.code == 2 and not bad.exists(), args
         assert message in capsys.readouterr().err, args
+
+
+def _figures_read_a_branch_with_its_history(source, same, some, var):
+    """The figures' reader puts a branch's source rows up to the branch iteration
+    first, as the runs they became, so curves and milestones count from iteration 1;
+    without the source folder, the branch's own rows."""
+    import shutil
+
+    from experiments.figures import read_metrics
+
+    def plain(row):
+        return {k: v for k, v in row.items() if k != "reward"}  # groups renamed
+
+    source_rows = _rows(source)
+    got = read_metrics(same / "metrics.jsonl")
+    assert [r["iteration"] for r in got] == [1] * 4 + [2] * 4
+    assert [plain(r) for r in got[:4]] == [plain(r) for r in source_rows[:4]]
+    got = read_metrics(some / "metrics.jsonl")  # seed 2 of each variant: runs 1, 3
+    assert [(r["iteration"], r["seed"], r["variant"]) for r in got] == [
+        (1, 2, 0), (1, 2, 1), (2, 2, 0), (2, 2, 1)]  # fmt: skip
+    assert got[1]["loss/total"] == source_rows[3]["loss/total"]
+    # under a new variant: runs 0, 1, 0, 1, 2, 3, 2, 3 of the source, iterations 1-2
+    got = read_metrics(var / "metrics.jsonl")
+    assert [r["iteration"] for r in got] == [1] * 8 + [2] * 8 + [3] * 8
+    by_source = [0, 1, 0, 1, 2, 3, 2, 3]
+    for j, row in enumerate(got[8:16]):
+        assert row["variant"] == _rows(var)[j]["variant"]
+        assert row["loss/total"] == source_rows[4 + by_source[j]]["loss/total"]
+    gone = source.parent / "moved"
+    shutil.move(source, gone)
+    try:
+        assert [r["iteration"] for r in read_metrics(var / "metrics.jsonl")] == [3] * 8
+    finally:
+        shutil.move(gone, source)
 
 
 def test_env_presets_expand_before_explicit_env_items():
