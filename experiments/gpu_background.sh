@@ -24,7 +24,9 @@
 # normalize_observations=false; kl_stop: --set kl_stop=0.012; mjx_contacts: --env
 # contacts=mjx, the same-seed A/B of the two contact paths when PROTO_ARGS picks analytic;
 # monotone: the fuzzy formulations with the monotone rule table, --rewards mamdani,sugeno
-# --sweep rules=monotone, beside the protocol's paper table on the same seeds; no_pump:
+# --sweep rules=monotone, beside the protocol's paper table on the same seeds; progress8:
+# the fuzzy formulations with twice the progress weight, --env vd_progress=8 (their late
+# start on Hard, docs/RESULTS.md finding 11); no_pump:
 # the fuzzy formulations with --env vd_retreat=1, every metre back charged in full;
 # fuzzy_grid: monotone and no_pump crossed in one program of 40 runs (mamdani, sugeno x
 # rules paper/monotone x vd_retreat 0/1), its paper/0 cell a same-program control;
@@ -89,6 +91,7 @@ declare -A ABLATIONS=(
   [mjx_contacts]="--env contacts=mjx"
   [monotone]="--rewards mamdani,sugeno --sweep rules=monotone"
   [no_pump]="--rewards mamdani,sugeno --env vd_retreat=1"
+  [progress8]="--rewards mamdani,sugeno --env vd_progress=8"
   [fuzzy_grid]="--rewards mamdani,sugeno --sweep rules=paper,monotone --sweep vd_retreat=0,1"
   [gaussian]="--set policy_distribution=normal"
   [kl016]="--set kl_target=0.016"
