@@ -8,7 +8,15 @@ pytest-xdist worker and every subprocess) saves minutes.
 from __future__ import annotations
 
 import os
+import sys
 import tempfile
+from pathlib import Path
+
+# `make test` runs pytest from tests/, and `experiments` is not part of the installed
+# package: the repository root on sys.path, for every test module and worker.
+ROOT = Path(__file__).resolve().parents[1]
+if str(ROOT) not in sys.path:
+    sys.path.insert(0, str(ROOT))
 
 os.environ.setdefault("JAX_PLATFORMS", "cpu")
 # The suite is XLA-compile bound and its programs are tiny: LLVM's expensive passes

@@ -137,12 +137,6 @@ def test_mjx_contacts_refuse_scenarios_of_other_gate_sizes(tmp_path, capsys):
 
 def test_read_study_splits_a_scenario_sweep_by_scenario(scenario_sweep):
     """The one-program study's figures read the folder as per-scenario folders."""
-    import sys
-    from pathlib import Path
-
-    root = str(Path(__file__).resolve().parents[1])
-    if root not in sys.path:  # `make test` runs pytest from tests/
-        sys.path.insert(0, root)
     from experiments.figures import read_study
 
     metrics_by, eval_by = read_study(scenario_sweep)

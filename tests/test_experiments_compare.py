@@ -2,18 +2,11 @@
 figures and table (hand-made artifacts in the documented formats)."""
 
 import json
-import sys
-from pathlib import Path
 
 import pytest
+from test_experiments_figures import eval_json, metrics_row, write_jsonl
 
-ROOT = Path(__file__).resolve().parents[1]
-if str(ROOT) not in sys.path:  # `make test` runs pytest from tests/
-    sys.path.insert(0, str(ROOT))
-
-from test_experiments_figures import eval_json, metrics_row, write_jsonl  # noqa: E402
-
-from experiments import compare  # noqa: E402
+from experiments import compare
 
 
 def run_folder(root, name, scenario, reward, seed, per_gate=None, episodes=100):

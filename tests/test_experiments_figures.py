@@ -5,20 +5,14 @@ written to disk and read back with the module's readers, so a format drift shows
 """
 
 import json
-import sys
-from pathlib import Path
 
 import numpy as np
 import pytest
 from matplotlib.colors import to_rgba
 
-ROOT = Path(__file__).resolve().parents[1]
-if str(ROOT) not in sys.path:  # `make test` runs pytest from tests/
-    sys.path.insert(0, str(ROOT))
-
-from experiments import figures as fg  # noqa: E402
-from experiments.paper_numbers import FORMULATIONS, NUM_GATES, SCENARIOS  # noqa: E402
-from fars_jax.env.rewards import REWARD_PREFIX, REWARD_TERMS  # noqa: E402
+from experiments import figures as fg
+from experiments.paper_numbers import FORMULATIONS, NUM_GATES, SCENARIOS
+from fars_jax.env.rewards import REWARD_PREFIX, REWARD_TERMS
 
 METRIC_KEYS = (
     *(REWARD_PREFIX + t for t in REWARD_TERMS),

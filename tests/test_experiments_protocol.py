@@ -12,12 +12,10 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-ROOT = Path(__file__).resolve().parents[1]
-if str(ROOT) not in sys.path:  # `make test` runs pytest from tests/
-    sys.path.insert(0, str(ROOT))
+from experiments import paper
+from experiments.paper_numbers import NUM_GATES
 
-from experiments import paper  # noqa: E402
-from experiments.paper_numbers import NUM_GATES  # noqa: E402
+ROOT = Path(__file__).resolve().parents[1]
 
 
 @pytest.fixture(autouse=True)

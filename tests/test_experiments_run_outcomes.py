@@ -1,17 +1,11 @@
 """experiments/run_outcomes.py on hand-made eval.json and metrics.jsonl artifacts."""
 
 import json
-import sys
-from pathlib import Path
 
 import pytest
 
-ROOT = Path(__file__).resolve().parents[1]
-if str(ROOT) not in sys.path:  # `make test` runs pytest from tests/
-    sys.path.insert(0, str(ROOT))
-
-from experiments import figures as fg  # noqa: E402
-from experiments import run_outcomes as ro  # noqa: E402
+from experiments import figures as fg
+from experiments import run_outcomes as ro
 
 
 def run(reward, seed, final, gates, collisions, lap=None):
