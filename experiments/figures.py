@@ -88,18 +88,22 @@ CONVERGENCE_HALF_WINDOW = 5
 # --------------------------------------------------------------------------- reading
 
 
-def _variant_groups(folder: Path) -> dict[tuple[str, int, int], str]:
-    """(reward, seed, variant) -> the run's group (``mamdani [vd=2.0]``) for the runs
-    of a sweep in ``folder/config.json`` (empty without one or without variants)."""
-    from fars_jax.ppo.evaluate import run_group
-
+def _folder_config(folder: Path) -> dict[str, Any]:
+    """A run folder's parsed ``config.json``; empty without a readable one."""
     try:
-        runs = json.loads((folder / "config.json").read_text()).get("runs", [])
+        return json.loads((folder / "config.json").read_text())
     except (OSError, json.JSONDecodeError):
         return {}
+
+
+def _variant_groups(config: Mapping[str, Any]) -> dict[tuple[str, int, int], str]:
+    """(reward, seed, variant) -> the run's group (``mamdani [vd=2.0]``) for the runs
+    of a sweep's ``config`` (empty without runs or without variants)."""
+    from fars_jax.ppo.evaluate import run_group
+
     return {
         (r["reward"], int(r["seed"]), int(r["variant"])): run_group(r)
-        for r in runs
+        for r in config.get("runs", [])
         if "variant" in r
     }
 
@@ -126,23 +130,25 @@ def _run_key(entry: Mapping[str, Any]) -> tuple[Any, int, Any]:
     return entry["reward"], int(entry["seed"]), entry.get("variant")
 
 
-def _with_history(folder: Path, rows: list[dict[str, Any]]) -> list[dict[str, Any]]:
-    """``rows`` after the rows of the runs ``folder`` was branched from (``fars-train
-    --from``, config.json's ``branched_from``) up to the branch iteration, each
-    relabelled as the branch run it became (a source run continued under several new
-    variants feeds each of them); the source's own history first. Unchanged when the
-    folder is no branch or its source is gone (curves then start at the branch)."""
-    config_path = folder / "config.json"
-    config = json.loads(config_path.read_text()) if config_path.exists() else {}
+def _with_history(
+    config: Mapping[str, Any], rows: list[dict[str, Any]]
+) -> list[dict[str, Any]]:
+    """``rows`` (of the folder whose ``config`` this is) after the rows of the runs it
+    was branched from (``fars-train --from``, config.json's ``branched_from``) up to
+    the branch iteration, each relabelled as the branch run it became (a source run
+    continued under several new variants feeds each of them); the source's own history
+    first. Unchanged when the folder is no branch or its source is gone (curves then
+    start at the branch)."""
     branch = config.get("branched_from")
     if not branch:
         return rows
     source = Path(branch["dir"])
-    if not (source / "metrics.jsonl").exists() or not (source / "config.json").exists():
+    source_config = _folder_config(source)
+    if not (source / "metrics.jsonl").exists() or "runs" not in source_config:
         return rows
-    source_runs = json.loads((source / "config.json").read_text())["runs"]
+    source_runs = source_config["runs"]
     by_run: dict[tuple[Any, int, Any], list[dict[str, Any]]] = {}
-    before = _with_history(source, _jsonl_rows(source / "metrics.jsonl"))
+    before = _with_history(source_config, _jsonl_rows(source / "metrics.jsonl"))
     for row in before:
         if row["iteration"] <= branch["iteration"]:
             by_run.setdefault(_run_key(row), []).append(row)
@@ -170,9 +176,9 @@ def read_metrics(path: str | Path) -> list[dict[str, Any]]:
     (``mamdani [vd=2.0]``, from the folder's config.json), so every figure and table
     treats each variant as its own formulation.
     """
-    folder = Path(path).parent
-    rows = _with_history(folder, _jsonl_rows(Path(path)))
-    groups = _variant_groups(folder)
+    config = _folder_config(Path(path).parent)
+    rows = _with_history(config, _jsonl_rows(Path(path)))
+    groups = _variant_groups(config)
     for row in rows:
         key = (row.get("reward"), int(row.get("seed", -1)), row.get("variant"))
         if row.get("variant") is not None and key in groups:

@@ -104,7 +104,6 @@ def test_every_ablation_parses_and_changes_what_the_run_trains():
         seen[what] = f"ablate:{name}"
 
 
-
 def test_a_tiny_job_runs_end_to_end_and_brings_back_its_files(tmp_path):
     """start's whole path at a CPU size (one Easy run, 2 iterations, 4 evaluation
     episodes): the job trains, evaluates and draws, and what a device call brings back

@@ -302,9 +302,9 @@ def _figures_read_a_branch_with_its_history(source, same, some, var):
     # under a new variant: runs 0, 1, 0, 1, 2, 3, 2, 3 of the source, iterations 1-2
     got = read_metrics(var / "metrics.jsonl")
     assert [r["iteration"] for r in got] == [1] * 8 + [2] * 8 + [3] * 8
-    by_source = [0, 1, 0, 1, 2, 3, 2, 3]
+    by_source, own = [0, 1, 0, 1, 2, 3, 2, 3], _rows(var)
     for j, row in enumerate(got[8:16]):
-        assert row["variant"] == _rows(var)[j]["variant"]
+        assert row["variant"] == own[j]["variant"]
         assert row["loss/total"] == source_rows[4 + by_source[j]]["loss/total"]
     gone = source.parent / "moved"
     shutil.move(source, gone)
