@@ -1,4 +1,4 @@
-"""Shrink committed ``metrics.jsonl`` files losslessly, as gzip.
+"""Shrink committed ``metrics.jsonl`` files as gzip, keeping every float32 value.
 
 The trainer's statistics are float32 values that ``json`` writes as Python floats of
 17 significant digits (``0.9257221221923828``); the shortest repr that reads back as
