@@ -15,6 +15,10 @@ TRACK_FIELD = "scenario"
 scenarios in one program (`EnvParams.track`, ``--sweep scenario=easy,hard``); here,
 outside the JAX modules, so the experiment scripts name it without importing JAX."""
 
+CAMERAS = ("chase", "top", "side")
+"""The video cameras (``fars_jax.render.camera_poses``), for ``fars-eval --video`` and
+``fars_jax.replay --video``: here so the CLIs list them without importing MuJoCo."""
+
 
 def check_choices(config: Any, choices: Mapping[str, Sequence[str]]) -> None:
     """Raise ValueError naming the field and its valid choices for the first string

@@ -26,9 +26,9 @@ import mujoco
 import numpy as np
 
 from fars_jax.env.scenarios import MAX_GATES
+from fars_jax.options import CAMERAS
 from fars_jax.replay import NpTrack
 
-CAMERAS = ("chase", "top", "side")
 GATE_PASSED = (0.1, 0.85, 0.2, 1.0)
 GATE_ACTIVE = (1.0, 0.85, 0.0, 1.0)
 GATE_PENDING = (0.9, 0.1, 0.1, 1.0)
@@ -411,13 +411,10 @@ def eval_video(
         fars_jax.export.ExportError (a ValueError): bad folder, run or path.
         RenderError: bad camera or format, or no OpenGL.
     """
-    from fars_jax.export import ExportError, check_writable, select_loaded_run
+    from fars_jax.export import ExportError, select_loaded_run
 
     out = out or run_dir / "eval_video.mp4"
-    if out.suffix not in VIDEO_FORMATS:
-        raise RenderError(f"--out {out}: a video must end in .mp4 or .gif")
-    if camera not in CAMERAS:
-        raise RenderError(f"unknown camera {camera!r}; valid: {', '.join(CAMERAS)}")
+    check_video_args(out, camera)
     if not 1 <= videos <= episodes:
         raise ExportError(
             f"--video {videos} must be in 1..--episodes ({episodes}): the videos are "
@@ -429,17 +426,11 @@ def eval_video(
             f"0..{episodes - videos}: the episodes {start}..{start + videos - 1} "
             f"must be among the evaluation's {episodes} (--episodes)"
         )
-    check_writable(out)
-    gif = out.suffix == ".gif"
-    width = width or (480 if gif else 640)
-    height = height or (270 if gif else 360)
     loaded, _ = select_loaded_run(run_dir, 0 if run is None else run, iteration)
     from fars_jax.ppo.checkpoint import select_run
 
     indices = range(len(loaded.spec.runs)) if run is None else [run]
     env = loaded.trainer.env
-    fps = 20.0 if gif else 25.0
-    stride = max(1, round(1.0 / (fps * env.dt)))  # real time
     rows, clips = [], []
     for i in indices:
         r = loaded.spec.runs[i]
@@ -472,24 +463,6 @@ def eval_video(
                     "lap_steps": rec["lap_steps"],
                 }
             )
-    model = _gate_model(loaded, indices)
-    renderer = make_renderer(_copy(model), width, height)
-
-    def frames():
-        for clip in clips:
-            yield from render_episode(
-                model, clip, camera, width, height, stride, renderer=renderer
-            )
-
-    # Written under a temporary name and renamed: a failed render leaves nothing.
-    tmp = out.with_name(f".{out.stem}.tmp{out.suffix}")
-    try:
-        write_video(frames(), tmp, 1.0 / (stride * env.dt))
-        os.replace(tmp, out)
-    finally:
-        renderer.close()
-        tmp.unlink(missing_ok=True)
-    # Which evaluation episodes the video shows, beside it (FILE.json)
     info = {
         "dir": str(run_dir),
         "iteration": loaded.iteration,
@@ -498,5 +471,62 @@ def eval_video(
         "camera": camera,
         "clips": rows,
     }
-    out.with_suffix(".json").write_text(json.dumps(info, indent=2) + "\n")
+    write_clips(_gate_model(loaded, indices), clips, out, camera, info, width, height)
     return out, rows
+
+
+def check_video_args(out: Path, camera: str) -> None:
+    """Raise (before anything is flown or written) when ``out`` is not a writable
+    .mp4/.gif path or ``camera`` is unknown.
+
+    Raises:
+        RenderError: bad format or camera; fars_jax.export.ExportError: ``out``
+            cannot be written.
+    """
+    from fars_jax.export import check_writable
+
+    if out.suffix not in VIDEO_FORMATS:
+        raise RenderError(f"--out {out}: a video must end in .mp4 or .gif")
+    if camera not in CAMERAS:
+        raise RenderError(f"unknown camera {camera!r}; valid: {', '.join(CAMERAS)}")
+    check_writable(out)
+
+
+def write_clips(
+    model: mujoco.MjModel,
+    clips: Sequence[Episode],
+    out: Path,
+    camera: str,
+    info: dict[str, Any],
+    width: int | None = None,
+    height: int | None = None,
+) -> Path:
+    """Render ``clips`` one after the other into ``out`` in real time, and ``info``
+    (what the clips are) beside it as FILE.json; returns ``out``.
+
+    The video is written under a temporary name and renamed, so a failed render
+    leaves nothing. Default size: 480 x 270 for a GIF, 640 x 360 for an MP4.
+    """
+    gif = out.suffix == ".gif"
+    width = width or (480 if gif else 640)
+    height = height or (270 if gif else 360)
+    dt = clips[0].dt
+    fps = 20.0 if gif else 25.0
+    stride = max(1, round(1.0 / (fps * dt)))  # real time
+    renderer = make_renderer(_copy(model), width, height)
+
+    def frames():
+        for clip in clips:
+            yield from render_episode(
+                model, clip, camera, width, height, stride, renderer=renderer
+            )
+
+    tmp = out.with_name(f".{out.stem}.tmp{out.suffix}")
+    try:
+        write_video(frames(), tmp, 1.0 / (stride * dt))
+        os.replace(tmp, out)
+    finally:
+        renderer.close()
+        tmp.unlink(missing_ok=True)
+    out.with_suffix(".json").write_text(json.dumps(info, indent=2) + "\n")
+    return out

@@ -8,7 +8,10 @@ state (tested against the JAX env on recorded flights), and prints the per-gate
 success as ``fars-eval`` reports it. This is the check that a policy trained in MJX
 flies in the reference engine. ``--against DIR/eval.json`` takes the tracks of that
 evaluation (its seed and episodes) and prints its per-gate success and the difference
-beside the replay's (the policy's metadata names its run).
+beside the replay's (the policy's metadata names its run). ``--video N [--out
+FILE.mp4|.gif] [--camera chase|top|side]`` renders the first N C-engine flights with
+``fars_jax.render`` (fars-eval --video's colours and overlay): a video of an exported
+policy, made without its checkpoint or JAX training state.
 
 An episode ends as in ``fars-eval``: at a contact (gate frame or floor), a missed gate
 (where ``miss_ends_episode``),
@@ -30,6 +33,7 @@ import numpy as np
 
 from fars_jax.env.racing import HOVER, RACING, EnvConfig
 from fars_jax.env.scenarios import ARENA_HIGH, ARENA_LOW
+from fars_jax.options import CAMERAS
 
 
 @dataclasses.dataclass(frozen=True)
@@ -211,6 +215,8 @@ class Flight:
     lap_steps: int  # steps to pass the last gate, -1 if never
     qpos: np.ndarray  # (T + 1, 7) including the start
     end: str  # "lap", "collision", "miss", "out_of_bounds", "nonfinite", "time"
+    gates: np.ndarray  # (T + 1,) gates passed so far, per step (the video's colours)
+    track: NpTrack
 
 
 def fly(
@@ -236,7 +242,7 @@ def fly(
     data.mocap_quat[:] = track.gate_quat
     k, phase, gates = 0, RACING, 0
     prev_action = start.prev_action
-    path = [data.qpos.copy()]
+    path, gate_path = [data.qpos.copy()], [0]
     low, high = np.asarray(ARENA_LOW), np.asarray(ARENA_HIGH)
     end, lap, collided = "time", -1, False
     for step in range(episode_length):
@@ -260,6 +266,7 @@ def fly(
             )
         path.append(data.qpos.copy())
         if not finite:
+            gate_path.append(gates)
             end = "nonfinite"
             break
         p = data.qpos[:3]
@@ -270,6 +277,7 @@ def fly(
         if phase == RACING and not collided:
             passed, miss = gate_crossing(p_prev, p, track, k, cfg.pass_margin)
         gates += int(passed)
+        gate_path.append(gates)
         k += int(passed)
         if phase == RACING and k >= track.num_gates:
             phase = HOVER
@@ -288,7 +296,9 @@ def fly(
                 break
         if end != "time":
             break
-    return Flight(gates, collided, lap, np.asarray(path), end)
+    return Flight(
+        gates, collided, lap, np.asarray(path), end, np.asarray(gate_path), track
+    )
 
 
 def policy_env(metadata: dict[str, Any], scenario: str | None = None):
@@ -417,6 +427,22 @@ def main(argv: Sequence[str] | None = None) -> None:
         "--seed and --episodes; --episodes may fly fewer) and print its per-gate "
         "success and the difference beside the replay's",
     )
+    p.add_argument(
+        "--video",
+        type=int,
+        default=None,
+        metavar="N",
+        help="render the first N flights (MuJoCo's renderer, fars-eval --video's "
+        "gate colours and overlay) into --out",
+    )
+    p.add_argument(
+        "--out",
+        type=Path,
+        default=None,
+        help="with --video: FILE.mp4 or FILE.gif (default: beside the policy, "
+        "POLICY_replay.mp4); FILE.json beside it says which flights it shows",
+    )
+    p.add_argument("--camera", choices=CAMERAS, default="chase")
     args = p.parse_args(argv)
     if not args.policy.is_file():
         p.error(f"{args.policy} not found; export one with fars-export DIR --out FILE")
@@ -433,6 +459,22 @@ def main(argv: Sequence[str] | None = None) -> None:
         p.error(f"--episodes must be >= 1, got {args.episodes}")
     if args.eval_episodes is not None and args.eval_episodes < args.episodes:
         p.error("--eval-episodes must be >= --episodes")
+    if args.video is None and args.out is not None:
+        p.error("--out names the --video file; add --video N")
+    if args.video is not None:
+        if not 1 <= args.video <= args.episodes:
+            p.error(
+                f"--video {args.video} must be in 1..--episodes ({args.episodes}): "
+                "the video shows the first flights flown"
+            )
+        args.out = args.out or args.policy.with_name(f"{args.policy.stem}_replay.mp4")
+        from fars_jax.export import ExportError
+        from fars_jax.render import RenderError, check_video_args
+
+        try:  # before flying, so a bad path costs nothing
+            check_video_args(args.out, args.camera)
+        except (ExportError, RenderError) as err:
+            p.error(str(err))
     t0 = time.perf_counter()
     flights, env = replay(
         args.policy, args.scenario, args.episodes, args.seed, args.eval_episodes
@@ -463,7 +505,71 @@ def main(argv: Sequence[str] | None = None) -> None:
         f"collision rate {np.mean([f.collision for f in flights]):.1%}, ends: "
         + ", ".join(f"{k} {v}" for k, v in sorted(ends.items()))
     )
+    if args.video is not None:
+        from fars_jax.render import RenderError
+
+        try:
+            rows = flights_video(
+                flights[: args.video],
+                env,
+                args.policy,
+                args.out,
+                args.camera,
+                args.seed,
+                args.eval_episodes or args.episodes,
+            )
+        except RenderError as err:
+            p.error(str(err))
+        print(
+            f"wrote {args.out} ({len(rows)} flight(s), camera {args.camera}; which "
+            f"ones: {args.out.with_suffix('.json')})"
+        )
     print(f"({time.perf_counter() - t0:.1f}s)", file=sys.stderr)
+
+
+def flights_video(
+    flights: Sequence[Flight],
+    env: Any,
+    policy_path: Path,
+    out: Path,
+    camera: str = "chase",
+    seed: int = 1_000_003,
+    eval_episodes: int | None = None,
+) -> list[dict[str, Any]]:
+    """Render C-engine ``flights`` (episodes 0..len-1 of the replay on fars-eval's
+    ``eval_episodes`` tracks for ``seed``) into ``out`` with ``fars_jax.render``;
+    returns the rows written beside it in FILE.json."""
+    from fars_jax.export import read_metadata
+    from fars_jax.render import Episode, write_clips
+
+    meta = read_metadata(policy_path)
+    name = f"{meta['reward']}/seed{meta['seed']}"
+    clips, rows = [], []
+    for e, f in enumerate(flights):
+        label = f"{name}  episode {e} (eval seed {seed}), MuJoCo C replay"
+        clips.append(
+            Episode(f.qpos, f.gates, f.track, env.dt, label, f.collision, f.lap_steps)
+        )
+        rows.append(
+            {
+                "episode": e,
+                "gates_passed": f.gates_passed,
+                "collision": f.collision,
+                "lap_steps": f.lap_steps,
+                "end": f.end,
+            }
+        )
+    info = {
+        "policy": str(policy_path),
+        "engine": f"MuJoCo {mujoco.__version__} C",
+        "scenario": env.scenario.name,
+        "seed": seed,
+        "episodes": eval_episodes or len(flights),
+        "camera": camera,
+        "clips": rows,
+    }
+    write_clips(env.mj_model, clips, out, camera, info)
+    return rows
 
 
 if __name__ == "__main__":

@@ -205,3 +205,44 @@ def test_replay_against_an_eval_json_prints_the_gap(trained, exported, capsys):
         replay_main([str(exported[1]), "--against", str(bad)])
     assert exit_info.value.code == 2
     assert "scored the policy's sample" in capsys.readouterr().err
+
+
+def test_replay_video_shows_the_c_engine_flights(exported, tmp_path, capsys):
+    """--video N renders the first N C-engine flights; FILE.json says what they were
+    (the same outcomes the replay counts)."""
+    import imageio.v3 as iio
+
+    out = tmp_path / "replay.gif"
+    args = ["--episodes", "2", "--eval-episodes", str(EPISODES), "--seed", str(SEED)]
+    replay_main([str(exported[1]), *args, "--video", "2", "--camera", "side",
+                 "--out", str(out)])  # fmt: skip
+    assert f"wrote {out}" in capsys.readouterr().out
+    frames = iio.imread(out)
+    assert frames.ndim == 4 and frames.shape[1:] == (270, 480, 3) and len(frames) > 2
+    assert np.abs(np.diff(frames.astype(np.int16), axis=0)).max() > 0  # it moves
+    info = json.loads(out.with_suffix(".json").read_text())
+    flights, _ = replay(exported[1], episodes=2, seed=SEED, eval_episodes=EPISODES)
+    assert [c["episode"] for c in info["clips"]] == [0, 1]
+    assert [c["gates_passed"] for c in info["clips"]] == [
+        f.gates_passed for f in flights
+    ]
+    assert info["camera"] == "side" and info["episodes"] == EPISODES
+    assert all(len(f.gates) == len(f.qpos) for f in flights)
+
+
+def test_replay_video_bad_input_exits_2_before_flying(exported, tmp_path, capsys):
+    policy = str(exported[1])
+    cases = [
+        (["--video", "3", "--episodes", "2"], "--video 3 must be in 1..--episodes (2)"),
+        (["--video", "0", "--episodes", "2"], "--video 0 must be in 1.."),
+        (["--out", str(tmp_path / "v.gif")], "--out names the --video file"),
+        (["--video", "1", "--out", str(tmp_path / "v.avi")], ".mp4 or .gif"),
+        (["--video", "1", "--out", str(tmp_path / "no" / "v.gif")], "does not exist"),
+    ]
+    for args, want in cases:
+        with pytest.raises(SystemExit) as err:
+            replay_main([policy, "--episodes", "2", *args])
+        assert err.value.code == 2, args
+        msg = capsys.readouterr().err
+        assert want in msg, msg
+    assert list(tmp_path.iterdir()) == []

@@ -17,6 +17,8 @@ import time
 from collections.abc import Sequence
 from pathlib import Path
 
+from fars_jax.options import CAMERAS
+
 EXIT_FAILED, EXIT_USAGE, EXIT_INTERRUPTED = 1, 2, 130
 DEFAULT_SCENARIO, DEFAULT_REWARD, DEFAULT_SEED = "easy", "mamdani", 0
 """fars-train's run when --scenario, --reward(s), --seed(s) are not given."""
@@ -708,7 +710,7 @@ def eval_main(argv: Sequence[str] | None = None) -> None:
         help="with --video: render episodes E..E+N-1 instead of the first N (a lap "
         "named in an earlier video's FILE.json, say)",
     )
-    p.add_argument("--camera", choices=("chase", "top", "side"), default="chase")
+    p.add_argument("--camera", choices=CAMERAS, default="chase")
     p.add_argument("--run", type=int, default=None, help="with --video: only run I")
     from fars_jax.env.scenarios import SCENARIOS
 
