@@ -217,6 +217,8 @@ class Flight:
     end: str  # "lap", "collision", "miss", "out_of_bounds", "nonfinite", "time"
     gates: np.ndarray  # (T + 1,) gates passed so far, per step (the video's colours)
     track: NpTrack
+    hit: str = ""  # at a collision: what the drone touched ("gate1_left", "floor")
+    speed: float = 0.0  # m/s: at a collision just before the contact, else at the end
 
 
 def fly(
@@ -244,7 +246,7 @@ def fly(
     prev_action = start.prev_action
     path, gate_path = [data.qpos.copy()], [0]
     low, high = np.asarray(ARENA_LOW), np.asarray(ARENA_HIGH)
-    end, lap, collided = "time", -1, False
+    end, lap, collided, touched, contact_speed = "time", -1, False, "", 0.0
     for step in range(episode_length):
         obs = observation(data.qpos, data.qvel, track, k, phase, prev_action, cfg)
         action = np.asarray(policy(obs[None]), np.float32).reshape(-1)
@@ -255,15 +257,17 @@ def fly(
         p_prev = data.qpos[:3].copy()
         collided = finite = False
         for _ in range(cfg.decimation):  # the action is held, as in env.step
+            speed = float(np.linalg.norm(data.qvel[:3]))  # before a contact's push
             mujoco.mj_step(model, data)
             finite = np.all(np.isfinite(data.qpos)) and np.all(np.isfinite(data.qvel))
             if not finite:  # a non-finite end is not a collision (env.step's rule)
                 collided = False
                 break
             # mj_step detects contacts before integrating, as mjx.step does
-            collided |= bool(data.ncon) and bool(
-                np.any(data.contact.dist[: data.ncon] < 0)
-            )
+            touching = data.contact.dist[: data.ncon] < 0
+            if np.any(touching) and not collided:
+                touched, contact_speed = _touched(model, data, touching), speed
+            collided |= bool(np.any(touching))
         path.append(data.qpos.copy())
         if not finite:
             gate_path.append(gates)
@@ -297,8 +301,30 @@ def fly(
         if end != "time":
             break
     return Flight(
-        gates, collided, lap, np.asarray(path), end, np.asarray(gate_path), track
+        gates,
+        collided,
+        lap,
+        np.asarray(path),
+        end,
+        np.asarray(gate_path),
+        track,
+        touched if collided else "",
+        contact_speed if collided else float(np.linalg.norm(data.qvel[:3])),
     )
+
+
+def _touched(model: mujoco.MjModel, data: mujoco.MjData, touching: np.ndarray) -> str:
+    """Names of the geoms the drone's contacts with negative distance touch
+    (``touching``: (ncon,) bool), "+"-joined: "gate2_left", "floor"."""
+    drone = model.body("drone").id
+    names = set()
+    for c in np.nonzero(touching)[0]:
+        for g in (data.contact.geom1[c], data.contact.geom2[c]):
+            if model.geom_bodyid[g] != drone:
+                names.add(
+                    mujoco.mj_id2name(model, mujoco.mjtObj.mjOBJ_GEOM, g) or str(g)
+                )
+    return "+".join(sorted(names))
 
 
 def policy_env(metadata: dict[str, Any], scenario: str | None = None):
@@ -342,6 +368,28 @@ def per_gate_success(flights: Sequence[Flight], num_gates: int) -> list[float]:
     ``per_gate_success``)."""
     gates = np.array([f.gates_passed for f in flights])
     return [float(np.mean(gates > g)) for g in range(num_gates)]
+
+
+def collision_sites(flights: Sequence[Flight]) -> dict[str, int]:
+    """Collisions counted by what was touched, relative to the gate being flown at:
+    "active gate left", "passed gate top" (the one just passed), "gate 5 right"
+    (another), "floor"; most frequent first."""
+    import re
+
+    counts: dict[str, int] = {}
+    for f in flights:
+        if not f.collision:
+            continue
+        for name in f.hit.split("+"):
+            m = re.fullmatch(r"gate(\d+)_(\w+)", name)
+            if m is None:
+                site = name or "unknown"
+            else:
+                g, bar = int(m.group(1)), m.group(2)
+                rel = {f.gates_passed: "active gate", f.gates_passed - 1: "passed gate"}
+                site = f"{rel.get(g, f'gate {g}')} {bar}"
+            counts[site] = counts.get(site, 0) + 1
+    return dict(sorted(counts.items(), key=lambda kv: (-kv[1], kv[0])))
 
 
 def _reference(p: argparse.ArgumentParser, args: argparse.Namespace) -> dict:
@@ -505,6 +553,14 @@ def main(argv: Sequence[str] | None = None) -> None:
         f"collision rate {np.mean([f.collision for f in flights]):.1%}, ends: "
         + ", ".join(f"{k} {v}" for k, v in sorted(ends.items()))
     )
+    sites = collision_sites(flights)
+    if sites:
+        crash_speed = np.mean([f.speed for f in flights if f.collision])
+        print(
+            "collisions by what was touched: "
+            + ", ".join(f"{k} {v}" for k, v in sites.items())
+            + f"; mean speed at contact {crash_speed:.1f} m/s"
+        )
     if args.video is not None:
         from fars_jax.render import RenderError
 

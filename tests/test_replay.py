@@ -12,9 +12,11 @@ from fars_jax.env import Track, make
 from fars_jax.env import quadrotor as quad
 from fars_jax.env.scenarios import MAX_GATES, PARK_POS
 from fars_jax.replay import (
+    Flight,
     NpTrack,
     Start,
     action_to_ctrl,
+    collision_sites,
     fly,
     gate_crossing,
     observation,
@@ -125,3 +127,51 @@ def test_action_to_ctrl_matches_the_env(mapping):
         np.asarray(quad.action_to_ctrl(jnp.asarray(a), u_h, mapping)),
         atol=1e-7,
     )
+
+
+def test_a_crash_names_the_bar_it_touched_and_the_jax_env_agrees():
+    """A drone flying straight at gate 0's +y bar (``left``) with the hover command:
+    the C flight ends in a collision with ``gate0_left`` (grouped as the active
+    gate's left bar), at the step where the JAX env reports its collision."""
+    env = make("easy", "nonfuzzy")
+    track = flight_track()
+    s0 = env.make_state(
+        track,
+        jnp.array([-0.8, 0.31, 1.0]),  # in line with the bar's inner edge (0.30 m)
+        jnp.array([1.0, 0.0, 0.0, 0.0]),
+        jnp.array([3.0, 0.0, 0.0]),
+        jnp.zeros(3),
+        jax.random.PRNGKey(0),
+    )
+    zeros = np.zeros((1, 4), np.float32)
+    flight = fly(env.mj_model, lambda obs: zeros, Start.from_state(s0), env.config, 60)
+    assert flight.end == "collision" and flight.collision
+    assert flight.hit == "gate0_left" and flight.speed > 2.0
+    assert collision_sites([flight]) == {"active gate left": 1}
+    assert len(flight.gates) == len(flight.qpos) and flight.gates[-1] == 0
+
+    def step(s, _):
+        s = env.step(s, jnp.zeros(4))
+        return s, s.metrics["collision"]
+
+    _, collided = jax.jit(lambda s: jax.lax.scan(step, s, None, length=60))(s0)
+    assert int(np.argmax(np.asarray(collided) > 0)) == len(flight.qpos) - 2
+
+
+def test_collision_sites_groups_by_the_gate_flown_at():
+    def crashed(gates: int, hit: str):
+        return Flight(gates, True, -1, np.zeros((2, 7)), "collision", np.zeros(2),
+                      None, hit)  # fmt: skip
+
+    hits = ((2, "gate2_top"), (2, "gate1_right"), (3, "floor"),
+            (1, "gate1_bottom+gate1_left"), (0, "gate5_top"))  # fmt: skip
+    flights = [crashed(g, hit) for g, hit in hits]
+    flights.append(Flight(8, False, 500, np.zeros((2, 7)), "lap", np.zeros(2), None))
+    assert collision_sites(flights) == {
+        "active gate bottom": 1,
+        "active gate left": 1,
+        "active gate top": 1,
+        "floor": 1,
+        "gate 5 top": 1,
+        "passed gate right": 1,
+    }
