@@ -64,9 +64,11 @@
 # SCREEN_ITERS iterations, default 200; PAY_SWEEP replaces the payment sweep;
 # SCREEN_BASE: --env flags of the first screen when no earlier one chose); a scenario step then runs the protocol with
 # the last screen's choice appended (its flags). Done steps are skipped when the
-# job is started again on the same machine.
-# collect also brings back each evaluated scenario's policies as fars-export .npz
-# (policies_<scenario>.tgz with its config.json and eval.json: the C replay and videos),
+# job is started again on the same machine. The job's fars-train and fars-eval
+# processes share one compilation cache ($WORK/xla_cache, fars_jax.compile_cache).
+# collect also brings back each evaluated scenario's and extension's policies as
+# fars-export .npz (policies_<scenario>.tgz, policies_extended_<scenario>.tgz, with
+# their config.json and eval.json: the C replay and videos),
 # exported with the import path start recorded ($WORK/pythonpath), so a collect call
 # needs no wheels installed; a failed export is in export.log and packs nothing.
 # A machine is released after ~30 s idle: chain the calls at once.
@@ -164,10 +166,15 @@ pack() {
   # Checkpoints and TensorBoard events stay on the machine: a checkpoint holds every
   # env's MJX state (83 MB for Hard's 15 runs, over what a call brings back). What
   # comes back is each evaluated run's policy as fars-export .npz (weights and
-  # normaliser, ~100 KB a run), which the C replay needs, and the Easy checkpoint
-  # (dropped by the call if too large).
-  for sc in $SCENARIOS study; do
-    src="$WORK/results/$sc"; [ "$sc" = study ] && src="$WORK/study/study"
+  # normaliser, ~100 KB a run), which the C replay and its videos need: the
+  # protocol's scenarios, the study, and each extension (policies_extended_NAME.tgz)
+  # shellcheck disable=SC2012  # folder names of extend:NAME steps, no spaces
+  for sc in $SCENARIOS study $(ls "$WORK/extended" 2>/dev/null | sed 's/^/extended_/'); do
+    case $sc in
+      study) src="$WORK/study/study" ;;
+      extended_*) src="$WORK/extended/${sc#extended_}" ;;
+      *) src="$WORK/results/$sc" ;;
+    esac
     [ -f "$src/eval.json" ] || continue
     [ -f "$OUT/policies_$sc.tgz" ] && continue
     mkdir -p "$WORK/policies/$sc"
@@ -187,9 +194,6 @@ PY
     tar -C "$WORK/policies" -czf "$OUT/policies_$sc.tgz" "$sc"
   done
   [ -f "$WORK/export.log" ] && cp "$WORK/export.log" "$OUT/"
-  ck=$(ls -d "$WORK"/results/easy/checkpoints/[0-9]* 2>/dev/null | sort -t/ -k7 -n | tail -1)
-  [ -n "$ck" ] && [ ! -f "$OUT/easy_checkpoint.tgz" ] && [ -f "$WORK/results/easy/eval.json" ] && \
-    tar -C "$WORK/results/easy" -czf "$OUT/easy_checkpoint.tgz" config.json "checkpoints/$(basename "$ck")"
   for f in "$WORK"/screens/*/selection.json; do
     [ -f "$f" ] && cp "$f" "$OUT/selection_$(basename "$(dirname "$f")").json"; done
   dirs=""; for d in results study extended ablations screens sweepbench; do [ -d "$WORK/$d" ] && dirs="$dirs $d"; done
@@ -214,6 +218,9 @@ case "$mode" in
 cd "$WORK/src"
 $(declare -p ABLATIONS)
 export PYTHONPATH="$WORK/src:\${PYTHONPATH:-}"
+# one compilation cache for the job's fars-train/fars-eval processes: Medium loads
+# Easy's programs (same gate size), an extension its source's (timings.json names it)
+export FARS_JAX_COMPILE_CACHE="$WORK/xla_cache"
 echo "job start \$(date -u +%FT%TZ)"
 python3 -c "import jax, mujoco; print('jax', jax.__version__, 'mujoco', mujoco.__version__, jax.devices())"
 for step in $STEPS; do

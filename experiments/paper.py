@@ -483,11 +483,17 @@ def _subprocess_runner(entry: str) -> CliRunner:
 
 
 def _default_trajectories() -> TrajectoriesFn | str:
-    """``fars_jax.ppo.evaluate.trajectories``, or why it cannot be imported."""
+    """``fars_jax.ppo.evaluate.trajectories``, or why it cannot be imported (with the
+    compilation cache of fars-train's, so a redrawn figure loads its rollout)."""
     try:
+        from fars_jax.compile_cache import CompileCacheError, enable_compile_cache
         from fars_jax.ppo.evaluate import trajectories
     except ImportError as err:
         return f"fars_jax.ppo.evaluate.trajectories is unavailable ({err})"
+    try:
+        enable_compile_cache()
+    except CompileCacheError as err:  # the figure flies without the cache
+        log(f"figures: no compilation cache ({err})")
     return trajectories
 
 

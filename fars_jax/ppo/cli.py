@@ -39,6 +39,29 @@ def _fail(message: str, code: int = EXIT_USAGE) -> None:
     raise SystemExit(code)
 
 
+def _add_compile_cache(p: argparse.ArgumentParser) -> None:
+    """``--compile-cache DIR|off`` (fars_jax.compile_cache)."""
+    p.add_argument(
+        "--compile-cache",
+        default=None,
+        metavar="DIR|off",
+        help="JAX's persistent compilation cache: a program compiled once loads in "
+        "seconds in later runs (default: $FARS_JAX_COMPILE_CACHE, a cache JAX "
+        "already has, else ~/.cache/fars_jax/xla)",
+    )
+
+
+def _use_compile_cache(p: argparse.ArgumentParser, flag: str | None) -> None:
+    """Enable the cache before anything compiles; a folder that cannot be used is
+    a usage error (exit 2)."""
+    from fars_jax.compile_cache import CompileCacheError, enable_compile_cache
+
+    try:
+        enable_compile_cache(flag)
+    except CompileCacheError as err:
+        p.error(str(err))
+
+
 def _train_parser() -> argparse.ArgumentParser:
     from fars_jax.env import REWARDS, SCENARIOS
     from fars_jax.env.racing import ENV_CHOICES, ENV_PRESETS
@@ -192,6 +215,7 @@ def _train_parser() -> argparse.ArgumentParser:
         help="plain lines instead of a progress bar (the default when stderr is "
         "not a terminal)",
     )
+    _add_compile_cache(p)
     p.add_argument(
         "--distributed",
         action="store_true",
@@ -461,6 +485,7 @@ def train_main(argv: Sequence[str] | None = None) -> None:
     """Entry point of ``fars-train``."""
     parser = _train_parser()
     args = parser.parse_args(argv)
+    _use_compile_cache(parser, args.compile_cache)
     if not args.distributed:
         _train(args, parser)
         return
@@ -672,6 +697,7 @@ def eval_main(argv: Sequence[str] | None = None) -> None:
         formatter_class=_DefaultsHelp,
     )
     p.add_argument("dir", type=Path, help="a fars-train output folder")
+    _add_compile_cache(p)
     p.add_argument("--episodes", type=int, default=5000, help="episodes per run")
     p.add_argument("--seed", type=int, default=1_000_003, help="seed of the tracks")
     p.add_argument(
@@ -756,6 +782,7 @@ def eval_main(argv: Sequence[str] | None = None) -> None:
         "command on every process with " + ENV_HELP,
     )
     args = p.parse_args(argv)
+    _use_compile_cache(p, args.compile_cache)
     from fars_jax.ppo.run import parse_list
 
     try:

@@ -768,6 +768,8 @@ def train_folder(
             "shard": shard,
             "backend": jax.default_backend(),
             "device": str(jax.devices()[0].device_kind),
+            # compile_s may be a cache load (fars_jax.compile_cache); None: no cache
+            "compile_cache": jax.config.jax_compilation_cache_dir or None,
         }
         # One entry per segment (a resumed run adds one): the top level is the
         # newest segment's, "segments" all of them.
