@@ -35,6 +35,9 @@ from fars_jax.env.racing import HOVER, RACING, EnvConfig
 from fars_jax.env.scenarios import ARENA_HIGH, ARENA_LOW
 from fars_jax.options import CAMERAS
 
+VIDEO_OF = ("first", "crashes", "laps")
+"""What ``--video N`` renders: the first N flights, crashed ones, finished laps."""
+
 
 @dataclasses.dataclass(frozen=True)
 class NpTrack:
@@ -491,6 +494,13 @@ def main(argv: Sequence[str] | None = None) -> None:
         "POLICY_replay.mp4); FILE.json beside it says which flights it shows",
     )
     p.add_argument("--camera", choices=CAMERAS, default="chase")
+    p.add_argument(
+        "--video-of",
+        choices=VIDEO_OF,
+        default="first",
+        help="with --video: the first N flights, or the first N that crashed, or "
+        "that finished the lap",
+    )
     args = p.parse_args(argv)
     if not args.policy.is_file():
         p.error(f"{args.policy} not found; export one with fars-export DIR --out FILE")
@@ -509,6 +519,8 @@ def main(argv: Sequence[str] | None = None) -> None:
         p.error("--eval-episodes must be >= --episodes")
     if args.video is None and args.out is not None:
         p.error("--out names the --video file; add --video N")
+    if args.video is None and args.video_of != "first":
+        p.error("--video-of chooses what a --video shows; add --video N")
     if args.video is not None:
         if not 1 <= args.video <= args.episodes:
             p.error(
@@ -564,21 +576,35 @@ def main(argv: Sequence[str] | None = None) -> None:
     if args.video is not None:
         from fars_jax.render import RenderError
 
+        keep = {
+            "first": lambda f: True,
+            "crashes": lambda f: f.collision,
+            "laps": lambda f: f.lap_steps > 0,
+        }[args.video_of]
+        chosen = [e for e, f in enumerate(flights) if keep(f)][: args.video]
+        if not chosen:
+            sys.exit(
+                f"python -m fars_jax.replay: no {args.video_of} among the "
+                f"{len(flights)} episodes flown, nothing rendered; fly more "
+                "(--episodes) or choose another --video-of"
+            )
         try:
             rows = flights_video(
-                flights[: args.video],
+                [flights[e] for e in chosen],
                 env,
                 args.policy,
                 args.out,
                 args.camera,
                 args.seed,
                 args.eval_episodes or args.episodes,
+                episodes=chosen,
             )
         except RenderError as err:
             p.error(str(err))
         print(
-            f"wrote {args.out} ({len(rows)} flight(s), camera {args.camera}; which "
-            f"ones: {args.out.with_suffix('.json')})"
+            f"wrote {args.out} ({len(rows)} flight(s): episodes "
+            f"{', '.join(map(str, chosen))}; camera {args.camera}; "
+            f"{args.out.with_suffix('.json')} says what each did)"
         )
     print(f"({time.perf_counter() - t0:.1f}s)", file=sys.stderr)
 
@@ -591,17 +617,19 @@ def flights_video(
     camera: str = "chase",
     seed: int = 1_000_003,
     eval_episodes: int | None = None,
+    episodes: Sequence[int] | None = None,
 ) -> list[dict[str, Any]]:
-    """Render C-engine ``flights`` (episodes 0..len-1 of the replay on fars-eval's
-    ``eval_episodes`` tracks for ``seed``) into ``out`` with ``fars_jax.render``;
-    returns the rows written beside it in FILE.json."""
+    """Render C-engine ``flights`` (episodes ``episodes``, default 0..len-1, of the
+    replay on fars-eval's ``eval_episodes`` tracks for ``seed``) into ``out`` with
+    ``fars_jax.render``; returns the rows written beside it in FILE.json."""
     from fars_jax.export import read_metadata
     from fars_jax.render import Episode, write_clips
 
     meta = read_metadata(policy_path)
     name = f"{meta['reward']}/seed{meta['seed']}"
     clips, rows = [], []
-    for e, f in enumerate(flights):
+    episodes = range(len(flights)) if episodes is None else episodes
+    for e, f in zip(episodes, flights, strict=True):
         label = f"{name}  episode {e} (eval seed {seed}), MuJoCo C replay"
         clips.append(
             Episode(f.qpos, f.gates, f.track, env.dt, label, f.collision, f.lap_steps)

@@ -228,6 +228,22 @@ def test_replay_video_shows_the_c_engine_flights(exported, tmp_path, capsys):
     ]
     assert info["camera"] == "side" and info["episodes"] == EPISODES
     assert all(len(f.gates) == len(f.qpos) for f in flights)
+    # --video-of: the crashed flights only, by their episode; none of a kind: exit 1
+    flights, _ = replay(exported[1], episodes=EPISODES, seed=SEED)
+    crashed = [e for e, f in enumerate(flights) if f.collision]
+    args = ["--episodes", str(EPISODES), "--seed", str(SEED), "--video", "4"]
+    assert crashed and not any(f.lap_steps > 0 for f in flights)  # a 2-iteration policy
+    replay_main([str(exported[1]), *args, "--video-of", "crashes",
+                 "--out", str(out)])  # fmt: skip
+    clips = json.loads(out.with_suffix(".json").read_text())["clips"]
+    assert [c["episode"] for c in clips] == crashed
+    assert all(c["collision"] for c in clips)
+    out.unlink()
+    with pytest.raises(SystemExit) as err:
+        replay_main([str(exported[1]), *args, "--video-of", "laps",
+                     "--out", str(out)])  # fmt: skip
+    assert "no laps among the 4 episodes flown" in str(err.value.code)
+    assert not out.exists()
 
 
 def test_replay_video_bad_input_exits_2_before_flying(exported, tmp_path, capsys):
@@ -236,6 +252,8 @@ def test_replay_video_bad_input_exits_2_before_flying(exported, tmp_path, capsys
         (["--video", "3", "--episodes", "2"], "--video 3 must be in 1..--episodes (2)"),
         (["--video", "0", "--episodes", "2"], "--video 0 must be in 1.."),
         (["--out", str(tmp_path / "v.gif")], "--out names the --video file"),
+        (["--video-of", "crashes"], "--video-of chooses what a --video shows"),
+        (["--video", "1", "--video-of", "wins"], "invalid choice: 'wins'"),
         (["--video", "1", "--out", str(tmp_path / "v.avi")], ".mp4 or .gif"),
         (["--video", "1", "--out", str(tmp_path / "no" / "v.gif")], "does not exist"),
     ]
