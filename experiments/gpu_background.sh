@@ -65,7 +65,8 @@
 # SCREEN_BASE: --env flags of the first screen when no earlier one chose); a scenario step then runs the protocol with
 # the last screen's choice appended (its flags). Done steps are skipped when the
 # job is started again on the same machine. The job's fars-train and fars-eval
-# processes share one compilation cache ($WORK/xla_cache, fars_jax.compile_cache).
+# processes share one compilation cache ($FARS_JAX_COMPILE_CACHE, default
+# $WORK/xla_cache; fars_jax.compile_cache).
 # collect also brings back each evaluated scenario's and extension's policies as
 # fars-export .npz (policies_<scenario>.tgz, policies_extended_<scenario>.tgz, with
 # their config.json and eval.json: the C replay and videos),
@@ -220,7 +221,7 @@ $(declare -p ABLATIONS)
 export PYTHONPATH="$WORK/src:\${PYTHONPATH:-}"
 # one compilation cache for the job's fars-train/fars-eval processes: Medium loads
 # Easy's programs (same gate size), an extension its source's (timings.json names it)
-export FARS_JAX_COMPILE_CACHE="$WORK/xla_cache"
+export FARS_JAX_COMPILE_CACHE="${FARS_JAX_COMPILE_CACHE:-$WORK/xla_cache}"
 echo "job start \$(date -u +%FT%TZ)"
 python3 -c "import jax, mujoco; print('jax', jax.__version__, 'mujoco', mujoco.__version__, jax.devices())"
 for step in $STEPS; do
