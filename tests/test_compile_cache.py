@@ -57,21 +57,24 @@ def test_fars_train_exits_2_on_a_bad_cache_before_writing(tmp_path, capsys):
 
 
 def test_a_second_fars_train_loads_the_first_ones_program(tmp_path):
-    """Two tiny fars-train processes on a fresh cache folder: the first writes the
-    training chunk there, the second compiles in a fraction of the time, and
-    timings.json names the folder."""
+    """Two tiny fars-train processes on a fresh cache folder: the first compiles the
+    training chunk and writes it there, the second loads it (JAX's compiler log says
+    which), and timings.json names the folder. (Not a timing: at the suite's tiny
+    size tracing, not XLA, is most of compile_s.)"""
     cache = tmp_path / "xla"
     env = {k: v for k, v in os.environ.items() if k != "JAX_COMPILATION_CACHE_DIR"}
-    env[ENV_VAR] = str(cache)
+    env.update({ENV_VAR: str(cache), "JAX_DEBUG_LOG_MODULES": "jax._src.compiler"})
     code = "from fars_jax.ppo.cli import train_main; train_main()"
-    compile_s = []
+    logs = []
     for i in range(2):
         out = tmp_path / f"run{i}"
-        subprocess.run([sys.executable, "-c", code, *TINY, "--out", str(out)],
-                       env=env, check=True, capture_output=True)  # fmt: skip
+        argv = [sys.executable, "-c", code, *TINY, "--out", str(out)]
+        done = subprocess.run(argv, env=env, check=True, capture_output=True, text=True)
         timings = json.loads((out / "timings.json").read_text())
         assert timings["compile_cache"] == str(cache)
-        compile_s.append(timings["compile_s"])
+        logs.append(done.stderr.lower())
         if i == 0:
             assert any(p.name.startswith("jit_chunk") for p in cache.iterdir())
-    assert compile_s[1] < 0.6 * compile_s[0], compile_s
+    assert "cache miss for 'jit_chunk" in logs[0]
+    assert "cache hit for 'jit_chunk" not in logs[0]
+    assert "cache hit for 'jit_chunk" in logs[1]
