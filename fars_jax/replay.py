@@ -35,9 +35,6 @@ from fars_jax.env.racing import HOVER, RACING, EnvConfig
 from fars_jax.env.scenarios import ARENA_HIGH, ARENA_LOW
 from fars_jax.options import CAMERAS
 
-VIDEO_OF = ("first", "crashes", "laps")
-"""What ``--video N`` renders: the first N flights, crashed ones, finished laps."""
-
 
 @dataclasses.dataclass(frozen=True)
 class NpTrack:
@@ -222,6 +219,14 @@ class Flight:
     track: NpTrack
     hit: str = ""  # at a collision: what the drone touched ("gate1_left", "floor")
     speed: float = 0.0  # m/s: at a collision just before the contact, else at the end
+
+
+VIDEO_OF: dict[str, Callable[[Flight], bool]] = {
+    "first": lambda f: True,
+    "crashes": lambda f: f.collision,
+    "laps": lambda f: f.lap_steps > 0,
+}
+"""What ``--video N`` renders: the first N flights, crashed ones, finished laps."""
 
 
 def fly(
@@ -576,11 +581,7 @@ def main(argv: Sequence[str] | None = None) -> None:
     if args.video is not None:
         from fars_jax.render import RenderError
 
-        keep = {
-            "first": lambda f: True,
-            "crashes": lambda f: f.collision,
-            "laps": lambda f: f.lap_steps > 0,
-        }[args.video_of]
+        keep = VIDEO_OF[args.video_of]
         chosen = [e for e, f in enumerate(flights) if keep(f)][: args.video]
         if not chosen:
             sys.exit(
