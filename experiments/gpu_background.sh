@@ -30,6 +30,8 @@
 # the fuzzy formulations with --env vd_retreat=1, every metre back charged in full;
 # fuzzy_grid: monotone and no_pump crossed in one program of 40 runs (mamdani, sugeno x
 # rules paper/monotone x vd_retreat 0/1), its paper/0 cell a same-program control;
+# monotone_retreat: the monotone table with vd_retreat 0/1 (fuzzy_grid's monotone
+# half; ABLATE_SCENARIO="easy,medium" checks it off Hard);
 # gaussian: rl_games' policy, --set policy_distribution=normal; kl016 and clip5:
 # rl_games' KL target 0.016 and observation clamp 5, --set kl_target=0.016 /
 # --set obs_norm_clip=5; decimation2: IsaacLab's 50 Hz control, --env decimation=2,
@@ -99,6 +101,7 @@ declare -A ABLATIONS=(
   [no_pump]="--rewards mamdani,sugeno --env vd_retreat=1"
   [progress8]="--rewards mamdani,sugeno --env vd_progress=8"
   [fuzzy_grid]="--rewards mamdani,sugeno --sweep rules=paper,monotone --sweep vd_retreat=0,1"
+  [monotone_retreat]="--rewards mamdani,sugeno --sweep rules=monotone --sweep vd_retreat=0,1"
   [gaussian]="--set policy_distribution=normal"
   [kl016]="--set kl_target=0.016"
   [clip5]="--set obs_norm_clip=5"

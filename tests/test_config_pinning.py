@@ -1,7 +1,8 @@
 """A run folder keeps meaning what it was trained with when a default changes:
 config.json records every env field's value (``env_resolved``) and loading it pins
 the ones whose default has moved; folders written before the record are read as
-before (today's defaults plus their ``env``)."""
+before (today's defaults plus their ``env``); a field added since (`FIELDS_ADDED`)
+keeps, in either, the value every run had before it existed."""
 
 from __future__ import annotations
 
@@ -53,7 +54,26 @@ def test_a_changed_default_is_pinned_to_the_recorded_value():
 def test_a_folder_without_the_record_reads_as_before():
     data = _written(SPEC)
     del data["env_resolved"]
-    assert SweepSpec.from_dict(data).env_overrides == {"contacts": "analytic"}
+    assert SweepSpec.from_dict(data).env_overrides == {
+        "contacts": "analytic",
+        "rules": "paper",  # FIELDS_ADDED: trained before the rule table was a field
+    }
+
+
+def test_a_field_added_since_keeps_its_value_from_before():
+    """``rules`` became an env field (default "monotone") after folders began
+    recording env_resolved; one written before trained with the paper's table."""
+    assert make_config().rules == "monotone"
+    data = _written(SPEC)
+    assert data["env_resolved"]["rules"] == "monotone"
+    assert SweepSpec.from_dict(data) == SPEC  # recorded: nothing pinned
+    del data["env_resolved"]["rules"]  # as written before the field existed
+    loaded = SweepSpec.from_dict(data)
+    assert loaded.env_overrides == {"contacts": "analytic", "rules": "paper"}
+    assert make_config(**loaded.env_overrides).rules == "paper"
+    # a user's explicit choice wins over the old value
+    data["env"]["rules"] = "monotone"
+    assert SweepSpec.from_dict(data).env_overrides["rules"] == "monotone"
 
 
 def test_a_recorded_field_this_version_lacks_is_a_clear_error():

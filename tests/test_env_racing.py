@@ -267,11 +267,20 @@ def test_last_gate_switches_to_hover_phase():
     assert not hist[-1].done[0]
 
 
+def _env_vd(d: float, v: float, method: str) -> float:
+    """The fuzzy layer's R(d, v) with the rule table the test envs use (EnvConfig's
+    default, ``rules``)."""
+    from fars_jax.fuzzy import vd_reward, vd_system
+
+    system = vd_system(method, ENV.config.rules)
+    return float(
+        vd_reward(jnp.asarray(d), jnp.asarray(v), method=method, system=system)
+    )
+
+
 def test_formulations_differ_only_in_distance_term():
     """Same state and actions for idx 0, 1, 2 (traced): identical physics and terms
     except reward/dist (nonfuzzy) vs reward/vd (mamdani, sugeno)."""
-    from fars_jax.fuzzy import vd_reward
-
     rng = np.random.default_rng(0)
     acts = np.concatenate([np.zeros((12, 4)), rng.uniform(-0.3, 0.3, (10, 4))])
     hist = fly(start3(TRACK, (-0.3, 0.0, 1.0), (3.0, 0.0, 0.0)), 22, jnp.asarray(acts))
@@ -301,7 +310,7 @@ def test_formulations_differ_only_in_distance_term():
     v = np.linalg.norm(h.pipeline_state.qvel[0, :3])
     assert w.vd_progress > 0 and ENV.config.vd_mode == "per_step"
     for i, method in ((1, "mamdani"), (2, "sugeno")):
-        now = float(vd_reward(jnp.asarray(d), jnp.asarray(v), method=method))
+        now = _env_vd(d, v, method)
         expect = (
             w.vd * now * ENV.dt
             + w.vd_potential * (w.gamma * now - float(prev.info["phi_vd"][i]))
@@ -327,12 +336,10 @@ def _first_pass(hist):
 
 def _mamdani_at(h, gate):
     """Mamdani r_vd of copy 1 of state h w.r.t. TRACK's gate ``gate``."""
-    from fars_jax.fuzzy import vd_reward
-
     p = h.pipeline_state.qpos[1, :3]
     v = np.linalg.norm(h.pipeline_state.qvel[1, :3])
     d = np.linalg.norm(p - np.asarray(TRACK.gate_pos[gate]))
-    return float(vd_reward(jnp.asarray(d), jnp.asarray(v), method="mamdani"))
+    return _env_vd(d, v, "mamdani")
 
 
 def test_potential_vd_mode_rebases_phi_at_a_pass():
@@ -359,8 +366,6 @@ def test_potential_vd_mode_rebases_phi_at_a_pass():
 def test_closing_speed_feeds_r_vd_the_velocity_towards_the_target(vel):
     """vd_speed="closing": r_vd sees max(0, v . unit(target - p)), not |v|; moving
     away from the gate reads as hovering, sideways motion does not count."""
-    from fars_jax.fuzzy import vd_reward
-
     s3 = start3(TRACK, (-1.5, 0.0, 1.0), vel)
     (h,) = fly(s3, 1, step=STEP3_CLOSING)
     (plain,) = fly(s3, 1)
@@ -371,7 +376,7 @@ def test_closing_speed_feeds_r_vd_the_velocity_towards_the_target(vel):
     assert closing < 0.9 * np.linalg.norm(v)  # the two inputs differ here
     w = ENV_CLOSING.config.weights
     for i, method in ((1, "mamdani"), (2, "sugeno")):
-        r = float(vd_reward(jnp.asarray(d), jnp.asarray(closing), method=method))
+        r = _env_vd(d, closing, method)
         np.testing.assert_allclose(h.metrics["reward/vd"][i], w.vd * r * ENV.dt, 1e-4)
     # the physics is the same; only the fuzzy input changed
     np.testing.assert_array_equal(h.pipeline_state.qpos, plain.pipeline_state.qpos)

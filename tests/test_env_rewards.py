@@ -255,3 +255,26 @@ def test_vd_retreat_one_makes_every_closed_loop_lose():
     assert _loop_vd_reward("sugeno", w, approach, speeds) == pytest.approx(
         _loop_vd_reward("sugeno", RewardWeights(), approach, speeds), rel=1e-6
     )
+
+
+@pytest.mark.parametrize("method", ["mamdani", "sugeno"])
+def test_env_pays_the_monotone_table_by_default_and_the_papers_when_asked(method):
+    """EnvConfig.rules picks both systems' rule table: "monotone" by default, the
+    paper's with rules="paper" (the paper-literal preset); near and fast is where the
+    tables differ (paper: low; monotone: medium)."""
+    from fars_jax.env.racing import make_config
+    from fars_jax.fuzzy import vd_system
+
+    d, v = jnp.float32(0.2), jnp.float32(4.5)  # near, high speed
+    systems = {
+        "monotone": getattr(make_config().params(), method),  # the default
+        "paper": getattr(make_config(rules="paper").params(), method),
+    }
+    for rules, system in systems.items():
+        np.testing.assert_array_equal(
+            system.rules.consequents, vd_system(method, rules).rules.consequents
+        )
+    r = {k: float(vd_reward(d, v, method, system)) for k, system in systems.items()}
+    assert r["monotone"] > r["paper"] + 0.2
+    with pytest.raises(ValueError, match="unknown rules 'zigzag'; valid choices"):
+        make_config(rules="zigzag")

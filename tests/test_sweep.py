@@ -326,6 +326,7 @@ def test_env_presets_expand_before_explicit_env_items():
     assert spec.env_overrides == {**ENV_PRESETS["paper-literal"], "vd": 2}
     cfg = make_config(**spec.env_overrides)
     assert cfg.miss_ends_episode == 0.0 and cfg.weights.vd_progress == 0.0
+    assert cfg.rules == "paper"  # the paper's rule table, not the default monotone
     with pytest.raises(ValueError, match="unknown env preset 'nope'; valid:"):
         env_preset_items("nope")
 

@@ -29,6 +29,7 @@ from fars_jax.env.rewards import (
 )
 from fars_jax.env.scenarios import ARENA_HIGH, ARENA_LOW, Scenario, get_scenario
 from fars_jax.env.track import Track, sample_track
+from fars_jax.fuzzy.reward import RULE_TABLES
 from fars_jax.options import check_choices
 
 RACING, HOVER = 0, 1
@@ -101,6 +102,7 @@ ENV_CHOICES: dict[str, tuple[str, ...]] = {
     "vd_speed": VD_SPEEDS,
     "action_mapping": quadrotor.ACTION_MAPPINGS,
     "contacts": CONTACT_MODELS,
+    "rules": tuple(RULE_TABLES),
 }
 """The string fields of `EnvConfig` and their choices."""
 
@@ -141,6 +143,11 @@ class EnvConfig:
             acts every ``decimation * timestep`` s and its action is held for that
             many mjx.steps; 1 = 100 Hz control (default), 2 = 50 Hz (IsaacLab's
             quadcopter). A contact on any of the physics steps ends the episode.
+        rules: the rule table of both fuzzy r_vd systems (a name of
+            `fars_jax.fuzzy.RULE_TABLES`): "monotone" (default: nearer is never
+            worse at equal speed, the paper's text; docs/rewards.md) or "paper"
+            (the paper's table). A ``fuzzy_systems`` argument of `params` (a user's
+            spec) keeps its own rules.
         drone: physical parameters.
         weights: reward coefficients.
     """
@@ -163,6 +170,7 @@ class EnvConfig:
     vd_speed: str = "speed"
     contacts: str = "mjx"
     decimation: int = 1
+    rules: str = "monotone"
     drone: quadrotor.DroneParams = quadrotor.DroneParams()
     weights: RewardWeights = RewardWeights()
 
@@ -200,7 +208,7 @@ class EnvConfig:
         """
         from fars_jax.fuzzy import vd_system
 
-        systems = {"mamdani": vd_system("mamdani"), "sugeno": vd_system("sugeno")}
+        systems = {m: vd_system(m, self.rules) for m in ("mamdani", "sugeno")}
         systems.update(fuzzy_systems or {})
         scalars = {name: getattr(self, name) for name in ENV_SCALARS}
         return as_arrays(
@@ -296,17 +304,25 @@ def resolved_env_items(overrides: Mapping[str, Any]) -> dict[str, Any]:
     return {k: float(v) if _is_number(v) else v for k, v in out.items()}
 
 
+FIELDS_ADDED: dict[str, Any] = {"rules": "paper"}
+"""`EnvConfig` fields added after run folders began recording `resolved_env_items`
+-> the value every run had before the field existed: a folder that does not record
+the field was trained with it (`pinned_overrides`)."""
+
+
 def pinned_overrides(
     recorded: Mapping[str, Any], overrides: Mapping[str, Any]
 ) -> dict[str, Any]:
     """``overrides`` plus every value of ``recorded`` (`resolved_env_items` when the
-    folder was written) that today's defaults no longer give: the overrides under
-    which the folder's env is the one it was trained with.
+    folder was written; ``{}`` for a folder that predates it) that today's defaults
+    no longer give, and the `FIELDS_ADDED` value of each field it does not record:
+    the overrides under which the folder's env is the one it was trained with.
 
     Raises:
         ValueError: ``recorded`` names a field this version no longer has.
     """
     now = resolved_env_items(overrides)
+    recorded = {**FIELDS_ADDED, **recorded}
     drift = {k: v for k, v in recorded.items() if k not in now or now[k] != v}
     pinned = {**drift, **overrides}
     make_config(**pinned)  # an unknown (removed) field: ValueError naming it
@@ -316,13 +332,15 @@ def pinned_overrides(
 ENV_PRESETS: dict[str, dict[str, Any]] = {
     # The paper's text taken literally where it is clear: episodes end on collision
     # only (a miss does not end them), r_vd is paid per step (its weight is ours: the
-    # paper gives none), the shaping distances are straight to the gate centre.
+    # paper gives none) from the paper's rule table, the shaping distances are
+    # straight to the gate centre.
     "paper-literal": {
         "miss_ends_episode": 0.0,
         "entry_offset": 0.0,
         "vd": 5.0,
         "vd_potential": 0.0,
         "vd_progress": 0.0,
+        "rules": "paper",
     },
     # The defaults of the 2026-12-13 study (docs/RESULTS_ARCHIVE_2026-12-13.md):
     # a miss ends the episode; otherwise as paper-literal.
@@ -332,6 +350,12 @@ ENV_PRESETS: dict[str, dict[str, Any]] = {
         "vd": 5.0,
         "vd_potential": 0.0,
         "vd_progress": 0.0,
+        "rules": "paper",
+    },
+    # The defaults of 2026-12-15 to 2026-12-21 (docs/RESULTS_ARCHIVE_2026-12-21.md):
+    # today's, with the paper's rule table.
+    "defaults-2026-12-15": {
+        "rules": "paper",
     },
 }
 """Named sets of env overrides (``fars-train --env-preset``, ``experiments.paper

@@ -106,13 +106,15 @@ class SweepSpec:
     def from_dict(cls, data: dict[str, Any]) -> SweepSpec:
         """The spec of a config.json. Where it records ``env_resolved``, an env
         field whose default has changed since keeps the recorded value (it joins
-        the overrides); older folders mean today's defaults plus their ``env``."""
+        the overrides); older folders mean today's defaults plus their ``env``;
+        either keeps the value a field added since had before it existed
+        (`fars_jax.env.racing.FIELDS_ADDED`)."""
         from fars_jax.env.racing import pinned_overrides
 
         try:
-            env = dict(data.get("env", {}))
-            if "env_resolved" in data:
-                env = pinned_overrides(data["env_resolved"], env)
+            env = pinned_overrides(
+                data.get("env_resolved", {}), dict(data.get("env", {}))
+            )
             return cls(
                 scenario=data["scenario"],
                 rewards=tuple(data["rewards"]),
