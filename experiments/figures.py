@@ -539,7 +539,7 @@ def speed_and_spread(
             the scenario's rows, else 0.
     """
     scenarios = ordered({r["scenario"] for r in rows}, SCENARIOS)
-    fig = Figure(figsize=(9.0, 2.9 * max(len(scenarios), 1)), layout="constrained")
+    fig = Figure(figsize=(10.0, 2.9 * max(len(scenarios), 1)), layout="constrained")
     axes = fig.subplots(max(len(scenarios), 1), 2, squeeze=False)
     for i, scenario in enumerate(scenarios):
         mine = [r for r in rows if r["scenario"] == scenario]
@@ -571,15 +571,18 @@ def speed_and_spread(
             )
             right.plot(success, y, "o", color=color, gid=f"seeds:{f}")
         for ax in (left, right):
-            ax.set_yticks(range(len(formulations)), formulations)
+            # the names once, left: a sweep's variant labels are long enough to push
+            # the right panel off the figure when both carry them
+            names = formulations if ax is left else [""] * len(formulations)
+            ax.set_yticks(range(len(formulations)), names)
             ax.grid(alpha=0.3, axis="x")
             ax.invert_yaxis()
         if budget:
             left.axvline(budget, ls="--", color="grey", lw=1)
             left.set_xlim(0, 1.05 * budget)
         left.set_title(f"{scenario}: half the training episodes finish")
-        left.set_xlabel("iteration (open marker at the dashed budget: never)")
-        right.set_title(f"{scenario}: final-gate success (bar: mean)")
+        left.set_xlabel("iteration (open marker: never, at the budget)")
+        right.set_title("final-gate success (bar: mean)")
         right.set_xlabel("% of evaluation episodes")
         right.set_xlim(0, 100)
     return fig

@@ -488,6 +488,9 @@ def test_speed_and_spread_one_dot_per_run_never_at_the_budget():
     (bar,) = [b for b in right.patches if b.get_gid() == "mean:mamdani"]
     assert bar.get_width() == pytest.approx(60.0)  # the mean over seeds, in %
     assert not by_gid(left, "never:nonfuzzy")
+    # the formulations named once, on the left panel, in the same rows
+    assert [t.get_text() for t in left.get_yticklabels()] == ["nonfuzzy", "mamdani"]
+    assert [t.get_text() for t in right.get_yticklabels()] == ["", ""]
     # without budgets the line sits at the latest iteration any run reached
     fig = fg.speed_and_spread(rows[:4])
     (never,) = by_gid(fig.axes[0], "never:mamdani")
