@@ -57,4 +57,12 @@ def test_reward_surfaces_notebook_runs(monkeypatch):
         for o in c.outputs
         if "image/png" in o.get("data", {})
     ]
-    assert len(images) == 4
+    assert len(images) == 5
+    # the monotone table's R does not grow with distance (Mamdani's centroid: < 0.01);
+    # the paper's rises at speed
+    rise = {
+        line.split(":")[0]: float(line.rsplit("=", 1)[1])
+        for line in text.splitlines()
+        if "largest rise of R with distance" in line
+    }
+    assert rise["monotone"] < 0.01 < 0.05 < rise["paper"]
