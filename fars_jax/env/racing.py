@@ -352,8 +352,8 @@ ENV_PRESETS: dict[str, dict[str, Any]] = {
         "vd_progress": 0.0,
         "rules": "paper",
     },
-    # The defaults of 2026-12-15 to 2026-12-21 (docs/RESULTS_ARCHIVE_2026-12-21.md):
-    # today's, with the paper's rule table.
+    # The defaults of 2026-12-15 to 2026-12-21, today's with the paper's rule table
+    # (docs/RESULTS_ARCHIVE_2026-12-21-paper-table.md).
     "defaults-2026-12-15": {
         "rules": "paper",
     },
