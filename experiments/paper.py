@@ -769,7 +769,9 @@ def _trajectory_data(
     )
     traj.update(run_index=index, run_seed=best["seed"], run_reward=best["reward"])
     tmp = cache.with_name(f"{name}.tmp.npz")
-    np.savez(tmp, **{k: np.asarray(v) for k, v in traj.items()})
+    # compressed: half the size (the GPU jobs' copies of docs/data count against the
+    # lent machine's 64 MiB); np.load reads either
+    np.savez_compressed(tmp, **{k: np.asarray(v) for k, v in traj.items()})
     os.replace(tmp, cache)
     return traj
 
