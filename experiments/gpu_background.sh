@@ -69,9 +69,13 @@
 # job is started again on the same machine. The job's fars-train and fars-eval
 # processes share one compilation cache ($FARS_JAX_COMPILE_CACHE, default
 # $WORK/xla_cache; fars_jax.compile_cache).
-# collect also brings back each evaluated scenario's and extension's policies as
-# fars-export .npz (policies_<scenario>.tgz, policies_extended_<scenario>.tgz, with
-# their config.json and eval.json: the C replay and videos),
+# A call brings back job.log, extras.tgz (benchmarks, logs, videos, probes),
+# policies.tgz and results.tgz (split into results.tgz.00, .01, ... of PART_MB each
+# when larger: cat results.tgz.* > results.tgz), within the device's 8 files of 16 MiB.
+# policies.tgz holds each evaluated scenario's, the study's, each extension's and
+# each ablation's policies as fars-export .npz (NAME/, study/, extended_NAME/,
+# ablation_NAME_SCENARIO/, each with its config.json and eval.json: the C replay
+# and videos),
 # exported with the import path start recorded ($WORK/pythonpath), so a collect call
 # needs no wheels installed; a failed export is in export.log and packs nothing.
 # A machine is released after ~30 s idle: chain the calls at once.
@@ -79,7 +83,7 @@
 # Knobs: WORK (default /tmp/fars), STEPS, BENCH_ARGS, ABLATE_SCENARIO (default hard;
 # AB_SCENARIO, default easy, for mjx_contacts),
 # PROTO_ARGS (extra flags, e.g. for a CPU dry run), STUDY_ARGS (the study step's
-# flags after PROTO_ARGS), PACK_S (default 60).
+# flags after PROTO_ARGS), PACK_S (default 60), PART_MB (default 15).
 set -u
 mode=${1:?usage: gpu_background.sh start|collect}
 OUT=${OUT:-results/gpu}; WORK=${WORK:-/tmp/fars}; WAIT_S=${WAIT_S:-540}
@@ -161,26 +165,36 @@ mkdir -p "$OUT" "$WORK"
 begin=$(date +%s)
 
 pack() {
-  for f in "$WORK"/bench_*.json; do [ -f "$f" ] && cp "$f" "$OUT/"; done
+  # What a device call brings back is at most 8 files of 16 MiB each, 64 MiB in all
+  # (the device README): job.log; extras.tgz (bench JSON, the profile trace, the
+  # other logs, videos, KL probes, screen selections); policies.tgz; results.tgz,
+  # split into results.tgz.00, .01, ... (PART_MB each, default 15) when larger
+  # (reassemble: cat results.tgz.* > results.tgz). The 2026-12-21 H200 job's
+  # results.tgz reached 18 MB with three studies and did not come back.
+  [ -f "$WORK/job.log" ] && cp "$WORK/job.log" "$OUT/"
+  cat "$WORK"/probe_*.txt > "$WORK/kl_probe.txt" 2>/dev/null || rm -f "$WORK/kl_probe.txt"
+  for f in "$WORK"/screens/*/selection.json; do
+    [ -f "$f" ] && cp "$f" "$WORK/selection_$(basename "$(dirname "$f")").json"; done
   trace=$(find "$WORK/profile" -name perfetto_trace.json.gz 2>/dev/null | head -1)
-  [ -n "$trace" ] && cp "$trace" "$OUT/"
-  for f in job.log bench.log video.log; do [ -f "$WORK/$f" ] && cp "$WORK/$f" "$OUT/"; done
-  for f in "$WORK"/video_*.gif "$WORK"/video_*.json; do [ -f "$f" ] && cp "$f" "$OUT/"; done
-  cat "$WORK"/probe_*.txt > "$OUT/kl_probe.txt" 2>/dev/null || rm -f "$OUT/kl_probe.txt"
+  [ -n "$trace" ] && cp "$trace" "$WORK/"
   # Checkpoints and TensorBoard events stay on the machine: a checkpoint holds every
   # env's MJX state (83 MB for Hard's 15 runs, over what a call brings back). What
   # comes back is each evaluated run's policy as fars-export .npz (weights and
   # normaliser, ~100 KB a run), which the C replay and its videos need: the
-  # protocol's scenarios, the study, and each extension (policies_extended_NAME.tgz)
-  # shellcheck disable=SC2012  # folder names of extend:NAME steps, no spaces
-  for sc in $SCENARIOS study $(ls "$WORK/extended" 2>/dev/null | sed 's/^/extended_/'); do
+  # protocol's scenarios (policies/NAME), the study (policies/study), each extension
+  # (policies/extended_NAME) and each ablation's scenario (policies/ablation_NAME_SC)
+  # shellcheck disable=SC2012  # folder names of steps, no spaces
+  for sc in $SCENARIOS study $(ls "$WORK/extended" 2>/dev/null | sed 's/^/extended_/') \
+      $(cd "$WORK" 2>/dev/null && ls -d ablations/*/*/ 2>/dev/null | \
+        sed 's|^ablations/\([^/]*\)/\([^/]*\)/$|ablation_\1_\2|'); do
     case $sc in
       study) src="$WORK/study/study" ;;
       extended_*) src="$WORK/extended/${sc#extended_}" ;;
+      ablation_*) rest=${sc#ablation_}; src="$WORK/ablations/${rest%_*}/${rest##*_}" ;;
       *) src="$WORK/results/$sc" ;;
     esac
     [ -f "$src/eval.json" ] || continue
-    [ -f "$OUT/policies_$sc.tgz" ] && continue
+    [ -f "$WORK/policies/$sc/eval.json" ] && continue  # exported by an earlier pack
     mkdir -p "$WORK/policies/$sc"
     # one process for all runs (one JAX start-up), with the job's PYTHONPATH: a
     # collect call's shell need not have the wheels' path; a failure is logged to
@@ -195,16 +209,31 @@ for i in range(len(json.loads((pathlib.Path(run_dir) / "config.json").read_text(
         export_main([run_dir, "--run", str(i), "--out", str(out / f"run{i}.npz")])
 PY
     cp "$src/config.json" "$src/eval.json" "$WORK/policies/$sc/"
-    tar -C "$WORK/policies" -czf "$OUT/policies_$sc.tgz" "$sc"
   done
-  [ -f "$WORK/export.log" ] && cp "$WORK/export.log" "$OUT/"
-  for f in "$WORK"/screens/*/selection.json; do
-    [ -f "$f" ] && cp "$f" "$OUT/selection_$(basename "$(dirname "$f")").json"; done
+  if ls "$WORK"/policies/*/eval.json > /dev/null 2>&1; then
+    (cd "$WORK/policies" && ls -d */ | tr -d / | while read -r d; do
+      [ -f "$d/eval.json" ] && echo "$d"; done) > "$WORK/policies.list"
+    tar -C "$WORK/policies" -czf "$OUT/policies.tgz.part" -T "$WORK/policies.list" && \
+      mv "$OUT/policies.tgz.part" "$OUT/policies.tgz"
+  fi
+  extras=$(cd "$WORK" && ls bench_*.json perfetto_trace.json.gz bench.log video.log \
+    export.log video_*.gif video_*.json kl_probe.txt selection_*.json 2>/dev/null)
+  # shellcheck disable=SC2086  # file names without spaces
+  [ -n "$extras" ] && tar -C "$WORK" -czf "$OUT/extras.tgz.part" $extras && \
+    mv "$OUT/extras.tgz.part" "$OUT/extras.tgz"
   dirs=""; for d in results study extended ablations screens sweepbench; do [ -d "$WORK/$d" ] && dirs="$dirs $d"; done
-  # shellcheck disable=SC2086  # $dirs is a list of folder names without spaces
-  [ -n "$dirs" ] && tar -C "$WORK" --exclude=checkpoints --exclude='events.*' \
-    --exclude=tb -czf "$OUT/results.tgz.part" $dirs && \
-    mv "$OUT/results.tgz.part" "$OUT/results.tgz"
+  if [ -n "$dirs" ]; then
+    # shellcheck disable=SC2086  # $dirs is a list of folder names without spaces
+    tar -C "$WORK" --exclude=checkpoints --exclude='events.*' --exclude=tb \
+      -czf "$WORK/results.tgz.part" $dirs && mv "$WORK/results.tgz.part" "$WORK/results.tgz"
+    rm -f "$OUT"/results.tgz "$OUT"/results.tgz.[0-9]*
+    part=$(python3 -c "print(int(float('${PART_MB:-15}') * 2**20))")
+    if [ "$(stat -c %s "$WORK/results.tgz")" -le "$part" ]; then
+      cp "$WORK/results.tgz" "$OUT/results.tgz"
+    else
+      split -b "$part" -d -a 2 "$WORK/results.tgz" "$OUT/results.tgz."
+    fi
+  fi
   return 0
 }
 

@@ -105,6 +105,14 @@ def test_every_ablation_parses_and_changes_what_the_run_trains():
         seen[what] = f"ablate:{name}"
 
 
+def _extra(out: pathlib.Path, name: str) -> str:
+    """A file of the job's extras.tgz (logs, benchmarks), as text."""
+    import tarfile
+
+    with tarfile.open(out / "extras.tgz") as tgz:
+        return tgz.extractfile(name).read().decode()
+
+
 def test_a_tiny_job_runs_end_to_end_and_brings_back_its_files(tmp_path):
     """start's whole path at a CPU size (one Easy run, 2 iterations, 4 evaluation
     episodes): the job trains, evaluates and draws, and what a device call brings
@@ -137,8 +145,9 @@ def test_a_tiny_job_runs_end_to_end_and_brings_back_its_files(tmp_path):
         names = tgz.getnames()
     assert {"results/easy/eval.json", "results/table.md"} <= set(names), names
     assert not [n for n in names if "checkpoints" in n or "/tb/" in n]
-    with tarfile.open(out / "policies_easy.tgz") as tgz:
+    with tarfile.open(out / "policies.tgz") as tgz:
         assert "easy/run0.npz" in tgz.getnames()
+    assert len(list(out.iterdir())) <= 8  # a device call brings back 8 files at most
     work = tmp_path / "work"
     timings = json.loads((work / "results" / "easy" / "timings.json").read_text())
     assert timings["compile_cache"] == env["FARS_JAX_COMPILE_CACHE"]
@@ -149,8 +158,7 @@ def test_a_tiny_job_runs_end_to_end_and_brings_back_its_files(tmp_path):
     recorded = (work / "pythonpath").read_text()
     assert recorded.startswith(f"{work}/src:")
     shutil.rmtree(work / "policies")
-    for tgz in out.glob("policies_*.tgz"):
-        tgz.unlink()
+    (out / "policies.tgz").unlink()
     stub = tmp_path / "stub" / "fars_jax"
     stub.mkdir(parents=True)
     (stub / "__init__.py").write_text("raise ImportError('the recorded path')\n")
@@ -166,14 +174,31 @@ def test_a_tiny_job_runs_end_to_end_and_brings_back_its_files(tmp_path):
     (work / "pythonpath").write_text(f"{stub.parent}\n")
     done = collect()
     assert "export easy failed (export.log)" in done.stdout, done.stdout + done.stderr
-    assert "the recorded path" in (out / "export.log").read_text()
-    assert not (out / "policies_easy.tgz").exists()
+    assert "the recorded path" in _extra(out, "export.log")
+    assert not (out / "policies.tgz").exists()
     (work / "pythonpath").write_text(recorded)
-    # an extend:easy step's folder (a copy stands in: same files): its policies too
+    # an extend:easy step's and an ablate:x_y step's folders (copies stand in: same
+    # files): their policies too, in the one policies.tgz
     shutil.copytree(work / "results" / "easy", work / "extended" / "easy")
+    shutil.copytree(work / "results" / "easy", work / "ablations" / "x_y" / "easy")
     done = collect()
-    assert "failed" not in done.stdout, (out / "export.log").read_text()
-    with tarfile.open(out / "policies_easy.tgz") as tgz:
-        assert "easy/run0.npz" in tgz.getnames()
-    with tarfile.open(out / "policies_extended_easy.tgz") as tgz:
-        assert "extended_easy/run0.npz" in tgz.getnames()
+    assert "failed" not in done.stdout, _extra(out, "export.log")
+    with tarfile.open(out / "policies.tgz") as tgz:
+        names = set(tgz.getnames())
+    assert {"easy/run0.npz", "extended_easy/run0.npz"} <= names, names
+    assert {"ablation_x_y_easy/run0.npz", "ablation_x_y_easy/eval.json"} <= names
+    # results larger than a part come back in parts that cat reassembles
+    part_mb = (out / "results.tgz").stat().st_size / 3.5 / 2**20  # four parts
+    done = subprocess.run(
+        ["bash", str(SCRIPT), "collect"], env={**bare, "PART_MB": str(part_mb)},
+        capture_output=True, text=True, timeout=300, cwd=tmp_path,
+    )  # fmt: skip
+    parts = sorted(out.glob("results.tgz.*"))
+    assert len(parts) == 4 and not (out / "results.tgz").exists(), done.stdout
+    assert [p.name for p in parts] == [f"results.tgz.0{i}" for i in range(4)]
+    assert all(p.stat().st_size <= part_mb * 2**20 for p in parts)
+    whole = tmp_path / "whole.tgz"
+    whole.write_bytes(b"".join(p.read_bytes() for p in parts))
+    with tarfile.open(whole) as tgz:
+        assert "results/easy/eval.json" in tgz.getnames()
+    assert len(list(out.iterdir())) <= 8
