@@ -70,7 +70,7 @@
 # processes share one compilation cache ($FARS_JAX_COMPILE_CACHE, default
 # $WORK/xla_cache; fars_jax.compile_cache).
 # A call brings back job.log, extras.tgz (benchmarks, logs, videos, probes),
-# policies.tgz and results.tgz (split into results.tgz.00, .01, ... of PART_MB each
+# policies.tgz and results.tgz (each split into NAME.00, .01, ... of PART_MB each
 # when larger: cat results.tgz.* > results.tgz), within the device's 8 files of 16 MiB.
 # policies.tgz holds each evaluated scenario's, the study's, each extension's and
 # each ablation's policies as fars-export .npz (NAME/, study/, extended_NAME/,
@@ -167,9 +167,9 @@ begin=$(date +%s)
 pack() {
   # What a device call brings back is at most 8 files of 16 MiB each, 64 MiB in all
   # (the device README): job.log; extras.tgz (bench JSON, the profile trace, the
-  # other logs, videos, KL probes, screen selections); policies.tgz; results.tgz,
-  # split into results.tgz.00, .01, ... (PART_MB each, default 15) when larger
-  # (reassemble: cat results.tgz.* > results.tgz). The 2026-12-21 H200 job's
+  # other logs, videos, KL probes, screen selections); policies.tgz and results.tgz,
+  # each split into NAME.00, .01, ... (PART_MB each, default 15) when larger (`send`;
+  # reassemble: cat results.tgz.* > results.tgz). The 2026-12-21 H200 job's
   # results.tgz reached 18 MB with three studies and did not come back.
   [ -f "$WORK/job.log" ] && cp "$WORK/job.log" "$OUT/"
   cat "$WORK"/probe_*.txt > "$WORK/kl_probe.txt" 2>/dev/null || rm -f "$WORK/kl_probe.txt"
@@ -213,8 +213,8 @@ PY
   if ls "$WORK"/policies/*/eval.json > /dev/null 2>&1; then
     (cd "$WORK/policies" && ls -d */ | tr -d / | while read -r d; do
       [ -f "$d/eval.json" ] && echo "$d"; done) > "$WORK/policies.list"
-    tar -C "$WORK/policies" -czf "$OUT/policies.tgz.part" -T "$WORK/policies.list" && \
-      mv "$OUT/policies.tgz.part" "$OUT/policies.tgz"
+    tar -C "$WORK/policies" -czf "$WORK/policies.tgz.part" -T "$WORK/policies.list" && \
+      mv "$WORK/policies.tgz.part" "$WORK/policies.tgz" && send policies.tgz
   fi
   extras=$(cd "$WORK" && ls bench_*.json perfetto_trace.json.gz bench.log video.log \
     export.log video_*.gif video_*.json kl_probe.txt selection_*.json 2>/dev/null)
@@ -225,16 +225,23 @@ PY
   if [ -n "$dirs" ]; then
     # shellcheck disable=SC2086  # $dirs is a list of folder names without spaces
     tar -C "$WORK" --exclude=checkpoints --exclude='events.*' --exclude=tb \
-      -czf "$WORK/results.tgz.part" $dirs && mv "$WORK/results.tgz.part" "$WORK/results.tgz"
-    rm -f "$OUT"/results.tgz "$OUT"/results.tgz.[0-9]*
-    part=$(python3 -c "print(int(float('${PART_MB:-15}') * 2**20))")
-    if [ "$(stat -c %s "$WORK/results.tgz")" -le "$part" ]; then
-      cp "$WORK/results.tgz" "$OUT/results.tgz"
-    else
-      split -b "$part" -d -a 2 "$WORK/results.tgz" "$OUT/results.tgz."
-    fi
+      -czf "$WORK/results.tgz.part" $dirs && mv "$WORK/results.tgz.part" "$WORK/results.tgz" \
+      && send results.tgz
   fi
   return 0
+}
+
+# send NAME: $WORK/NAME into $OUT whole, or as NAME.00, NAME.01, ... of PART_MB each
+# when larger (a file over 16 MiB does not come back; cat NAME.* > NAME)
+send() {
+  local part
+  rm -f "$OUT/$1" "$OUT/$1".[0-9]*
+  part=$(python3 -c "print(int(float('${PART_MB:-15}') * 2**20))")
+  if [ "$(stat -c %s "$WORK/$1")" -le "$part" ]; then
+    cp "$WORK/$1" "$OUT/$1"
+  else
+    split -b "$part" -d -a 2 "$WORK/$1" "$OUT/$1."
+  fi
 }
 
 case "$mode" in

@@ -188,17 +188,24 @@ def test_a_tiny_job_runs_end_to_end_and_brings_back_its_files(tmp_path):
     assert {"easy/run0.npz", "extended_easy/run0.npz"} <= names, names
     assert {"ablation_x_y_easy/run0.npz", "ablation_x_y_easy/eval.json"} <= names
     # results larger than a part come back in parts that cat reassembles
-    part_mb = (out / "results.tgz").stat().st_size / 3.5 / 2**20  # four parts
+    sizes = [(out / f).stat().st_size for f in ("results.tgz", "policies.tgz")]
+    part_mb = min(sizes) / 2.5 / 2**20  # three parts of the smaller, more of the other
     done = subprocess.run(
         ["bash", str(SCRIPT), "collect"], env={**bare, "PART_MB": str(part_mb)},
         capture_output=True, text=True, timeout=300, cwd=tmp_path,
     )  # fmt: skip
     parts = sorted(out.glob("results.tgz.*"))
-    assert len(parts) == 4 and not (out / "results.tgz").exists(), done.stdout
-    assert [p.name for p in parts] == [f"results.tgz.0{i}" for i in range(4)]
+    assert len(parts) >= 3 and not (out / "results.tgz").exists(), done.stdout
+    want = [f"results.tgz.{i:02d}" for i in range(len(parts))]
+    assert [p.name for p in parts] == want
     assert all(p.stat().st_size <= part_mb * 2**20 for p in parts)
     whole = tmp_path / "whole.tgz"
     whole.write_bytes(b"".join(p.read_bytes() for p in parts))
     with tarfile.open(whole) as tgz:
         assert "results/easy/eval.json" in tgz.getnames()
-    assert len(list(out.iterdir())) <= 8
+    # policies.tgz, larger than this tiny part too, the same way
+    parts = sorted(out.glob("policies.tgz.*"))
+    assert len(parts) >= 3 and not (out / "policies.tgz").exists()
+    whole.write_bytes(b"".join(p.read_bytes() for p in parts))
+    with tarfile.open(whole) as tgz:
+        assert set(tgz.getnames()) >= names
