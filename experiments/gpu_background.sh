@@ -210,12 +210,12 @@ for i in range(len(json.loads((pathlib.Path(run_dir) / "config.json").read_text(
 PY
     cp "$src/config.json" "$src/eval.json" "$WORK/policies/$sc/"
   done
-  if ls "$WORK"/policies/*/eval.json > /dev/null 2>&1; then
-    (cd "$WORK/policies" && ls -d */ | tr -d / | while read -r d; do
-      [ -f "$d/eval.json" ] && echo "$d"; done) > "$WORK/policies.list"
-    tar -C "$WORK/policies" -czf "$WORK/policies.tgz.part" -T "$WORK/policies.list" && \
-      mv "$WORK/policies.tgz.part" "$WORK/policies.tgz" && send policies.tgz
-  fi
+  # the folders whose export finished (eval.json is copied last)
+  exported=$(cd "$WORK/policies" 2>/dev/null && ls -d */eval.json 2>/dev/null | \
+    sed 's|/eval.json$||')
+  # shellcheck disable=SC2086  # folder names without spaces
+  [ -n "$exported" ] && tar -C "$WORK/policies" -czf "$WORK/policies.tgz.part" $exported && \
+    mv "$WORK/policies.tgz.part" "$WORK/policies.tgz" && send policies.tgz
   extras=$(cd "$WORK" && ls bench_*.json perfetto_trace.json.gz bench.log video.log \
     export.log video_*.gif video_*.json kl_probe.txt selection_*.json 2>/dev/null)
   # shellcheck disable=SC2086  # file names without spaces
