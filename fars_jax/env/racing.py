@@ -29,7 +29,7 @@ from fars_jax.env.rewards import (
 )
 from fars_jax.env.scenarios import ARENA_HIGH, ARENA_LOW, Scenario, get_scenario
 from fars_jax.env.track import Track, sample_track
-from fars_jax.fuzzy.reward import RULE_TABLES
+from fars_jax.fuzzy.reward import RULE_TABLES, vd_system
 from fars_jax.options import check_choices
 
 RACING, HOVER = 0, 1
@@ -206,8 +206,6 @@ class EnvConfig:
                 replacing the default r_vd systems (either or both).
             scenario: the track family (a name of SCENARIOS or a Scenario).
         """
-        from fars_jax.fuzzy import vd_system
-
         systems = {m: vd_system(m, self.rules) for m in ("mamdani", "sugeno")}
         systems.update(fuzzy_systems or {})
         scalars = {name: getattr(self, name) for name in ENV_SCALARS}
