@@ -56,6 +56,10 @@
 # study is the whole protocol as one program (experiments.paper --one-program, its
 # PROTO_ARGS then STUDY_ARGS, e.g. STUDY_ARGS="--env decimation=2" for a candidate
 # default set; Hard with Easy and Medium needs contacts=analytic) into $WORK/study.
+# single is one paper run in its own process (fars-train --scenario hard --rewards
+# nonfuzzy --seeds 5 PROTO_ARGS, 400 iterations, cold unless an earlier step compiled
+# the same program) into $WORK/single: its timings.json holds issue 15's single-run
+# training loop and compilation.
 # sweepbench trains the 15-run protocol program and a 16-run sweep program
 # (Hard, SWEEPBENCH_ITERS iterations, default 20) into $WORK/sweepbench for timings.json.
 # screen:NAME is python -m experiments.screen (train the variants in one program,
@@ -125,7 +129,7 @@ one_of() { case " $2 " in *" $1 "*) return 0 ;; esac; return 1; }
 step_error() {
   local step=$1 name sc its
   case $step in
-    study|sweepbench) ;;
+    study|sweepbench|single) ;;
     bench:*)
       for name in $(echo "${step#bench:}" | tr , ' '); do
         one_of "$name" "$BENCH_SECTIONS" || echo "unknown bench section '$name' in '$step'; valid: $BENCH_SECTIONS"
@@ -147,7 +151,7 @@ step_error() {
         echo "unknown scenario '${step#*:}' in '$step'; valid: $SCENARIOS" ;;
     *)
       for sc in ${step//,/ }; do
-        one_of "$sc" "$SCENARIOS" || { echo "unknown step '$step'; a step is a scenario ($SCENARIOS, or a comma list of them), study, sweepbench, bench:SECTIONS, ablate:NAME, screen:NAME, extend:SCENARIO:ITERATIONS, policies:SCENARIO, video:SCENARIO or probe:SCENARIO"; break; }
+        one_of "$sc" "$SCENARIOS" || { echo "unknown step '$step'; a step is a scenario ($SCENARIOS, or a comma list of them), study, single, sweepbench, bench:SECTIONS, ablate:NAME, screen:NAME, extend:SCENARIO:ITERATIONS, policies:SCENARIO, video:SCENARIO or probe:SCENARIO"; break; }
       done ;;
   esac
 }
@@ -221,7 +225,7 @@ PY
   # shellcheck disable=SC2086  # file names without spaces
   [ -n "$extras" ] && tar -C "$WORK" -czf "$OUT/extras.tgz.part" $extras && \
     mv "$OUT/extras.tgz.part" "$OUT/extras.tgz"
-  dirs=""; for d in results study extended ablations screens sweepbench; do [ -d "$WORK/$d" ] && dirs="$dirs $d"; done
+  dirs=""; for d in results study single extended ablations screens sweepbench; do [ -d "$WORK/$d" ] && dirs="$dirs $d"; done
   if [ -n "$dirs" ]; then
     # shellcheck disable=SC2086  # $dirs is a list of folder names without spaces
     tar -C "$WORK" --exclude=checkpoints --exclude='events.*' --exclude=tb \
@@ -302,6 +306,12 @@ for step in $STEPS; do
       python3 -m experiments.paper --one-program --results "$WORK/study" \
         ${PROTO_ARGS:-} ${STUDY_ARGS:-} 2>&1 | grep --line-buffered -v -E "warp|^\s*\$"
       echo "study exit \${PIPESTATUS[0]} after \$(( \$(date +%s) - t0 ))s" ;;
+    single)
+      [ -f "$WORK/single/timings.json" ] && continue
+      python3 -m fars_jax.ppo.cli --scenario hard --rewards nonfuzzy --seeds 5 \
+        ${PROTO_ARGS:-} --out "$WORK/single" --no-progress 2>&1 \
+        | grep --line-buffered -v -E "warp|^\s*\$" | tail -3
+      echo "single exit \${PIPESTATUS[0]} after \$(( \$(date +%s) - t0 ))s" ;;
     sweepbench)
       # issue 13: the 16-run sweep program (2 rewards x 2 seeds x vd 0/5 x vd_progress 0/4)
       # beside the 15-run protocol program, same card, same sizes, short runs
