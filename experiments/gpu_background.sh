@@ -44,7 +44,9 @@
 # entropy0: no entropy bonus, rl_games' IsaacLab quadcopter's, --set entropy_cost=0).
 # extend:NAME:ITERS continues every run of the scenario's protocol folder to ITERS
 # iterations (fars-train --from) into $WORK/extended/NAME, then evaluates it and draws
-# its figures (the iteration budget a bar needs).
+# its figures (the iteration budget a bar needs); without that folder, the study's
+# runs of the scenario (--from study --sweep scenario=NAME) into
+# $WORK/extended/NAME/study, evaluated as a one-program study of that scenario.
 # policies:NAME scores the scenario's protocol runs' mean action and samples beside
 # their mode (experiments.paper --policies mode,mean,sample --stages eval,figures:
 # results/NAME/eval_mean.json, eval_sample.json, and their columns in the table).
@@ -87,7 +89,7 @@
 # Knobs: WORK (default /tmp/fars), STEPS, BENCH_ARGS, ABLATE_SCENARIO (default hard;
 # AB_SCENARIO, default easy, for mjx_contacts),
 # PROTO_ARGS (extra flags, e.g. for a CPU dry run), STUDY_ARGS (the study step's
-# flags after PROTO_ARGS), PACK_S (default 60), PART_MB (default 15).
+# flags after PROTO_ARGS), EXTEND_ARGS (extend's evaluation flags, e.g. --episodes 4), PACK_S (default 60), PART_MB (default 15).
 set -u
 mode=${1:?usage: gpu_background.sh start|collect}
 OUT=${OUT:-results/gpu}; WORK=${WORK:-/tmp/fars}; WAIT_S=${WAIT_S:-540}
@@ -193,7 +195,8 @@ pack() {
         sed 's|^ablations/\([^/]*\)/\([^/]*\)/$|ablation_\1_\2|'); do
     case $sc in
       study) src="$WORK/study/study" ;;
-      extended_*) src="$WORK/extended/${sc#extended_}" ;;
+      extended_*) src="$WORK/extended/${sc#extended_}"
+        [ -f "$src/study/eval.json" ] && src="$src/study" ;;  # from the study
       ablation_*) rest=${sc#ablation_}; src="$WORK/ablations/${rest%_*}/${rest##*_}" ;;
       *) src="$WORK/results/$sc" ;;
     esac
@@ -339,18 +342,26 @@ for step in $STEPS; do
       echo "video \$sc run \$best exit \$? after \$(( \$(date +%s) - t0 ))s" ;;
     extend:*)
       spec=\${step#extend:}; sc=\${spec%%:*}; its=\${spec#*:}
-      dst="$WORK/extended/\$sc"
+      # the scenario's protocol folder, else its runs of the one-program study
+      # (--sweep scenario=SC picks them; evaluated as a study of that scenario)
+      if [ -f "$WORK/results/\$sc/eval.json" ] || [ ! -f "$WORK/study/study/eval.json" ]; then
+        src="$WORK/results/\$sc"; pick=""; dst="$WORK/extended/\$sc"
+        stages="--results $WORK/extended --scenarios \$sc"
+      else
+        src="$WORK/study/study"; pick="--sweep scenario=\$sc"; dst="$WORK/extended/\$sc/study"
+        stages="--one-program --results $WORK/extended/\$sc --scenarios \$sc"
+      fi
       [ -f "\$dst/eval.json" ] && continue
       if [ ! -f "\$dst/train.done" ]; then
         # an interrupted branch (checkpoints, no train.done) is resumed, else branched
         if [ -d "\$dst/checkpoints" ]; then from="--resume"
-        else from="--from $WORK/results/\$sc"; fi
+        else from="--from \$src \$pick"; fi
         python3 -m fars_jax.ppo.cli \$from --iterations \$its --out "\$dst" \
           --no-progress 2>&1 | grep --line-buffered -v -E "warp|^\s*\$" | tail -3
-        [ \${PIPESTATUS[0]} -eq 0 ] && echo "fars-train --from results/\$sc --iterations \$its" > "\$dst/train.done"
+        [ \${PIPESTATUS[0]} -eq 0 ] && echo "fars-train --from \$src \$pick --iterations \$its" > "\$dst/train.done"
       fi
-      python3 -m experiments.paper --results "$WORK/extended" --scenarios \$sc \
-        --stages eval,figures 2>&1 | grep --line-buffered -v -E "warp|^\s*\$"
+      python3 -m experiments.paper \$stages --stages eval,figures ${EXTEND_ARGS:-} 2>&1 \
+        | grep --line-buffered -v -E "warp|^\s*\$"
       echo "extend \$sc to \$its exit \${PIPESTATUS[0]} after \$(( \$(date +%s) - t0 ))s" ;;
     policies:*)
       # the policy's mean action and samples beside its mode: the protocol's eval

@@ -261,10 +261,23 @@ def test_branch_continues_a_run_exactly_and_under_a_variant(
     assert config["env"] == {"miss_ends_episode": 0}
     assert [r["iteration"] for r in _rows(var)] == [3] * 8
     _figures_read_a_branch_with_its_history(cli_sweep, same, some, var)
+    # --sweep of a swept field picks its variants (a study's Hard runs): the
+    # monotone runs, as they went on in the source
+    part = tmp_path / "part"
+    train_main(["--from", f"{cli_sweep}:1", "--out", str(part), "--no-progress",
+                "--sweep", "rules=monotone"])  # fmt: skip
+    config = json.loads((part / "config.json").read_text())
+    assert config["sweep"] == {"rules": ["monotone"]}
+    assert config["branched_from"]["runs"] == [2, 3]
+    assert [r["variant_label"] for r in config["runs"]] == ["rules=monotone"] * 2
+    for a, b in zip(want[2:], _rows(part), strict=True):
+        assert (a["seed"], b["variant"]) == (b["seed"], 0)
+        for key in ("reward/total", "loss/total", "learning_rate"):
+            assert b[key] == pytest.approx(a[key], rel=1e-4, abs=1e-6), key
     for args, message in [
         (["--iterations", "2"], "pass --iterations above it"),
         (["--num-envs", "8", "--iterations", "3"], "num_envs is 4"),
-        (["--sweep", "rules=paper", "--iterations", "3"], "already swept"),
+        (["--sweep", "rules=monotone,paper,paper", "--iterations", "3"], "duplicate"),
         (["--seeds", "3", "--iterations", "3"], "seeds 3 not in the source folder"),
         # the default's value, said: a pick (not "nothing said, all runs")
         (["--seed", "0", "--iterations", "3"], "seeds 0 not in the source folder"),
@@ -278,6 +291,12 @@ def test_branch_continues_a_run_exactly_and_under_a_variant(
             train_main(["--from", str(cli_sweep), "--out", str(bad), *args])
         assert err.value.code == 2 and not bad.exists(), args
         assert message in capsys.readouterr().err, args
+    with pytest.raises(SystemExit) as err:  # a value the source did not train
+        train_main(["--from", str(var), "--out", str(bad), "--iterations", "4",
+                    "--sweep", "gate=20,30"])  # fmt: skip
+    assert err.value.code == 2 and not bad.exists()
+    assert "--sweep gate=30.0: not swept in the source folder (its gate: 10.0, 20.0)" \
+        in capsys.readouterr().err
 
 
 def _figures_read_a_branch_with_its_history(source, same, some, var):

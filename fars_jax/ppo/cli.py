@@ -184,8 +184,9 @@ def _train_parser() -> argparse.ArgumentParser:
         metavar="DIR[:ITERATION]",
         help="branch a run: continue DIR's runs (parameters, optimiser, normaliser; "
         "its latest or the given kept checkpoint) into --out under the --set/--env/"
-        "--sweep given here (the rest as in DIR; --rewards/--seeds: only those of "
-        "its runs); --iterations must exceed DIR's",
+        "--sweep given here (the rest as in DIR; --rewards/--seeds, and --sweep of a "
+        "field DIR swept, e.g. scenario=hard: only those of its runs); --iterations "
+        "must exceed DIR's",
     )
     p.add_argument(
         "--resume",
@@ -378,6 +379,25 @@ def _branch_runs(
     return rewards, seeds
 
 
+def _check_narrowed(sweep: dict[str, tuple], saved: dict[str, Sequence]) -> None:
+    """A branch's ``--sweep`` of a field the source swept must pick some of its
+    values (``--sweep scenario=hard`` continues a one-program study's Hard runs):
+    a new value has no source run to continue.
+
+    Raises:
+        ValueError: a value the source did not train, naming the source's values.
+    """
+    for name in sorted(set(sweep) & set(saved)):
+        new = [v for v in sweep[name] if v not in list(saved[name])]
+        if new:
+            have = ", ".join(map(str, saved[name]))
+            raise ValueError(
+                f"--sweep {name}={','.join(map(str, new))}: not swept in the source "
+                f"folder (its {name}: {have}); a branch can add sweep fields or pick "
+                f"some values of the source's"
+            )
+
+
 def _branch_spec(args: argparse.Namespace, parser, saved):
     """The branch's SweepSpec: ``saved`` with this command's options on top."""
     from fars_jax.env.racing import env_preset_items, parse_env_overrides
@@ -402,12 +422,7 @@ def _branch_spec(args: argparse.Namespace, parser, saved):
             env_preset_items(args.env_preset) + list(args.env_overrides)
         )
         sweep = parse_sweep(args.sweep)
-        again = sorted(set(sweep) & set(saved.sweep))
-        if again:
-            raise ValueError(
-                f"--sweep {', '.join(again)}: already swept in the source folder; a "
-                "branch can add sweep fields, not re-sweep them"
-            )
+        _check_narrowed(sweep, saved.sweep)
         spec = dataclasses.replace(
             saved,
             rewards=rewards,

@@ -334,7 +334,8 @@ def branch_folder(
     ``spec`` continues the source run with the same reward, seed and source variant
     (parameters, optimiser, normaliser, episodes in flight, lr, key, iteration) with
     ``spec``'s env parameters and PPO scalars. ``spec.sweep`` may add fields to the
-    source's (each source run then continues under each new variant). Writes
+    source's (each source run then continues under each new variant) or keep some
+    values of a source field (only those runs continue). Writes
     ``config.json`` (with ``branched_from``) and the checkpoint at the source's
     iteration, then returns that iteration; ``train_folder(spec, out, resume=True)``
     continues it.
