@@ -209,3 +209,37 @@ def test_a_tiny_job_runs_end_to_end_and_brings_back_its_files(tmp_path):
     whole.write_bytes(b"".join(p.read_bytes() for p in parts))
     with tarfile.open(whole) as tgz:
         assert set(tgz.getnames()) >= names
+
+
+def test_extend_continues_the_studys_runs_of_a_scenario(tmp_path):
+    """Without a scenario's protocol folder, extend:SC:N branches the one-program
+    study's runs of SC (fars-train --from study --sweep scenario=SC), evaluates them
+    as a study of SC and brings back their policies (a GPU job then skips the
+    scenario's own protocol step)."""
+    import sys
+    import tarfile
+
+    env = dict(os.environ)
+    env.update(
+        PATH=f"{pathlib.Path(sys.executable).parent}:{os.environ['PATH']}",
+        WORK=str(tmp_path / "work"), OUT=str(tmp_path / "out"),
+        WAIT_S="1200", PACK_S="1200", STEPS="study extend:easy:3",
+        FARS_JAX_COMPILE_CACHE=os.environ["JAX_COMPILATION_CACHE_DIR"],
+        PROTO_ARGS="--scenarios easy --preset cpu --iterations 2 --seeds 3 "
+        "--rewards nonfuzzy --num-envs 8 --episodes 4 --set horizon=8",
+        EXTEND_ARGS="--episodes 4",
+    )  # fmt: skip
+    done = subprocess.run(
+        ["bash", str(SCRIPT), "start"],
+        env=env, capture_output=True, text=True, timeout=1500, cwd=ROOT,
+    )  # fmt: skip
+    log = (tmp_path / "out" / "job.log").read_text()
+    assert done.returncode == 0 and "extend easy to 3 exit 0" in log, log
+    branch = tmp_path / "work" / "extended" / "easy" / "study"
+    config = json.loads((branch / "config.json").read_text())
+    assert config["sweep"] == {"scenario": ["easy"]}
+    assert config["branched_from"]["iteration"] == 2
+    assert config["train"]["iterations"] == 3
+    assert json.loads((branch / "eval.json").read_text())["episodes"] == 4
+    with tarfile.open(tmp_path / "out" / "policies.tgz") as tgz:
+        assert {"study/run0.npz", "extended_easy/run0.npz"} <= set(tgz.getnames())
