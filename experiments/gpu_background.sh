@@ -34,7 +34,9 @@
 # half; ABLATE_SCENARIO="easy,medium" checks it off Hard);
 # gaussian: rl_games' policy, --set policy_distribution=normal; kl016 and clip5:
 # rl_games' KL target 0.016 and observation clamp 5, --set kl_target=0.016 /
-# --set obs_norm_clip=5; decimation2: IsaacLab's 50 Hz control, --env decimation=2,
+# --set obs_norm_clip=5; kl_sweep: the KL targets 0.008 (the default, a same-program
+# control) and 0.016 on seeds 5, 8, 16 (the adaptive lr already sits at 1-10e-3 on
+# Hard; twice the KL a step for a faster Hard, 18 runs); decimation2: IsaacLab's 50 Hz control, --env decimation=2,
 # the same 400 iterations then covering twice the simulated time and the discount
 # 0.99 a 2 s horizon; discount995: that horizon alone at 100 Hz, --set discount=0.995;
 # horizon: 50 Hz's discount and GAE horizons in seconds at 100 Hz, --set
@@ -114,6 +116,7 @@ declare -A ABLATIONS=(
   [monotone_retreat]="--rewards mamdani,sugeno --sweep rules=monotone --sweep vd_retreat=0,1"
   [gaussian]="--set policy_distribution=normal"
   [kl016]="--set kl_target=0.016"
+  [kl_sweep]="--seeds 5,8,16 --sweep kl_target=0.008,0.016"
   [clip5]="--set obs_norm_clip=5"
   [decimation2]="--env decimation=2"
   [discount995]="--set discount=0.995"
