@@ -36,7 +36,9 @@
 # rl_games' KL target 0.016 and observation clamp 5, --set kl_target=0.016 /
 # --set obs_norm_clip=5; kl_sweep: the KL targets 0.008 (the default, a same-program
 # control) and 0.016 on seeds 5, 8, 16 (the adaptive lr already sits at 1-10e-3 on
-# Hard; twice the KL a step for a faster Hard, 18 runs); decimation2: IsaacLab's 50 Hz control, --env decimation=2,
+# Hard; twice the KL a step for a faster Hard, 18 runs); retreat_half: the fuzzy
+# formulations charged half of each metre back, --sweep vd_retreat=0,0.5 (the full
+# charge lifted Sugeno on Hard to 92% and cost Mamdani a seed; 20 runs); decimation2: IsaacLab's 50 Hz control, --env decimation=2,
 # the same 400 iterations then covering twice the simulated time and the discount
 # 0.99 a 2 s horizon; discount995: that horizon alone at 100 Hz, --set discount=0.995;
 # horizon: 50 Hz's discount and GAE horizons in seconds at 100 Hz, --set
@@ -117,6 +119,7 @@ declare -A ABLATIONS=(
   [gaussian]="--set policy_distribution=normal"
   [kl016]="--set kl_target=0.016"
   [kl_sweep]="--seeds 5,8,16 --sweep kl_target=0.008,0.016"
+  [retreat_half]="--rewards mamdani,sugeno --sweep vd_retreat=0,0.5"
   [clip5]="--set obs_norm_clip=5"
   [decimation2]="--env decimation=2"
   [discount995]="--set discount=0.995"
