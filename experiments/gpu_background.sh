@@ -35,8 +35,8 @@
 # gaussian: rl_games' policy, --set policy_distribution=normal; kl016 and clip5:
 # rl_games' KL target 0.016 and observation clamp 5, --set kl_target=0.016 /
 # --set obs_norm_clip=5; kl_sweep: the KL targets 0.008 (the default, a same-program
-# control) and 0.016 on seeds 5, 8, 16 (the adaptive lr already sits at 1-10e-3 on
-# Hard; twice the KL a step for a faster Hard, 18 runs); retreat_half: the fuzzy
+# control) and 0.016 on seeds 5, 8 (the adaptive lr already sits at 1-10e-3 on
+# Hard; twice the KL a step for a faster Hard, 12 runs); retreat_half: the fuzzy
 # formulations charged half of each metre back, --sweep vd_retreat=0,0.5 (the full
 # charge lifted Sugeno on Hard to 92% and cost Mamdani a seed; 20 runs); decimation2: IsaacLab's 50 Hz control, --env decimation=2,
 # the same 400 iterations then covering twice the simulated time and the discount
@@ -118,7 +118,7 @@ declare -A ABLATIONS=(
   [monotone_retreat]="--rewards mamdani,sugeno --sweep rules=monotone --sweep vd_retreat=0,1"
   [gaussian]="--set policy_distribution=normal"
   [kl016]="--set kl_target=0.016"
-  [kl_sweep]="--seeds 5,8,16 --sweep kl_target=0.008,0.016"
+  [kl_sweep]="--seeds 5,8 --sweep kl_target=0.008,0.016"
   [retreat_half]="--rewards mamdani,sugeno --sweep vd_retreat=0,0.5"
   [clip5]="--set obs_norm_clip=5"
   [decimation2]="--env decimation=2"
