@@ -38,8 +38,8 @@
 # control) and 0.016 on seeds 5, 8 (the adaptive lr already sits at 1-10e-3 on
 # Hard; twice the KL a step for a faster Hard, 12 runs); retreat_half: the fuzzy
 # formulations charged half of each metre back, --sweep vd_retreat=0,0.5 (the full
-# charge lifted Sugeno on Hard to 92% and cost Mamdani a seed; 20 runs); decimation2: IsaacLab's 50 Hz control, --env decimation=2,
-# the same 400 iterations then covering twice the simulated time and the discount
+# charge lifted Sugeno on Hard to 92% and cost Mamdani a seed; 20 runs);
+# decimation2: IsaacLab's 50 Hz control, --env decimation=2, the same 400 iterations then covering twice the simulated time and the discount
 # 0.99 a 2 s horizon; discount995: that horizon alone at 100 Hz, --set discount=0.995;
 # horizon: 50 Hz's discount and GAE horizons in seconds at 100 Hz, --set
 # discount=0.995 --set gae_lambda=0.975; held_action: 50 Hz with 100 Hz's horizons in
@@ -93,7 +93,8 @@
 # Knobs: WORK (default /tmp/fars), STEPS, BENCH_ARGS, ABLATE_SCENARIO (default hard;
 # AB_SCENARIO, default easy, for mjx_contacts),
 # PROTO_ARGS (extra flags, e.g. for a CPU dry run), STUDY_ARGS (the study step's
-# flags after PROTO_ARGS), EXTEND_ARGS (extend's evaluation flags, e.g. --episodes 4), PACK_S (default 60), PART_MB (default 15).
+# flags after PROTO_ARGS), EXTEND_ARGS (extend's evaluation flags, e.g. --episodes
+# 4), PACK_S (default 60), PART_MB (default 15).
 set -u
 mode=${1:?usage: gpu_background.sh start|collect}
 OUT=${OUT:-results/gpu}; WORK=${WORK:-/tmp/fars}; WAIT_S=${WAIT_S:-540}
