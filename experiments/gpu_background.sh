@@ -40,7 +40,8 @@
 # formulations charged half of each metre back, --sweep vd_retreat=0,0.5 (the full
 # charge lifted Sugeno on Hard to 92% and cost Mamdani a seed; 20 runs);
 # decimation2: IsaacLab's 50 Hz control, --env decimation=2, the same 400 iterations
-# then covering twice the simulated time and the discount 0.99 a 2 s horizon; discount995: that horizon alone at 100 Hz, --set discount=0.995;
+# then covering twice the simulated time and the discount 0.99 a 2 s horizon;
+# discount995: that horizon alone at 100 Hz, --set discount=0.995;
 # horizon: 50 Hz's discount and GAE horizons in seconds at 100 Hz, --set
 # discount=0.995 --set gae_lambda=0.975; held_action: 50 Hz with 100 Hz's horizons in
 # seconds, --env decimation=2 --set discount=0.98 --set gae_lambda=0.9025;
