@@ -46,7 +46,9 @@
 # discount=0.995 --set gae_lambda=0.975; held_action: 50 Hz with 100 Hz's horizons in
 # seconds, --env decimation=2 --set discount=0.98 --set gae_lambda=0.9025;
 # value_norm: rl_games' value normalisation, --set value_normalization=true;
-# entropy0: no entropy bonus, rl_games' IsaacLab quadcopter's, --set entropy_cost=0).
+# entropy0: no entropy bonus, rl_games' IsaacLab quadcopter's, --set entropy_cost=0;
+# entropy_anneal: the bonus 0.01 constant (a same-program control) or falling to 0 at
+# the last iteration, --sweep entropy_final=0.01,0, seeds 5, 8 (12 runs)).
 # extend:NAME:ITERS continues every run of the scenario's protocol folder to ITERS
 # iterations (fars-train --from) into $WORK/extended/NAME, then evaluates it and draws
 # its figures (the iteration budget a bar needs); without that folder, the study's
@@ -129,6 +131,7 @@ declare -A ABLATIONS=(
   [held_action]="--env decimation=2 --set discount=0.98 --set gae_lambda=0.9025"
   [value_norm]="--set value_normalization=true"
   [entropy0]="--set entropy_cost=0"
+  [entropy_anneal]="--seeds 5,8 --set entropy_final=0.01 --sweep entropy_final=0.01,0"
 )
 
 # one_of WORD LIST: whether WORD is a word of the space-separated LIST

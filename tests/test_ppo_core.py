@@ -29,7 +29,7 @@ from fars_jax.ppo.config import (
 from fars_jax.ppo.gae import compute_gae
 from fars_jax.ppo.loss import ppo_loss
 from fars_jax.ppo.probe import TargetProbe
-from fars_jax.ppo.train import Trainer, adapt_learning_rate
+from fars_jax.ppo.train import Trainer, adapt_learning_rate, entropy_cost_at
 
 PROBE_CFG = probe_config()
 
@@ -198,6 +198,7 @@ def test_kl_adaptive_schedule():
         ({"learning_rate": 1.0}, "must lie in"),
         ({"obs_norm_clip": 0.0}, "obs_norm_clip must be > 0 or None"),
         ({"kl_stop": 0.0}, "kl_stop must be > 0 or None"),
+        ({"entropy_final": -0.01}, "entropy_final must be >= 0"),
         ({"obs_norm_iterations": -1}, "obs_norm_iterations must be an integer >= 0"),
     ],
 )
@@ -442,6 +443,32 @@ def test_kl_stop_skips_the_steps_after_the_threshold():
     assert float(m_mid["kl_iteration"]) < float(m_free["kl_iteration"])
 
 
+
+
+def test_entropy_final_takes_the_bonus_down_a_straight_line():
+    """With ``entropy_final`` the loss's entropy bonus is ``entropy_cost`` at the
+    first iteration, ``entropy_final`` at the last, between them in between."""
+    cfg = PPOConfig(num_envs=8, horizon=8, num_minibatches=2, update_epochs=1,
+                    iterations=5, entropy_cost=0.01)  # fmt: skip
+    probe = TargetProbe()
+    state = Trainer(cfg, probe).init(jax.random.PRNGKey(0), 0)
+
+    def entropy_loss(iteration: int, **kw) -> float:
+        new_cfg = dataclasses.replace(cfg, **kw)
+        start = state.replace(
+            hyper=PPOHyper.from_config(new_cfg), iteration=jnp.int32(iteration)
+        )
+        _, metrics = jax.jit(Trainer(new_cfg, probe).iteration)(start)
+        return float(metrics["loss/entropy"])
+
+    constant = [entropy_loss(i) for i in (0, 2, 4)]
+    assert constant[0] == constant[1] == constant[2] != 0.0  # Brax's: no schedule
+    first, mid, last = (entropy_loss(i, entropy_final=0.0) for i in (0, 2, 4))
+    assert first == constant[0] and last == 0.0
+    assert constant[0] < mid < 0.0  # (the loss is minus the bonus times entropy)
+    hyper = PPOHyper.from_config(dataclasses.replace(cfg, entropy_final=0.002))
+    at = [float(entropy_cost_at(hyper, jnp.int32(i), 5)) for i in (0, 2, 4, 9)]
+    assert at == pytest.approx([0.01, 0.006, 0.002, 0.002])
 
 
 @pytest.fixture(scope="module")

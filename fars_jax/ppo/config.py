@@ -33,6 +33,7 @@ HYPER_FIELDS: tuple[str, ...] = (
     "kl_stop",
     "clip_epsilon",
     "entropy_cost",
+    "entropy_final",
     "discount",
     "gae_lambda",
     "value_loss_coef",
@@ -83,6 +84,13 @@ class PPOConfig:
     minibatch's KL). None: every step is taken."""
     clip_epsilon: float = 0.2
     entropy_cost: float = 0.01
+    entropy_final: float | None = None
+    """The entropy bonus falls linearly from ``entropy_cost`` at the first iteration
+    to this at the last (``iterations``: a longer run stretches the schedule); None
+    keeps it constant (Brax's). The bonus holds the policy's noise where it starts
+    (pre-tanh std 0.69 -> 0.73 over 1200 Hard iterations, docs/RESULTS.md), and
+    without it from the start Easy learned slower on CPU: this keeps the early
+    exploration and lets the noise fall late."""
     discount: float = 0.99
     gae_lambda: float = 0.95
     value_loss_coef: float = 1.0
@@ -224,6 +232,10 @@ class PPOConfig:
             value = getattr(self, name)
             if value is not None and not value > 0:
                 raise ValueError(f"{name} must be > 0 or None, got {value!r}")
+        for name in ("entropy_cost", "entropy_final"):
+            value = getattr(self, name)
+            if value is not None and not value >= 0:
+                raise ValueError(f"{name} must be >= 0, got {value!r}")
         for name in ("discount", "gae_lambda"):
             if not 0.0 <= getattr(self, name) <= 1.0:
                 raise ValueError(f"{name} must be in [0, 1], got {getattr(self, name)}")
@@ -279,7 +291,8 @@ class PPOConfig:
 class PPOHyper:
     """One run's traced PPO scalars (`HYPER_FIELDS`; their meaning: `PPOConfig`).
 
-    ``kl_target`` / ``kl_stop`` are None (a static "off") where the config's are.
+    ``kl_target`` / ``kl_stop`` / ``entropy_final`` are None (a static "off")
+    where the config's are.
     """
 
     learning_rate: Any
@@ -289,6 +302,7 @@ class PPOHyper:
     kl_stop: Any
     clip_epsilon: Any
     entropy_cost: Any
+    entropy_final: Any
     discount: Any
     gae_lambda: Any
     value_loss_coef: Any
@@ -300,7 +314,8 @@ class PPOHyper:
 
         Raises:
             ValueError: an override of a field that is not in HYPER_FIELDS, or of
-            ``kl_target``/``kl_stop`` where the config switches it off (None).
+            ``kl_target``/``kl_stop``/``entropy_final`` where the config switches it
+            off (None).
         """
         import jax.numpy as jnp
 

@@ -123,6 +123,16 @@ def make_networks(config: PPOConfig, env: Any) -> ppo_networks.PPONetworks:
     return networks
 
 
+def entropy_cost_at(hyper: PPOHyper, iteration: jax.Array, iterations: int):
+    """The entropy bonus of 0-based ``iteration`` of a run of ``iterations``:
+    ``hyper.entropy_cost``, or with ``entropy_final`` set the straight line from it
+    (first iteration) to ``entropy_final`` (last iteration and after)."""
+    if hyper.entropy_final is None:
+        return hyper.entropy_cost
+    done = jnp.clip(iteration / max(iterations - 1, 1), 0.0, 1.0)
+    return hyper.entropy_cost + (hyper.entropy_final - hyper.entropy_cost) * done
+
+
 def adapt_learning_rate(lr: jax.Array, kl: jax.Array, config: Any) -> jax.Array:
     """rl_games' KL-adaptive schedule: shrink on large KL, grow on small KL.
     ``config``: anything with kl_target, lr_min, lr_max (PPOHyper, PPOConfig)."""
@@ -450,12 +460,14 @@ class Trainer:
         """``update_epochs`` passes of ``num_minibatches`` SGD steps on data [N, T]."""
         cfg = self.config
         grad_fn = jax.value_and_grad(self._loss, has_aux=True)
+        bonus = entropy_cost_at(state.hyper, state.iteration, cfg.iterations)
+        hyper = state.hyper.replace(entropy_cost=bonus)
 
         def sgd_step(carry, batch_and_key):
             params, opt_state, lr, stopped = carry
             batch, k = batch_and_key
             (_, metrics), grads = grad_fn(
-                params, state.normalizer, batch, k, state.hyper, state.value_stats
+                params, state.normalizer, batch, k, hyper, state.value_stats
             )
             grads, metrics = self._pmean((grads, metrics))  # as Brax's pmap PPO
             # before the clip: how often max_grad_norm throttles the step, and
