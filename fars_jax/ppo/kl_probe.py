@@ -43,7 +43,8 @@ def _probe_fn(trainer: Any, lrs: Sequence[float], seed: int):
 
         def loss(params):
             return trainer._loss(
-                params, state.normalizer, batch, key, state.hyper, value_stats
+                params, state.normalizer, batch, key, trainer.hyper_now(state),
+                value_stats,
             )
 
         (_, at_behaviour), grads = jax.value_and_grad(loss, has_aux=True)(state.params)

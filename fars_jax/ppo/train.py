@@ -456,12 +456,17 @@ class Trainer:
             **extra,
         )
 
+    def hyper_now(self, state: RunState) -> PPOHyper:
+        """The run's PPO scalars as its next update uses them: the entropy bonus
+        of ``state.iteration`` (`entropy_cost_at`)."""
+        bonus = entropy_cost_at(state.hyper, state.iteration, self.config.iterations)
+        return state.hyper.replace(entropy_cost=bonus)
+
     def _update(self, state: RunState, data, key: jax.Array):
         """``update_epochs`` passes of ``num_minibatches`` SGD steps on data [N, T]."""
         cfg = self.config
         grad_fn = jax.value_and_grad(self._loss, has_aux=True)
-        bonus = entropy_cost_at(state.hyper, state.iteration, cfg.iterations)
-        hyper = state.hyper.replace(entropy_cost=bonus)
+        hyper = self.hyper_now(state)
 
         def sgd_step(carry, batch_and_key):
             params, opt_state, lr, stopped = carry
