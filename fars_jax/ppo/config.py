@@ -87,9 +87,8 @@ class PPOConfig:
     entropy_final: float | None = None
     """The entropy bonus falls linearly from ``entropy_cost`` at the first iteration
     to this at the last (``iterations``: a longer run stretches the schedule); None
-    keeps it constant (Brax's). The bonus holds the policy's noise where it starts
-    (pre-tanh std 0.69 -> 0.73 over 1200 Hard iterations, docs/RESULTS.md), and
-    without it from the start Easy learned slower on CPU: this keeps the early
+    keeps it constant (Brax's). A constant bonus holds the policy's noise where it
+    starts, none at all slows the early learning (docs/ppo.md): this keeps the early
     exploration and lets the noise fall late."""
     discount: float = 0.99
     gae_lambda: float = 0.95
