@@ -40,11 +40,11 @@ def _probe_fn(trainer: Any, lrs: Sequence[float], seed: int):
         data, value_stats = trainer._update_batch(state, data)  # [N, T]
         batch = jax.tree_util.tree_map(lambda x: x[: cfg.minibatch_envs], data)
         key = jax.random.PRNGKey(seed + 1)
+        hyper = trainer.hyper_now(state)  # as the run's next update has it
 
         def loss(params):
             return trainer._loss(
-                params, state.normalizer, batch, key, trainer.hyper_now(state),
-                value_stats,
+                params, state.normalizer, batch, key, hyper, value_stats
             )
 
         (_, at_behaviour), grads = jax.value_and_grad(loss, has_aux=True)(state.params)
