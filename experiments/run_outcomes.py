@@ -52,6 +52,41 @@ def classify(run: Mapping[str, Any]) -> str:
     return "partial"
 
 
+def gate_losses(per_gate_success: Sequence[float]) -> list[float | None]:
+    """(G,) per-gate success -> (G,) share of the episodes reaching each gate that
+    do not pass it: ``1 - s[k] / s[k-1]`` (``s[-1] = 1``); None where no episode
+    reaches the gate.
+
+    The per-gate curve falls by what every earlier gate lost; this isolates each
+    gate's own loss, so a course's hard gates stand out whatever precedes them.
+    """
+    losses: list[float | None] = []
+    reached = 1.0
+    for passed in per_gate_success:
+        losses.append(None if reached <= 0 else 1.0 - float(passed) / reached)
+        reached = float(passed)
+    return losses
+
+
+def pooled_gate_losses(
+    rows: Sequence[Mapping[str, Any]],
+) -> dict[tuple[str, str], list[float | None]]:
+    """{(scenario, formulation): (G,) gate losses of the runs' pooled episodes}.
+
+    Every run of a study evaluates the same number of episodes, so pooling is the
+    seed mean of ``per_gate_success`` taken through :func:`gate_losses`.
+    """
+    curves: dict[tuple[str, str], list[Sequence[float]]] = {}
+    for row in rows:
+        curves.setdefault((row["scenario"], row["reward"]), []).append(
+            row["per_gate_success"]
+        )
+    return {
+        key: gate_losses(np.mean(np.asarray(c, float), axis=0).tolist())
+        for key, c in curves.items()
+    }
+
+
 def _first_at(iterations: np.ndarray, values: np.ndarray, bar: float) -> int | None:
     hit = np.nonzero(np.nan_to_num(values, nan=-np.inf) >= bar)[0]
     return int(iterations[hit[0]]) if hit.size else None
@@ -82,10 +117,11 @@ def run_rows(
     evaluation's ``final_gate_success``, ``mean_gates_passed``, ``collision_rate``,
     ``mean_lap_time``; from training: ``first_gate_iteration``,
     ``half_finish_iteration``, ``convergence_iteration`` (the table's rule on this
-    run's ``gates_passed``), and over the last ``TAIL`` iterations
-    ``tail_success_rate`` and ``tail_episode_length`` (means), ``tail_learning_rate``
-    (median), ``tail_kl_iteration`` (max) and ``tail_policy_std`` (mean). A value the
-    metrics cannot give (no metrics, or a key older runs did not log) is None.
+    run's ``gates_passed``), ``per_gate_success`` and its ``gate_losses``, and over
+    the last ``TAIL`` iterations ``tail_success_rate`` and ``tail_episode_length``
+    (means), ``tail_learning_rate`` (median), ``tail_kl_iteration`` (max) and
+    ``tail_policy_std`` (mean). A value the metrics cannot give (no metrics, or a
+    key older runs did not log) is None.
     """
     rows = []
     for scenario in ordered([*eval_by_scenario], SCENARIOS):
@@ -119,6 +155,8 @@ def run_rows(
                     "mean_gates_passed": run["mean_gates_passed"],
                     "collision_rate": run.get("collision_rate"),
                     "mean_lap_time": run.get("mean_lap_time"),
+                    "per_gate_success": list(run["per_gate_success"]),
+                    "gate_losses": gate_losses(run["per_gate_success"]),
                     "first_gate_iteration": _first_at(its, gates, MILESTONE),
                     "half_finish_iteration": _first_at(its, success, MILESTONE),
                     "convergence_iteration": converged,
@@ -199,6 +237,7 @@ def outcomes_table(rows: Sequence[Mapping[str, Any]]) -> str:
             _cell(r["tail_policy_std"], ".2f"),
         ]
         lines.append("| " + " | ".join(cells) + " |")
+    lines += ["", *gate_losses_table(rows)]
     lines.append(
         f"\nOutcome (from the evaluation): races, final gate >= {RACES_AT:.0%}; "
         f"parked, < {PARKED_GATES} gates and < {PARKED_COLLISIONS:.0%} collisions; "
@@ -206,6 +245,20 @@ def outcomes_table(rows: Sequence[Mapping[str, Any]]) -> str:
         "Milestones: first training iteration at which the stochastic policy's "
         f"gates_passed / success_rate reach {MILESTONE}; converged at: the table's "
         f"rule on this run's gates_passed. Last {TAIL}: the final {TAIL} training "
-        "iterations."
+        "iterations. Lost at gate k: of the episodes that reach gate k (pooled over "
+        "seeds), the share that does not pass it."
     )
     return "\n".join(lines) + "\n"
+
+
+def gate_losses_table(rows: Sequence[Mapping[str, Any]]) -> list[str]:
+    """Markdown lines: per scenario and formulation, % lost at each gate (pooled)."""
+    pooled = pooled_gate_losses(rows)
+    width = max((len(v) for v in pooled.values()), default=0)
+    header = ["Scenario", "Formulation", *(f"lost at {k}" for k in range(width))]
+    lines = ["| " + " | ".join(header) + " |", "|" + "---|" * len(header)]
+    for (scenario, reward), losses in pooled.items():
+        cells = [_cell(None if x is None else 100 * x, ".1f") for x in losses]
+        cells += [""] * (width - len(cells))
+        lines.append(f"| {scenario} | {reward} | " + " | ".join(cells) + " |")
+    return lines

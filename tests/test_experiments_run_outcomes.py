@@ -138,3 +138,27 @@ def test_rows_repeated_by_a_resumed_run_count_once():
     # 4 iterations, the last two from the resumed segment
     assert row["tail_success_rate"] == pytest.approx((0.0 + 0.0 + 0.9 + 0.9) / 4)
     assert row["tail_learning_rate"] == pytest.approx(1.5e-3)
+
+
+def test_gate_losses_isolate_each_gates_own_loss():
+    # 10% lost at gate 1, then none, then 50% of those left at the last gate
+    assert ro.gate_losses([1.0, 0.9, 0.9, 0.45]) == pytest.approx(
+        [0.0, 0.1, 0.0, 0.5]
+    )
+    # a gate no episode reaches has no loss to report
+    assert ro.gate_losses([0.5, 0.0, 0.0]) == pytest.approx([0.5, 1.0, None])
+
+
+def test_gate_losses_pool_the_seeds_episodes_in_the_table():
+    a = run("sugeno", 5, 0.6, 5.0, 0.4)
+    b = run("sugeno", 8, 0.2, 3.0, 0.8)
+    a["per_gate_success"] = [1.0, 0.8, 0.6]
+    b["per_gate_success"] = [1.0, 0.4, 0.2]
+    rows = ro.run_rows({"hard": {"runs": [a, b]}}, {})
+    assert rows[0]["gate_losses"] == pytest.approx([0.0, 0.2, 0.25])
+    # pooled: 1.0, 0.6, 0.4 of the episodes pass gates 0-2 -> 0, 40, 33.3% lost
+    pooled = ro.pooled_gate_losses(rows)
+    assert pooled[("hard", "sugeno")] == pytest.approx([0.0, 0.4, 1 / 3])
+    table = ro.outcomes_table(rows)
+    assert "| Scenario | Formulation | lost at 0 | lost at 1 | lost at 2 |" in table
+    assert "| hard | sugeno | 0.0 | 40.0 | 33.3 |" in table
