@@ -1,0 +1,151 @@
+"""Which legs of a Hard course lose the laps: every gate attempt of the H200's
+1200-iteration Hard policies in MuJoCo's C engine (fars_jax.replay) on the first N of
+fars-eval's 5000 tracks, with the leg's geometry.
+
+PYTHONPATH=. JAX_PLATFORMS=cpu python docs/data/2026-12-23-cpu-hard-lost-legs/analyse.py N [ROWS]
+python docs/data/2026-12-23-cpu-hard-lost-legs/analyse.py --tables ROWS
+
+An attempt at gate k is an episode that has passed gates 0..k-1; it is lost if the
+episode ends (a collision, on Hard) before passing k. Per attempt: k, the leg's length
+in the horizontal plane (from gate k-1, or the start for k = 0), its height change,
+the turn (angle from gate k-1's normal to the leg plus from the leg to gate k's
+normal), whether gate k-1 lies on gate k's exit side, and what was touched.
+Writes ROWS (default /tmp/attempts.json, one row per attempt: 13 MB for N = 600, so
+not committed) and prints the tables of README.md; ``--tables ROWS`` prints them again.
+"""
+
+from __future__ import annotations
+
+import json
+import sys
+from pathlib import Path
+
+import numpy as np
+
+from fars_jax.export import read_metadata
+from fars_jax.replay import replay
+
+POLICIES = Path(__file__).resolve().parents[1] / "2026-12-21-gpu-h200-job" / "policies" / "hard_1200"
+
+
+def leg(track, k: int, start: np.ndarray) -> dict:
+    """The geometry of the leg into gate k (from gate k-1, or the start)."""
+    g, n = track.gate_pos, track.gate_normal
+    prev = g[k - 1] if k > 0 else start
+    prev_n = n[k - 1] if k > 0 else n[0]  # the start faces gate 0 along its normal
+    d = g[k, :2] - prev[:2]
+    length = float(np.linalg.norm(d))
+    u = d / max(length, 1e-9)
+    angle = lambda a, b: float(np.degrees(np.arccos(np.clip(a @ b, -1.0, 1.0))))
+    return {
+        "length": length,
+        "dz": float(g[k, 2] - prev[2]),
+        "turn": angle(prev_n[:2], u) + angle(u, n[k, :2]),
+        "exit_side": bool((prev[:2] - g[k, :2]) @ n[k, :2] > 0),
+    }
+
+
+def attempts(policy: Path, episodes: int) -> list[dict]:
+    flights, _ = replay(policy, episodes=episodes, seed=1_000_003, eval_episodes=5000)
+    meta = read_metadata(policy)
+    rows = []
+    for e, f in enumerate(flights):
+        for k in range(min(f.gates_passed + 1, f.track.num_gates)):
+            lost = k == f.gates_passed
+            rows.append(
+                {
+                    "reward": meta["reward"],
+                    "seed": int(meta["seed"]),
+                    "episode": e,
+                    "gate": k,
+                    "lost": lost,
+                    "end": f.end if lost else "",
+                    "hit": f.hit if lost else "",
+                    **leg(f.track, k, f.qpos[0, :3]),
+                }
+            )
+    return rows
+
+
+def rate(rows: list[dict]) -> str:
+    lost = sum(r["lost"] for r in rows)
+    return f"{100 * lost / max(len(rows), 1):.1f} ({lost}/{len(rows)})"
+
+
+def tables(rows: list[dict]) -> None:
+    print("| gate | attempts | lost % | leg length m (mean) | turn deg (mean) | exit side % |")
+    print("|---|---|---|---|---|---|")
+    for k in sorted({r["gate"] for r in rows}):
+        at = [r for r in rows if r["gate"] == k]
+        print(
+            f"| {k} | {len(at)} | {rate(at)} | {np.mean([r['length'] for r in at]):.2f} | "
+            f"{np.mean([r['turn'] for r in at]):.0f} | "
+            f"{100 * np.mean([r['exit_side'] for r in at]):.0f} |"
+        )
+    inner = [r for r in rows if r["gate"] > 0]
+    print("\nGates 1-7, lost % by the leg's feature:\n")
+    print("| feature | bin | lost % (lost/attempts) |")
+    print("|---|---|---|")
+    bins = {
+        "length": [0, 1.5, 2.0, 2.5, 3.0, 9],
+        "turn": [0, 60, 90, 120, 150, 360],
+        "dz": [-2, -1.0, -0.25, 0.25, 1.0, 2],
+    }
+    for name, edges in bins.items():
+        for lo, hi in zip(edges[:-1], edges[1:]):
+            at = [r for r in inner if lo <= r[name] < hi]
+            print(f"| {name} | [{lo}, {hi}) | {rate(at)} |")
+    for side in (False, True):
+        at = [r for r in inner if r["exit_side"] == side]
+        print(f"| exit side | {side} | {rate(at)} |")
+    for short in (True, False):
+        for k_end in (True, False):
+            at = [r for r in inner if (r["length"] < 2.0) == short
+                  and (r["gate"] in (1, 7)) == k_end]
+            print(f"| leg < 2 m: {short}, gate 1 or 7: {k_end} | | {rate(at)} |")
+    lengths = [0, 1.5, 2.0, 2.5, 9]
+    for name, edges, of in (
+        ("turn deg", [0, 60, 90, 120, 150, 360], lambda r: r["turn"]),
+        ("abs(dz) m", [0, 0.25, 0.75, 1.25, 2], lambda r: abs(r["dz"])),
+    ):
+        cols = list(zip(edges[:-1], edges[1:]))
+        print(f"\nGates 1-7, lost % (attempts) by leg length (rows) and {name}:\n")
+        print("| length m | " + " | ".join(f"[{a}, {b})" for a, b in cols) + " |")
+        print("|---|" + "---|" * len(cols))
+        for lo, hi in zip(lengths[:-1], lengths[1:]):
+            cells = []
+            for a, b in cols:
+                at = [r for r in inner if lo <= r["length"] < hi and a <= of(r) < b]
+                lost = sum(r["lost"] for r in at)
+                cells.append(f"{100 * lost / max(len(at), 1):.1f} ({len(at)})")
+            print(f"| [{lo}, {hi}) | " + " | ".join(cells) + " |")
+    print("\nGates 1-7, lost % on legs under / from 2 m, and what the lost touched:\n")
+    print("| formulation | legs < 2 m | legs >= 2 m | lost touching the active gate | "
+          "the gate just passed | the floor |")
+    print("|---|---|---|---|---|---|")
+    for reward in ("nonfuzzy", "mamdani", "sugeno"):
+        mine = [r for r in inner if r["reward"] == reward]
+        lost = [r for r in mine if r["lost"]]
+        touched = lambda k: sum(  # noqa: E731
+            r["hit"].startswith(f"gate{r['gate'] + k}_") for r in lost
+        )
+        print(
+            f"| {reward} | {rate([r for r in mine if r['length'] < 2])} | "
+            f"{rate([r for r in mine if r['length'] >= 2])} | {touched(0)} | "
+            f"{touched(-1)} | {sum(r['hit'] == 'floor' for r in lost)} |"
+        )
+
+
+def main() -> None:
+    if sys.argv[1:2] == ["--tables"]:
+        tables(json.loads(Path(sys.argv[2]).read_text()))
+        return
+    episodes = int(sys.argv[1]) if len(sys.argv) > 1 else 200
+    out = Path(sys.argv[2] if len(sys.argv) > 2 else "/tmp/attempts.json")
+    rows = [r for i in range(15) for r in attempts(POLICIES / f"run{i}.npz", episodes)]
+    out.write_text(json.dumps(rows) + "\n")
+    tables(rows)
+
+
+if __name__ == "__main__":
+    main()
