@@ -2,7 +2,7 @@
 1200-iteration Hard policies in MuJoCo's C engine (fars_jax.replay) on the first N of
 fars-eval's 5000 tracks, with the leg's geometry.
 
-PYTHONPATH=. JAX_PLATFORMS=cpu python docs/data/2026-12-23-cpu-hard-lost-legs/analyse.py N [ROWS]
+PYTHONPATH=. JAX_PLATFORMS=cpu python docs/data/2026-12-23-cpu-hard-lost-legs/analyse.py N [ROWS [FOLDER]]
 python docs/data/2026-12-23-cpu-hard-lost-legs/analyse.py --tables ROWS
 
 An attempt at gate k is an episode that has passed gates 0..k-1; it is lost if the
@@ -10,6 +10,8 @@ episode ends (a collision, on Hard) before passing k. Per attempt: k, the leg's 
 in the horizontal plane (from gate k-1, or the start for k = 0), its height change,
 the turn (angle from gate k-1's normal to the leg plus from the leg to gate k's
 normal), whether gate k-1 lies on gate k's exit side, and what was touched.
+FOLDER (default: the H200's hard_1200 policies) is any folder of fars-export policies;
+its Hard ones are flown (a study's policies hold every scenario's).
 Writes ROWS (default /tmp/attempts.json, one row per attempt: 13 MB for N = 600, so
 not committed) and prints the tables of README.md; ``--tables ROWS`` prints them again.
 """
@@ -142,7 +144,10 @@ def main() -> None:
         return
     episodes = int(sys.argv[1]) if len(sys.argv) > 1 else 200
     out = Path(sys.argv[2] if len(sys.argv) > 2 else "/tmp/attempts.json")
-    rows = [r for i in range(15) for r in attempts(POLICIES / f"run{i}.npz", episodes)]
+    folder = Path(sys.argv[3]) if len(sys.argv) > 3 else POLICIES
+    policies = sorted(folder.glob("run*.npz"), key=lambda f: int(f.stem[3:]))
+    hard = [f for f in policies if read_metadata(f)["scenario"] == "hard"]
+    rows = [r for f in hard for r in attempts(f, episodes)]
     out.write_text(json.dumps(rows) + "\n")
     tables(rows)
 
