@@ -430,9 +430,11 @@ def test_kl_stop_skips_the_steps_after_the_threshold():
     # A bar never reached changes nothing.
     loose, m_loose = one(kl_stop=1e9)
     assert float(m_loose["sgd_steps"]) == 1.0
-    # (to float contraction: the selects change XLA's fusion, ~1e-7 relative)
+    # (to float contraction: the selects change XLA's fusion, ~1e-7 relative; an
+    # element near 0 moved 2e-9 in one CI run, so atol sits at 1e-7 of weights of
+    # ~0.1, far under the iteration's steps, which move each weight array by ~6e-3)
     jax.tree_util.tree_map(
-        lambda a, b: np.testing.assert_allclose(a, b, rtol=1e-5, atol=1e-9),
+        lambda a, b: np.testing.assert_allclose(a, b, rtol=1e-5, atol=1e-7),
         loose.params,
         free.params,
     )
