@@ -216,8 +216,12 @@ pack() {
     mkdir -p "$WORK/policies/$sc"
     # one process for all runs (one JAX start-up), with the job's PYTHONPATH: a
     # collect call's shell need not have the wheels' path; a failure is logged to
-    # export.log and packs nothing, so the next pack tries again
-    PYTHONPATH="$(cat "$WORK/pythonpath" 2>/dev/null)" python3 - "$src" "$WORK/policies/$sc" \
+    # export.log and packs nothing, so the next pack tries again. On the CPU: a
+    # JAX process on the GPU takes 75% of its memory, and the job's step running
+    # beside it then fails (the H100 of 2026-12-23: extend's trajectory figure,
+    # CUDA_ERROR_OUT_OF_MEMORY)
+    JAX_PLATFORMS=cpu PYTHONPATH="$(cat "$WORK/pythonpath" 2>/dev/null)" \
+      python3 - "$src" "$WORK/policies/$sc" \
       >> "$WORK/export.log" 2>&1 <<'PY' || { echo "export $sc failed (export.log)"; continue; }
 import json, pathlib, sys
 from fars_jax.export import export_main

@@ -240,3 +240,14 @@ def test_extend_continues_the_studys_runs_of_a_scenario(tmp_path):
     assert json.loads((branch / "eval.json").read_text())["episodes"] == 4
     with tarfile.open(tmp_path / "out" / "policies.tgz") as tgz:
         assert {"study/run0.npz", "extended_easy/run0.npz"} <= set(tgz.getnames())
+
+
+def test_the_packs_policy_export_stays_off_the_gpu():
+    """A collect call's export runs beside the job's step: on the GPU its JAX process
+    would take 75% of the card's memory (the H100 of 2026-12-23: the extension's
+    trajectory figure failed with CUDA_ERROR_OUT_OF_MEMORY). The GPU itself is not
+    here, so this checks the one command that starts the export."""
+    text = SCRIPT.read_text()
+    export = text[: text.index("from fars_jax.export import export_main")]
+    launch = export[export.rindex("\n    # one process for all runs") :]
+    assert re.search(r"\n\s+JAX_PLATFORMS=cpu PYTHONPATH=.*\\\n\s+python3 - ", launch)
