@@ -48,7 +48,11 @@
 # value_norm: rl_games' value normalisation, --set value_normalization=true;
 # entropy0: no entropy bonus, rl_games' IsaacLab quadcopter's, --set entropy_cost=0;
 # entropy_anneal: the bonus 0.01 constant (a same-program control) or falling to 0 at
-# the last iteration, --sweep entropy_final=0.01,0, seeds 5, 8 (12 runs)).
+# the last iteration, --sweep entropy_final=0.01,0, seeds 5, 8 (12 runs);
+# crash_horizon: what a crash costs against what the next seconds earn, the crash
+# penalty die 5 (the default) / 10 x the discount 0.99 (a 1 s horizon at 100 Hz) /
+# 0.995, seeds 5, 8 (24 runs; Hard's runs continued to 800 iterations flew faster
+# laps and finished no more of them)).
 # extend:NAME:ITERS continues every run of the scenario's protocol folder to ITERS
 # iterations (fars-train --from) into $WORK/extended/NAME, then evaluates it and draws
 # its figures (the iteration budget a bar needs); without that folder, the study's
@@ -123,6 +127,7 @@ declare -A ABLATIONS=(
   [gaussian]="--set policy_distribution=normal"
   [kl016]="--set kl_target=0.016"
   [kl_sweep]="--seeds 5,8 --sweep kl_target=0.008,0.016"
+  [crash_horizon]="--seeds 5,8 --sweep die=5,10 --sweep discount=0.99,0.995"
   [retreat_half]="--rewards mamdani,sugeno --sweep vd_retreat=0,0.5"
   [clip5]="--set obs_norm_clip=5"
   [decimation2]="--env decimation=2"
