@@ -48,12 +48,16 @@ def leg(track, k: int, start: np.ndarray) -> dict:
 
 
 def attempts(policy: Path, episodes: int) -> list[dict]:
-    flights, _ = replay(policy, episodes=episodes, seed=1_000_003, eval_episodes=5000)
+    flights, env = replay(policy, episodes=episodes, seed=1_000_003, eval_episodes=5000)
     meta = read_metadata(policy)
     rows = []
     for e, f in enumerate(flights):
+        q, passes = f.qpos[:, :3], np.nonzero(np.diff(f.gates) > 0)[0]
         for k in range(min(f.gates_passed + 1, f.track.num_gates)):
             lost = k == f.gates_passed
+            # the speed at the pass of gate k-1 (between steps t and t + 1), m/s
+            t = passes[k - 1] if k > 0 else None
+            entry = 0.0 if t is None else float(np.linalg.norm(q[t + 1] - q[t]) / env.dt)
             rows.append(
                 {
                     "reward": meta["reward"],
@@ -63,6 +67,7 @@ def attempts(policy: Path, episodes: int) -> list[dict]:
                     "lost": lost,
                     "end": f.end if lost else "",
                     "hit": f.hit if lost else "",
+                    "entry_speed": entry,
                     **leg(f.track, k, f.qpos[0, :3]),
                 }
             )
@@ -121,6 +126,22 @@ def tables(rows: list[dict]) -> None:
                 lost = sum(r["lost"] for r in at)
                 cells.append(f"{100 * lost / max(len(at), 1):.1f} ({len(at)})")
             print(f"| [{lo}, {hi}) | " + " | ".join(cells) + " |")
+    if all("entry_speed" in r for r in inner):
+        print("\nGates 1-7, the speed at the pass of the gate before (m/s, mean) and the "
+              "lost % by it, legs under 2 m:\n")
+        edges = [0, 3, 3.5, 4, 4.5, 20]
+        cols = list(zip(edges[:-1], edges[1:]))
+        print("| formulation | entry speed, legs < 2 m | >= 2 m | "
+              + " | ".join(f"lost at [{a}, {b}) m/s" for a, b in cols) + " |")
+        print("|---|---|---|" + "---|" * len(cols))
+        for reward in ("nonfuzzy", "mamdani", "sugeno"):
+            mine = [r for r in inner if r["reward"] == reward]
+            short = [r for r in mine if r["length"] < 2]
+            cells = [rate([r for r in short if a <= r["entry_speed"] < b])
+                     for a, b in cols]
+            print(f"| {reward} | {np.mean([r['entry_speed'] for r in short]):.2f} | "
+                  f"{np.mean([r['entry_speed'] for r in mine if r['length'] >= 2]):.2f} | "
+                  + " | ".join(cells) + " |")
     print("\nGates 1-7, lost % on legs under / from 2 m, and what the lost touched:\n")
     print("| formulation | legs < 2 m | legs >= 2 m | lost touching the active gate | "
           "the gate just passed | the floor |")
