@@ -1,6 +1,6 @@
-"""Which legs of a Hard course lose the laps: every gate attempt of the H200's
-1200-iteration Hard policies in MuJoCo's C engine (fars_jax.replay) on the first N of
-fars-eval's 5000 tracks, with the leg's geometry.
+"""Which legs of a Hard course lose the laps: every gate attempt of a folder of Hard
+policies in MuJoCo's C engine (fars_jax.replay) on the first N of fars-eval's 5000
+tracks, with the leg's geometry and its entry speed.
 
 PYTHONPATH=. JAX_PLATFORMS=cpu python docs/data/2026-12-23-cpu-hard-lost-legs/analyse.py N [ROWS [FOLDER]]
 python docs/data/2026-12-23-cpu-hard-lost-legs/analyse.py --tables ROWS
@@ -9,7 +9,8 @@ An attempt at gate k is an episode that has passed gates 0..k-1; it is lost if t
 episode ends (a collision, on Hard) before passing k. Per attempt: k, the leg's length
 in the horizontal plane (from gate k-1, or the start for k = 0), its height change,
 the turn (angle from gate k-1's normal to the leg plus from the leg to gate k's
-normal), whether gate k-1 lies on gate k's exit side, and what was touched.
+normal), whether gate k-1 lies on gate k's exit side, the speed at the pass of gate
+k-1 (0 for k = 0) and what was touched.
 FOLDER (default: the H200's hard_1200 policies) is any folder of fars-export policies;
 its Hard ones are flown (a study's policies hold every scenario's).
 Writes ROWS (default /tmp/attempts.json, one row per attempt: 13 MB for N = 600, so
@@ -74,9 +75,11 @@ def attempts(policy: Path, episodes: int) -> list[dict]:
     return rows
 
 
-def rate(rows: list[dict]) -> str:
+def rate(rows: list[dict], counts: bool = True) -> str:
+    """Lost % of the attempts, with (lost/attempts) or, without counts, (attempts)."""
     lost = sum(r["lost"] for r in rows)
-    return f"{100 * lost / max(len(rows), 1):.1f} ({lost}/{len(rows)})"
+    share = f"{100 * lost / max(len(rows), 1):.1f}"
+    return f"{share} ({lost}/{len(rows)})" if counts else f"{share} ({len(rows)})"
 
 
 def tables(rows: list[dict]) -> None:
@@ -120,11 +123,11 @@ def tables(rows: list[dict]) -> None:
         print("| length m | " + " | ".join(f"[{a}, {b})" for a, b in cols) + " |")
         print("|---|" + "---|" * len(cols))
         for lo, hi in zip(lengths[:-1], lengths[1:]):
-            cells = []
-            for a, b in cols:
-                at = [r for r in inner if lo <= r["length"] < hi and a <= of(r) < b]
-                lost = sum(r["lost"] for r in at)
-                cells.append(f"{100 * lost / max(len(at), 1):.1f} ({len(at)})")
+            cells = [
+                rate([r for r in inner if lo <= r["length"] < hi and a <= of(r) < b],
+                     counts=False)
+                for a, b in cols
+            ]
             print(f"| [{lo}, {hi}) | " + " | ".join(cells) + " |")
     if all("entry_speed" in r for r in inner):
         print("\nGates 1-7, the speed at the pass of the gate before (m/s, mean) and the "
