@@ -52,7 +52,11 @@
 # crash_horizon: what a crash costs against what the next seconds earn, the crash
 # penalty die 5 (the default) / 10 x the discount 0.99 (a 1 s horizon at 100 Hz) /
 # 0.995, seeds 5, 8 (24 runs; Hard's runs continued to 800 iterations flew faster
-# laps and finished no more of them)).
+# laps and finished no more of them); hard_levers: crash_horizon's 2 x 2 grid and,
+# each alone beside the control, the KL target 0.016, the entropy bonus falling to
+# 0 and half the retreat charge (a no-op for nonfuzzy: its runs there repeat the
+# control's), seeds 5, 8: 7 variants, 42 runs in ONE program (--skip-variant
+# leaves out the other cells of the cross product), instead of four ablations).
 # extend:NAME:ITERS continues every run of the scenario's protocol folder to ITERS
 # iterations (fars-train --from) into $WORK/extended/NAME, then evaluates it and draws
 # its figures (the iteration budget a bar needs); without that folder, the study's
@@ -137,6 +141,7 @@ declare -A ABLATIONS=(
   [value_norm]="--set value_normalization=true"
   [entropy0]="--set entropy_cost=0"
   [entropy_anneal]="--seeds 5,8 --set entropy_final=0.01 --sweep entropy_final=0.01,0"
+  [hard_levers]="--seeds 5,8 --sweep die=5,10 --sweep discount=0.99,0.995 --sweep kl_target=0.008,0.016 --set entropy_final=0.01 --sweep entropy_final=0.01,0 --sweep vd_retreat=0,0.5 --skip-variant kl_target=0.016,entropy_final=0 --skip-variant kl_target=0.016,vd_retreat=0.5 --skip-variant entropy_final=0,vd_retreat=0.5 --skip-variant kl_target=0.016,die=10 --skip-variant kl_target=0.016,discount=0.995 --skip-variant entropy_final=0,die=10 --skip-variant entropy_final=0,discount=0.995 --skip-variant vd_retreat=0.5,die=10 --skip-variant vd_retreat=0.5,discount=0.995"
 )
 
 # one_of WORD LIST: whether WORD is a word of the space-separated LIST

@@ -115,6 +115,8 @@ class Protocol:
     """``fars-train --shard`` (what --devices splits: runs, or every run's envs)."""
     sweeps: tuple[str, ...] = ()
     """``fars-train --sweep FIELD=V1,V2`` items (variants; figures group by them)."""
+    skip_variants: tuple[str, ...] = ()
+    """``fars-train --skip-variant FIELD=V,...`` items (variants left out)."""
     one_program: bool = False
     """Train every scenario's runs as ONE fars-train program (``--sweep
     scenario=...``) into ``RESULTS/study``, evaluate them in one fars-eval."""
@@ -169,6 +171,8 @@ class Protocol:
             argv += ["--sweep", f"{TRACK_FIELD}={','.join(self.scenarios)}"]
         for item in self.sweeps:
             argv += ["--sweep", item]
+        for item in self.skip_variants:
+            argv += ["--skip-variant", item]
         return argv
 
     def eval_argv(
@@ -197,6 +201,8 @@ class Protocol:
             request["env"] = list(self.env_overrides)
         if self.sweeps:
             request["sweep"] = list(self.sweeps)
+        if self.skip_variants:
+            request["skip_variant"] = list(self.skip_variants)
         if self.one_program:
             request["scenarios"] = list(self.scenarios)
         return request
@@ -338,6 +344,15 @@ def build_parser() -> argparse.ArgumentParser:
         "tables treat each formulation x variant as its own group",
     )
     parser.add_argument(
+        "--skip-variant",
+        dest="skip_variants",
+        action="append",
+        default=[],
+        metavar="FIELD=V[,FIELD=V...]",
+        help="passed to fars-train --skip-variant: leave out the swept variants with "
+        "all of these values, repeatable",
+    )
+    parser.add_argument(
         "--devices",
         default=None,
         metavar="all|N",
@@ -392,10 +407,11 @@ def parse_args(argv: Sequence[str] | None = None) -> Protocol:
 
     try:  # fail here, not in the first fars-train
         parse_overrides(ns.overrides)
-        if ns.sweeps:
-            from fars_jax.ppo.run import parse_sweep
+        if ns.sweeps or ns.skip_variants:
+            from fars_jax.ppo.run import parse_skip_variants, parse_sweep
 
-            parse_sweep(ns.sweeps)
+            study = [f"{TRACK_FIELD}={','.join(ns.scenarios)}"] * ns.one_program
+            parse_skip_variants(ns.skip_variants, parse_sweep(study + ns.sweeps))
         if ns.env_overrides or ns.env_preset:  # imports the env: only when asked
             from fars_jax.env.racing import env_preset_items, parse_env_overrides
 
@@ -433,6 +449,7 @@ def parse_args(argv: Sequence[str] | None = None) -> Protocol:
         devices=ns.devices,
         shard=ns.shard,
         sweeps=tuple(ns.sweeps),
+        skip_variants=tuple(ns.skip_variants),
         one_program=ns.one_program,
         policies=ns.policies,
     )

@@ -85,11 +85,14 @@ def run(
     sections: tuple[str, ...] = DEFAULT_SECTIONS,
     profile_dir: str | None = None,
     contacts: str = "mjx",
+    ppo_runs: tuple[int, ...] | None = None,
 ) -> dict[str, Any]:
     """Times ``sections`` (a subset of SECTIONS) and returns the results dict (one
-    entry per timed part, ratios, and ``meta``); ``log`` gets a line per part. With
-    ``profile_dir`` (and the ppo section), one chunk of one run is traced there with
-    ``jax.profiler`` after it is timed (``python -m fars_jax.trace_summary DIR``).
+    entry per timed part, ratios, and ``meta``); ``log`` gets a line per part. The
+    ppo section times each run count of ``ppo_runs`` (default 1 and ``runs``). With
+    ``profile_dir`` (and the ppo section), one chunk of the smallest of them is
+    traced there with ``jax.profiler`` after it is timed (``python -m
+    fars_jax.trace_summary DIR``).
     ``contacts`` is the ppo and rate sections' `EnvConfig.contacts` (the step
     section times both)."""
     check_sections(sections)
@@ -120,10 +123,11 @@ def run(
         # 4 + 5. PPO: update alone and whole iterations, 1 run and `runs` runs
         ppo_env = make(scenario, "mamdani", contacts=contacts)
         trainer = Trainer(cfg, ppo_env, train_wrapper=AutoReset)
-        for num_runs in sorted({1, runs}):
+        counts = sorted(set(ppo_runs or (1, runs)))
+        for num_runs in counts:
             p = results[f"ppo_{num_runs}_runs"] = _ppo_timings(
                 trainer, num_runs, iterations, repeats,
-                profile_dir if num_runs == 1 else None,
+                profile_dir if num_runs == counts[0] else None,
             )  # fmt: skip
             log(
                 f"PPO {num_runs} run(s): {p['iteration_s'] * 1e3:.1f} ms/iteration, "
@@ -455,6 +459,13 @@ def main(argv: list[str] | None = None) -> None:
         "--runs", type=int, default=15, help="runs vmapped in the sweep test"
     )
     p.add_argument(
+        "--ppo-runs",
+        default=None,
+        metavar="N[,N...]",
+        help="the run counts the ppo section times (default: 1 and --runs); "
+        "--profile traces the smallest",
+    )
+    p.add_argument(
         "--iterations", type=int, default=5, help="iterations per timed chunk"
     )
     p.add_argument("--repeats", type=int, default=3)
@@ -474,7 +485,8 @@ def main(argv: list[str] | None = None) -> None:
         "--profile",
         default=None,
         metavar="DIR",
-        help="trace one timed chunk of the 1-run PPO into DIR (jax.profiler; "
+        help="trace one timed chunk of the ppo section's smallest run count (1 by "
+        "default) into DIR (jax.profiler; "
         "summarise with python -m fars_jax.trace_summary DIR)",
     )
     p.add_argument(
@@ -497,13 +509,21 @@ def main(argv: list[str] | None = None) -> None:
     for name in ("num_envs", "horizon", "runs", "iterations", "repeats"):
         if getattr(a, name) < 1:
             p.error(f"--{name.replace('_', '-')} must be >= 1")
+    ppo_runs = None
+    if a.ppo_runs is not None:
+        try:
+            ppo_runs = tuple(int(x) for x in a.ppo_runs.split(",") if x.strip())
+        except ValueError:
+            ppo_runs = ()
+        if not ppo_runs or min(ppo_runs) < 1:
+            p.error(f"--ppo-runs {a.ppo_runs!r}: expected run counts >= 1, e.g. 1,45")
 
     def log(line: str) -> None:  # partial results survive a cut-short benchmark
         print(f"bench: {line}", file=sys.stderr, flush=True)
 
     r = run(
         a.scenario, a.num_envs, a.horizon, a.runs, a.iterations, a.repeats, log,
-        sections, a.profile, a.contacts,
+        sections, a.profile, a.contacts, ppo_runs,
     )  # fmt: skip
     text = format_results(r)
     print(text)

@@ -11,7 +11,7 @@ def test_bench_tiny_reports_every_section(tmp_path, capsys):
     out = tmp_path / "bench.json"
     bench.main(
         [
-            "--num-envs", "4", "--horizon", "2", "--runs", "1",
+            "--num-envs", "4", "--horizon", "2", "--ppo-runs", "2",
             "--iterations", "1", "--repeats", "1", "--out", str(out),
             "--profile", str(tmp_path / "prof"),
         ]
@@ -24,10 +24,10 @@ def test_bench_tiny_reports_every_section(tmp_path, capsys):
     assert r["ratio_analytic_to_mjx_contacts"] == pytest.approx(
         analytic / r["env_step"]["env_steps_per_s"]
     )
-    p = r["ppo_1_runs"]
-    assert p["iteration_s"] > 0 and p["runs"] == 1
-    # 4 envs x 2 steps per iteration
-    assert abs(p["end_to_end_env_steps_per_s"] * p["iteration_s"] - 8) < 1e-6
+    p = r["ppo_2_runs"]  # --ppo-runs: only the counts asked for
+    assert p["iteration_s"] > 0 and p["runs"] == 2 and "ppo_1_runs" not in r
+    # 2 runs x 4 envs x 2 steps per iteration
+    assert abs(p["end_to_end_env_steps_per_s"] * p["iteration_s"] - 16) < 1e-6
     captured = capsys.readouterr()
     # progress lines as each section finishes, then the table
     assert captured.err.count("bench: PPO") == 1
@@ -55,6 +55,11 @@ def test_bench_sections_subset_and_bad_name(tmp_path, capsys):
     assert err.value.code == 2
     msg = capsys.readouterr().err
     assert "'gpu'" in msg and "step,fuzzy,ppo,rate" in msg
+    for bad in ("0,45", "many"):
+        with pytest.raises(SystemExit) as err:
+            bench.main(["--sections", "ppo", "--ppo-runs", bad])
+        assert err.value.code == 2
+        assert "expected run counts >= 1, e.g. 1,45" in capsys.readouterr().err
 
 
 def test_bench_rate_section_times_both_control_rates(tmp_path, capsys):

@@ -557,6 +557,24 @@ def test_devices_and_env_preset_reach_fars_train():
     assert "--shard" not in argv  # fars-train's default unless asked
 
 
+def test_skip_variant_reaches_fars_train_and_is_checked_first(capsys):
+    p = paper.parse_args(
+        ["--sweep", "die=5,10", "--sweep", "discount=0.99,0.995",
+         "--skip-variant", "die=10,discount=0.995"]
+    )  # fmt: skip
+    argv = p.train_argv("hard")
+    assert argv[argv.index("--skip-variant") + 1] == "die=10,discount=0.995"
+    assert p.train_request()["skip_variant"] == ["die=10,discount=0.995"]
+    # a study's scenario sweep is a swept field to leave values of
+    study = paper.parse_args(["--one-program", "--env", "contacts=analytic",
+                              "--skip-variant", "scenario=medium"])  # fmt: skip
+    assert "--skip-variant" in study.train_argv(paper.STUDY)
+    with pytest.raises(SystemExit) as err:
+        paper.parse_args(["--sweep", "die=5,10", "--skip-variant", "die=7"])
+    assert err.value.code == 2
+    assert "die=7 is not among its swept values (5.0,10.0)" in capsys.readouterr().err
+
+
 def test_shard_reaches_fars_train_and_bad_value_exits_2(capsys):
     p = paper.parse_args(["--devices", "2", "--shard", "envs"])
     for argv in (p.train_argv("easy"), p.train_argv("easy", resume=True)):

@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import dataclasses
 import json
+import re
 
 import jax
 import jax.numpy as jnp
@@ -18,7 +19,13 @@ from fars_jax.fuzzy.cli import surface
 from fars_jax.fuzzy.spec import system_from_spec
 from fars_jax.ppo.cli import train_main
 from fars_jax.ppo.config import PPOConfig, PPOHyper
-from fars_jax.ppo.run import SweepSpec, build, parse_sweep
+from fars_jax.ppo.run import (
+    SweepSpec,
+    build,
+    parse_skip_variants,
+    parse_sweep,
+    sweep_variants,
+)
 
 CFG = PPOConfig(
     num_envs=4,
@@ -171,6 +178,10 @@ def test_bad_sweeps_are_refused_with_the_valid_fields(tmp_path, capsys):
          "sweep vd_potential instead"),
         (["--env", "vd_mode=potential"], "vd is 0 (the defaults pay R per metre"),
         (["--fuzzy-spec", str(tmp_path / "missing.json")], "cannot read"),
+        (["--sweep", "vd=1,2", "--skip-variant", "gate=1"], "gate is not swept"),
+        (["--sweep", "vd=1,2", "--skip-variant", "vd=3"], "not among its swept"),
+        (["--sweep", "vd=1,2", "--skip-variant", "vd=1", "--skip-variant", "vd=2"],
+         "leaves no variant"),
     ]:
         out = tmp_path / "never"
         with pytest.raises(SystemExit) as err:
@@ -178,6 +189,32 @@ def test_bad_sweeps_are_refused_with_the_valid_fields(tmp_path, capsys):
         assert err.value.code == 2, args
         assert message in capsys.readouterr().err, args
         assert not out.exists()
+
+
+def test_skip_variant_leaves_out_the_matching_variants_only():
+    sweep = parse_sweep(["die=5,10", "discount=0.99,0.995", "kl_target=0.008,0.016"])
+    skip = parse_skip_variants(
+        ["kl_target=0.016,die=10", "kl_target=0.016,discount=0.995"], sweep
+    )
+    assert skip == ({"kl_target": 0.016, "die": 10.0},
+                    {"kl_target": 0.016, "discount": 0.995})  # fmt: skip
+    kept = sweep_variants(sweep, skip)
+    # the 2 x 2 crash grid at the control's KL target, and the KL target alone
+    assert len(sweep_variants(sweep)) == 8 and len(kept) == 5
+    assert {"die": 5.0, "discount": 0.99, "kl_target": 0.016} in kept
+    assert all(v["kl_target"] == 0.008 for v in kept if v["die"] == 10.0)
+    spec = SweepSpec("hard", ("nonfuzzy",), (5, 8), CFG, sweep=sweep,
+                     skip_variants=skip)  # fmt: skip
+    assert [r["variant"] for r in spec.runs] == [0, 0, 1, 1, 2, 2, 3, 3, 4, 4]
+    again = SweepSpec.from_dict(json.loads(json.dumps(spec.to_dict())))
+    assert again.runs == spec.runs and again.skip_variants == skip
+    for items, message in [
+        (["die"], "expected FIELD=VALUE"),
+        (["die=5,die=10"], "die given twice"),
+        (["rules=paper"], "rules is not swept (swept: die, discount, kl_target)"),
+    ]:
+        with pytest.raises(ValueError, match=re.escape(message)):
+            parse_skip_variants(items, sweep)
 
 
 def test_parse_sweep_and_hyper_overrides():
@@ -251,15 +288,18 @@ def test_branch_continues_a_run_exactly_and_under_a_variant(
             assert b[key] == pytest.approx(a[key], rel=1e-4, abs=1e-6), key
     # under a variant: each source run continues under each new value
     var = tmp_path / "var"
+    # (--skip-variant: the paper table's runs under gate 10 only)
     train_main(
         ["--from", str(cli_sweep), "--out", str(var), "--iterations", "3",
-         "--no-progress", "--sweep", "gate=10,20", "--env", "miss_ends_episode=0"]
+         "--no-progress", "--sweep", "gate=10,20", "--env", "miss_ends_episode=0",
+         "--skip-variant", "rules=paper,gate=20"]
     )  # fmt: skip
     config = json.loads((var / "config.json").read_text())
     assert config["branched_from"] == {"dir": str(cli_sweep), "iteration": 2,
-                                       "runs": [0, 1, 0, 1, 2, 3, 2, 3]}  # fmt: skip
+                                       "runs": [0, 1, 2, 3, 2, 3]}  # fmt: skip
     assert config["env"] == {"miss_ends_episode": 0}
-    assert [r["iteration"] for r in _rows(var)] == [3] * 8
+    assert config["skip_variants"] == [{"rules": "paper", "gate": 20.0}]
+    assert [r["iteration"] for r in _rows(var)] == [3] * 6
     _figures_read_a_branch_with_its_history(cli_sweep, same, some, var)
     # --sweep of a swept field picks its variants (a study's Hard runs): the
     # monotone runs, as they went on in the source
@@ -318,17 +358,17 @@ def _figures_read_a_branch_with_its_history(source, same, some, var):
     assert [(r["iteration"], r["seed"], r["variant"]) for r in got] == [
         (1, 2, 0), (1, 2, 1), (2, 2, 0), (2, 2, 1)]  # fmt: skip
     assert got[1]["loss/total"] == source_rows[3]["loss/total"]
-    # under a new variant: runs 0, 1, 0, 1, 2, 3, 2, 3 of the source, iterations 1-2
+    # under a new variant: runs 0, 1, 2, 3, 2, 3 of the source, iterations 1-2
     got = read_metrics(var / "metrics.jsonl")
-    assert [r["iteration"] for r in got] == [1] * 8 + [2] * 8 + [3] * 8
-    by_source, own = [0, 1, 0, 1, 2, 3, 2, 3], _rows(var)
-    for j, row in enumerate(got[8:16]):
+    assert [r["iteration"] for r in got] == [1] * 6 + [2] * 6 + [3] * 6
+    by_source, own = [0, 1, 2, 3, 2, 3], _rows(var)
+    for j, row in enumerate(got[6:12]):
         assert row["variant"] == own[j]["variant"]
         assert row["loss/total"] == source_rows[4 + by_source[j]]["loss/total"]
     gone = source.parent / "moved"
     shutil.move(source, gone)
     try:
-        assert [r["iteration"] for r in read_metrics(var / "metrics.jsonl")] == [3] * 8
+        assert [r["iteration"] for r in read_metrics(var / "metrics.jsonl")] == [3] * 6
     finally:
         shutil.move(gone, source)
 

@@ -170,6 +170,15 @@ def _train_parser() -> argparse.ArgumentParser:
         + ", ".join(sweepable_fields()),
     )
     p.add_argument(
+        "--skip-variant",
+        action="append",
+        default=[],
+        metavar="FIELD=V[,FIELD=V...]",
+        help="leave out the variants of the --sweep cross product that have all of "
+        "these values, repeatable (one-at-a-time changes beside a control in one "
+        "program: --sweep a=0,1 --sweep b=0,1 --skip-variant a=1,b=1)",
+    )
+    p.add_argument(
         "--fuzzy-spec",
         type=Path,
         default=None,
@@ -288,7 +297,12 @@ def _spec_from_args(args: argparse.Namespace, parser: argparse.ArgumentParser):
 
     from fars_jax.env.racing import env_preset_items, parse_env_overrides
     from fars_jax.ppo.config import parse_overrides, preset
-    from fars_jax.ppo.run import SweepSpec, check_sweep, parse_sweep
+    from fars_jax.ppo.run import (
+        SweepSpec,
+        check_sweep,
+        parse_skip_variants,
+        parse_sweep,
+    )
 
     try:
         rewards, seeds = _picked_runs(args)
@@ -310,14 +324,16 @@ def _spec_from_args(args: argparse.Namespace, parser: argparse.ArgumentParser):
         env_overrides = parse_env_overrides(
             env_preset_items(args.env_preset) + list(args.env_overrides)
         )
+        sweep = parse_sweep(args.sweep)
         spec = SweepSpec(
             args.scenario or DEFAULT_SCENARIO,
             rewards,
             seeds,
             config,
             env_overrides,
-            sweep=parse_sweep(args.sweep),
+            sweep=sweep,
             fuzzy_spec=_read_fuzzy_spec(args.fuzzy_spec),
+            skip_variants=parse_skip_variants(args.skip_variant, sweep),
         )
         check_sweep(spec)
     except ValueError as err:
@@ -402,7 +418,7 @@ def _branch_spec(args: argparse.Namespace, parser, saved):
     """The branch's SweepSpec: ``saved`` with this command's options on top."""
     from fars_jax.env.racing import env_preset_items, parse_env_overrides
     from fars_jax.ppo.config import parse_overrides
-    from fars_jax.ppo.run import check_sweep, parse_sweep
+    from fars_jax.ppo.run import check_sweep, parse_skip_variants, parse_sweep
 
     try:
         rewards, seeds = _branch_runs(args, saved)
@@ -423,14 +439,18 @@ def _branch_spec(args: argparse.Namespace, parser, saved):
         )
         sweep = parse_sweep(args.sweep)
         _check_narrowed(sweep, saved.sweep)
+        sweep = {**saved.sweep, **sweep}
         spec = dataclasses.replace(
             saved,
             rewards=rewards,
             seeds=seeds,
             train=train,
             env_overrides={**saved.env_overrides, **env},
-            sweep={**saved.sweep, **sweep},
+            sweep=sweep,
             fuzzy_spec=_read_fuzzy_spec(args.fuzzy_spec) or saved.fuzzy_spec,
+            # the source's left-out variants have no runs to continue
+            skip_variants=saved.skip_variants
+            + parse_skip_variants(args.skip_variant, sweep),
         )
         check_sweep(spec)
     except ValueError as err:
@@ -526,11 +546,12 @@ def _train(args: argparse.Namespace, parser: argparse.ArgumentParser) -> None:
         # Unspecified options come from the folder, so `--resume` alone suffices.
         saved = _saved_spec(out, "cannot resume: ")
         given = _given(args, parser)
-        if {"overrides", "env_overrides", "env_preset", "sweep", "fuzzy_spec"} & given:
+        kept = {"overrides", "env_overrides", "env_preset", "sweep", "skip_variant"}
+        if (kept | {"fuzzy_spec"}) & given:
             _fail(
-                "--set/--env/--sweep/--fuzzy-spec cannot be combined with --resume: a "
-                f"resumed run keeps the settings in {out / CONFIG_FILE} (only "
-                "--iterations may extend it)"
+                "--set/--env/--sweep/--skip-variant/--fuzzy-spec cannot be combined "
+                f"with --resume: a resumed run keeps the settings in "
+                f"{out / CONFIG_FILE} (only --iterations may extend it)"
             )
         if "scenario" not in given:
             args.scenario = saved.scenario
@@ -555,6 +576,7 @@ def _train(args: argparse.Namespace, parser: argparse.ArgumentParser) -> None:
             train=train,
             env_overrides=dict(saved.env_overrides),
             sweep=dict(saved.sweep),
+            skip_variants=saved.skip_variants,
             fuzzy_spec=saved.fuzzy_spec,
         )
         from fars_jax.ppo.checkpoint import Checkpoints

@@ -38,6 +38,22 @@ class RunFailedError(RuntimeError):
     """Training stopped (non-finite values); the last good checkpoint is kept."""
 
 
+def sweep_variants(
+    sweep: dict[str, tuple[Any, ...]], skip: Sequence[dict[str, Any]] = ()
+) -> list[dict[str, Any]]:
+    """The cross product of ``sweep`` (first field outermost), one dict of field
+    values per variant, less each variant matching every field of an item of
+    ``skip``."""
+    names = list(sweep)
+    combos = itertools.product(*(sweep[n] for n in names))
+    every = [dict(zip(names, combo, strict=True)) for combo in combos]
+    return [
+        v
+        for v in every
+        if not any(all(v.get(k) == x for k, x in item.items()) for item in skip)
+    ]
+
+
 def variant_label(values: dict[str, Any]) -> str:
     """A variant's name, ``field=value`` joined by commas ("" for no variant)."""
     return ",".join(f"{k}={v}" for k, v in values.items())
@@ -49,8 +65,11 @@ class SweepSpec:
 
     ``sweep`` maps traced fields (env, reward weight, fuzzy or PPO scalar:
     `sweepable_fields`) to the values to try; its cross product (first field
-    outermost) forms the variants. ``fuzzy_spec`` is a user's r_vd system (the
-    JSON of ``fars-fuzzy``), replacing the default one of its kind.
+    outermost) forms the variants, less those matching an item of
+    ``skip_variants`` (each a {field: value} of swept fields; a variant matching all
+    of an item's values is left out, so one program can hold one-at-a-time changes
+    beside a control). ``fuzzy_spec`` is a user's r_vd system (the JSON of
+    ``fars-fuzzy``), replacing the default one of its kind.
     """
 
     scenario: str
@@ -60,13 +79,13 @@ class SweepSpec:
     env_overrides: dict[str, Any] = dataclasses.field(default_factory=dict)
     sweep: dict[str, tuple[Any, ...]] = dataclasses.field(default_factory=dict)
     fuzzy_spec: dict[str, Any] | None = None
+    skip_variants: tuple[dict[str, Any], ...] = ()
 
     @property
     def variants(self) -> list[dict[str, Any]]:
-        """The sweep's cross product, one dict of field values per variant."""
-        names = list(self.sweep)
-        combos = itertools.product(*(self.sweep[n] for n in names))
-        return [dict(zip(names, combo, strict=True)) for combo in combos]
+        """The sweep's cross product less `skip_variants`, one dict of field values
+        per variant."""
+        return sweep_variants(self.sweep, self.skip_variants)
 
     @property
     def runs(self) -> list[dict[str, Any]]:
@@ -99,6 +118,7 @@ class SweepSpec:
             # what this folder means (from_dict pins the ones that changed)
             "env_resolved": resolved_env_items(self.env_overrides),
             "sweep": {k: list(v) for k, v in self.sweep.items()},
+            "skip_variants": [dict(item) for item in self.skip_variants],
             "fuzzy_spec": self.fuzzy_spec,
         }
 
@@ -123,6 +143,7 @@ class SweepSpec:
                 env_overrides=env,
                 sweep={k: tuple(v) for k, v in data.get("sweep", {}).items()},
                 fuzzy_spec=data.get("fuzzy_spec"),
+                skip_variants=tuple(dict(d) for d in data.get("skip_variants", [])),
             )
         except (KeyError, TypeError, ValueError) as err:
             raise CheckpointError(
@@ -864,6 +885,51 @@ def parse_sweep(items: Sequence[str]) -> dict[str, tuple[Any, ...]]:
         kind = str if name == "rules" else float
         out[name] = parse_list(text, kind, f"sweep {name}")
     return out
+
+
+def parse_skip_variants(
+    items: Sequence[str], sweep: dict[str, tuple[Any, ...]]
+) -> tuple[dict[str, Any], ...]:
+    """``["f1=v,f2=w", ...]`` (``--skip-variant``) -> ({f1: v, f2: w}, ...): the
+    variants of ``sweep``'s cross product to leave out, each value one of its
+    field's swept values (parsed as `parse_sweep` parses them).
+
+    Raises:
+        ValueError: an item that is not FIELD=VALUE pairs, a field not swept or
+        given twice in an item, a value the sweep does not hold, or items that leave
+        no variant.
+    """
+    out = []
+    for item in items:
+        skip: dict[str, Any] = {}
+        for pair in (t.strip() for t in item.split(",") if t.strip()):
+            name, sep, text = (x.strip() for x in pair.partition("="))
+            if not sep or not text:
+                raise ValueError(
+                    f"--skip-variant {item!r}: expected FIELD=VALUE[,FIELD=VALUE...]"
+                )
+            if name not in sweep:
+                raise ValueError(
+                    f"--skip-variant {item!r}: {name} is not swept (swept: "
+                    f"{', '.join(sweep) or 'nothing; give --sweep first'})"
+                )
+            if name in skip:
+                raise ValueError(f"--skip-variant {item!r}: {name} given twice")
+            kind = type(sweep[name][0])
+            (value,) = parse_list(text, kind, f"skip-variant {name}")
+            if value not in sweep[name]:
+                have = ",".join(map(str, sweep[name]))
+                raise ValueError(
+                    f"--skip-variant {item!r}: {name}={text} is not among its swept "
+                    f"values ({have})"
+                )
+            skip[name] = value
+        if not skip:
+            raise ValueError(f"--skip-variant {item!r}: expected FIELD=VALUE pairs")
+        out.append(skip)
+    if out and not sweep_variants(sweep, out):
+        raise ValueError("--skip-variant leaves no variant of the sweep to train")
+    return tuple(out)
 
 
 def parse_list(text: str, kind: type, name: str, valid: Sequence | None = None):
