@@ -90,7 +90,10 @@ class PPOConfig:
     keeps it constant (Brax's). A constant bonus holds the policy's noise where it
     starts, none at all slows the early learning (docs/ppo.md): this keeps the early
     exploration and lets the noise fall late."""
-    discount: float = 0.99
+    discount: float = 0.995
+    """Per control step: 0.995 looks 2 s ahead at 100 Hz (IsaacLab's quadcopter: 0.99
+    at 50 Hz), long enough to see the gate after next; at 0.99 (1 s) Hard's policies
+    lost their laps on the short legs (docs/ppo.md)."""
     gae_lambda: float = 0.95
     value_loss_coef: float = 1.0
     """Weight of the value loss; Brax's loss is ``0.5 * coef * MSE``."""
