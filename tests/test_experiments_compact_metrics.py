@@ -5,11 +5,12 @@ from __future__ import annotations
 
 import gzip
 import json
+import lzma
 import math
 
 import numpy as np
 
-from experiments.compact_metrics import compact_line, main
+from experiments.compact_metrics import compact_line, main, read_rows
 
 
 def _rows():
@@ -24,7 +25,7 @@ def _rows():
 
 
 def _read(path):
-    with gzip.open(path, "rt") as f:
+    with lzma.open(path, "rt") as f:
         return [json.loads(x) for x in f.read().splitlines()]
 
 
@@ -45,19 +46,34 @@ def test_compacted_metrics_read_back_the_same_and_smaller(tmp_path, capsys):
     rows = list(_rows())
     plain.write_text("".join(json.dumps(r) + "\n" for r in rows))
     assert main([str(plain)]) == 0
-    packed = tmp_path / "metrics.jsonl.gz"
+    packed = tmp_path / "metrics.jsonl.xz"
+    assert plain.exists()  # a plain file stays beside its .xz
     for a, b in zip(rows, _read(packed), strict=True):
         _same(a, b)
+    for a, b, c in zip(rows, read_rows(packed), read_rows(plain), strict=True):
+        _same(a, b)  # read_rows opens xz, gzip (below) and plain text alike
+        assert c["kl"] == a["kl"] and c["iteration"] == a["iteration"]
     assert '"episodes": 2181.0' in compact_line(rows[0])
     assert '"not_f32": 0.1' in compact_line(rows[0])  # float64 kept as it is
     assert len(compact_line(rows[0])) < len(json.dumps(rows[0]))
-    # an old-style .gz (17-digit floats) is rewritten in place, smaller
-    with gzip.open(packed, "wt") as f:
+    # an old-style .gz (17-digit floats) becomes a smaller .xz, the .gz removed
+    old = tmp_path / "old" / "metrics.jsonl.gz"
+    old.parent.mkdir()
+    with gzip.open(old, "wt") as f:
         f.write("".join(json.dumps(r) + "\n" for r in rows))
-    before = packed.stat().st_size
-    assert main([str(packed)]) == 0
-    assert packed.stat().st_size < before
-    for a, b in zip(rows, _read(packed), strict=True):
+    before = old.stat().st_size
+    assert main([str(old)]) == 0
+    new = old.with_name("metrics.jsonl.xz")
+    assert not old.exists() and new.stat().st_size < before
+    for a, b in zip(rows, _read(new), strict=True):
+        _same(a, b)
+    with gzip.open(old, "wt") as f:
+        f.write("".join(json.dumps(r) + "\n" for r in rows))
+    assert [r["kl"] for r in read_rows(old)] == [r["kl"] for r in rows]
+    old.unlink()
+    assert main([str(new)]) == 0  # an .xz again: in place, the same rows
+    assert [p.name for p in new.parent.iterdir()] == ["metrics.jsonl.xz"]
+    for a, b in zip(rows, _read(new), strict=True):
         _same(a, b)
     assert "bytes" in capsys.readouterr().out
 

@@ -352,7 +352,8 @@ PRESETS: dict[str, PPOConfig] = {
     # Sized for a 2-core CPU machine: finishes in minutes and visibly learns on Easy
     # (256 envs rather than 128: more gates per deterministic episode for about twice
     # the training time; measured in docs/RESULTS.md). The discount stays 0.99: at
-    # this size the quick start's mode crashed in every episode with 0.995 (docs/ppo.md).
+    # this size the quick start's mode crashed in every episode with 0.995
+    # (docs/ppo.md).
     "cpu": PPOConfig(
         num_envs=256,
         horizon=64,

@@ -5,7 +5,7 @@
 The paper's claim is that the fuzzy rewards converge faster than the non-fuzzy one.
 The GPU study answers it with the iteration at which half the training episodes first
 finish; the CPU runs (256 envs x 64 steps) rarely get there on Hard, so this reads
-lower milestones from the training metrics (``metrics*.jsonl.gz``, the stochastic
+lower milestones from the training metrics (``metrics*.jsonl.xz``, the stochastic
 policy) of every Hard run of the screens listed in the rate figure's FOLDERS
 (``../2026-12-21-cpu-rate-per-second/plot.py``), segments of one run (``--from``)
 joined by iteration:
@@ -20,7 +20,7 @@ variant and seed, which formulation got to each milestone first.
 
 from __future__ import annotations
 
-import gzip
+import lzma
 import importlib.util
 import json
 import sys
@@ -54,14 +54,14 @@ def curves() -> dict[tuple[str, str, int], dict[int, dict]]:
     out: dict[tuple[str, str, int], dict[int, dict]] = {}
     source: dict[tuple[str, str, int], str] = {}
     for name in plot.FOLDERS:
-        for path in sorted((DATA / name).glob("**/metrics*.jsonl.gz")):
+        for path in sorted((DATA / name).glob("**/metrics*.jsonl.xz")):
             config = json.loads(path.with_name("config.json").read_text())
             if config.get("env", {}).get("scenario", config.get("scenario")) != "hard":
                 continue
             which = plot.variant(config.get("env", {}), config["train"])
             if which is None:
                 continue
-            with gzip.open(path, "rt") as f:
+            with lzma.open(path, "rt") as f:
                 rows = [json.loads(line) for line in f if line.strip()]
             for row in rows:
                 key = (which, row["reward"], int(row["seed"]))

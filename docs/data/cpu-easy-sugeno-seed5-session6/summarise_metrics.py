@@ -1,10 +1,10 @@
-"""One line per (every STEP-th) iteration of a 1-run metrics.jsonl(.gz): outcome,
+"""One line per (every STEP-th) iteration of a 1-run metrics.jsonl(.gz|.xz): outcome,
 fuzzy R, action std, |mean|, lr, the three KLs and the feature carrying kl_normalizer.
-    PYTHONPATH=. python summarise_metrics.py metrics.jsonl.gz [STEP]"""
-import gzip, json, sys
+    PYTHONPATH=. python summarise_metrics.py metrics.jsonl.xz [STEP]"""
+import gzip, json, lzma, sys
 from fars_jax.env import observation_feature_names
 names = observation_feature_names()
-opener = gzip.open if sys.argv[1].endswith(".gz") else open
+opener = {".gz": gzip.open, ".xz": lzma.open}.get(sys.argv[1][-3:], open)
 with opener(sys.argv[1], "rt") as f:
     rows = [json.loads(l) for l in f]
 step = int(sys.argv[2]) if len(sys.argv) > 2 else 5

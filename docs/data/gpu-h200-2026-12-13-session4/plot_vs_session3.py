@@ -1,9 +1,9 @@
-import gzip, json, sys
+import json, lzma, sys
 import matplotlib; matplotlib.use("Agg")
 import matplotlib.pyplot as plt
 from experiments import figures as fg
-old = [json.loads(l) for l in gzip.open("docs/data/gpu-h200-2026-12-13/easy_sweep/metrics.jsonl.gz", "rt")]
-new = [json.loads(l) for l in gzip.open("docs/data/gpu-h200-2026-12-13-session4/easy_sweep_to_150/metrics.jsonl.gz", "rt")]
+old = [json.loads(l) for l in lzma.open("docs/data/gpu-h200-2026-12-13/easy_sweep/metrics.jsonl.xz", "rt")]
+new = [json.loads(l) for l in lzma.open("docs/data/gpu-h200-2026-12-13-session4/easy_sweep_to_150/metrics.jsonl.xz", "rt")]
 fig, axes = plt.subplots(2, 3, figsize=(13, 6.5), sharex=True, sharey="row")
 for col, reward in enumerate(("nonfuzzy", "mamdani", "sugeno")):
     for row, key in enumerate(("gates_passed", "success_rate")):

@@ -2,7 +2,7 @@
 (run from the repo root; writes docs/img/gpu_fuzzy_failure_modes.png):
     PYTHONPATH=. python docs/data/gpu-h200-2026-12-13-session6/failure_modes.py"""
 
-import gzip
+import lzma
 import json
 import pathlib
 
@@ -24,7 +24,7 @@ evals, metrics = {}, {}
 for s in SCENARIOS:
     with open(HERE / s / "eval.json") as f:
         evals[s] = json.load(f)
-    with gzip.open(HERE / s / "metrics.jsonl.gz", "rt") as f:
+    with lzma.open(HERE / s / "metrics.jsonl.xz", "rt") as f:
         metrics[s] = [json.loads(line) for line in f]
 outcome = {(r["scenario"], r["reward"], r["seed"]): r["outcome"] for r in run_rows(evals, metrics)}
 

@@ -6,7 +6,7 @@ RESULTS/runs.md), then, per fuzzy run, the mean fuzzy output R it collected per 
 over the last 10 iterations (reward/vd is w_vd * R * dt, w_vd = 5, dt = 0.01; R's
 maximum, 5/6, is hovering slowly at the target)."""
 
-import gzip
+import lzma
 import json
 import pathlib
 
@@ -20,7 +20,7 @@ SCENARIOS = ("easy", "medium", "hard")
 
 evals = {s: json.load(open(HERE / s / "eval.json")) for s in SCENARIOS}
 metrics = {
-    s: [json.loads(line) for line in gzip.open(HERE / s / "metrics.jsonl.gz", "rt")]
+    s: [json.loads(line) for line in lzma.open(HERE / s / "metrics.jsonl.xz", "rt")]
     for s in SCENARIOS
 }
 rows = run_rows(evals, metrics)
