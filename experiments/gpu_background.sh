@@ -41,7 +41,8 @@
 # charge lifted Sugeno on Hard to 92% and cost Mamdani a seed; 20 runs);
 # decimation2: IsaacLab's 50 Hz control, --env decimation=2, the same 400 iterations
 # then covering twice the simulated time and the discount 0.99 a 2 s horizon;
-# discount995: that horizon alone at 100 Hz, --set discount=0.995;
+# discount99: the 1 s horizon at 100 Hz, --set discount=0.99 (the default until
+# 2026-12-23; its run as discount995, --set discount=0.995, chose 0.995);
 # horizon: 50 Hz's discount and GAE horizons in seconds at 100 Hz, --set
 # discount=0.995 --set gae_lambda=0.975; held_action: 50 Hz with 100 Hz's horizons in
 # seconds, --env decimation=2 --set discount=0.98 --set gae_lambda=0.9025;
@@ -135,7 +136,7 @@ declare -A ABLATIONS=(
   [retreat_half]="--rewards mamdani,sugeno --sweep vd_retreat=0,0.5"
   [clip5]="--set obs_norm_clip=5"
   [decimation2]="--env decimation=2"
-  [discount995]="--set discount=0.995"
+  [discount99]="--set discount=0.99"
   [horizon]="--set discount=0.995 --set gae_lambda=0.975"
   [held_action]="--env decimation=2 --set discount=0.98 --set gae_lambda=0.9025"
   [value_norm]="--set value_normalization=true"

@@ -209,9 +209,8 @@ def test_set_overrides_reach_the_run_and_refuse_resume(tmp_path, capsys):
     with pytest.raises(SystemExit) as err:
         train_main(["--out", str(out), "--resume", "--set", "kl_target=0.01"])
     assert err.value.code == 2
-    assert "--set/--env/--sweep/--fuzzy-spec cannot be combined with --resume" in (
-        capsys.readouterr().err
-    )
+    refused = "--set/--env/--sweep/--skip-variant/--fuzzy-spec cannot be combined "
+    assert refused + "with --resume" in capsys.readouterr().err
     # a plain resume keeps the folder's settings, env overrides included
     train_main(["--out", str(out), "--resume", "--iterations", "2", "--no-progress"])
     rows = [json.loads(x) for x in (out / "metrics.jsonl").read_text().splitlines()]
