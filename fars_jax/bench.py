@@ -110,7 +110,9 @@ def run(
         log(
             f"mjx.step {results['mjx_step']['s_per_step'] * 1e3:.3f} ms, env.step "
             f"{results['env_step']['s_per_step'] * 1e3:.3f} ms, analytic contacts "
-            f"{results['env_step_analytic']['s_per_step'] * 1e3:.3f} ms, ratio "
+            f"{results['env_step_analytic']['s_per_step'] * 1e3:.3f} ms (the whole "
+            f"model {results['env_step_analytic_full']['s_per_step'] * 1e3:.3f} ms), "
+            "ratio "
             f"{results['ratio_env_to_mjx']:.2f} (reset every step: "
             f"{results['ratio_env_reset_every_step_to_mjx']:.2f})"
         )
@@ -207,14 +209,21 @@ def _step_timings(results, env, train_env, num_envs, steps, repeats):
         return rollout
 
     # ... and the trainer's path with MJX's contacts off and the closed-form capsule
-    # test (EnvConfig.contacts = "analytic"), from the same starts (its Data holds no
-    # contact slots, so the states are its own)
+    # test
+    # contacts (EnvConfig.contacts = "analytic"), from the same starts (its Data holds
+    # no contact slots, so the states are its own): MJX stepping the drone alone (the
+    # default physics_model) and the whole model
     analytic = AutoReset(make(env.scenario.name, "mamdani", contacts="analytic"))
     a_state = jax.jit(jax.vmap(analytic.reset))(keys)
+    full = AutoReset(
+        make(env.scenario.name, "mamdani", contacts="analytic", physics_model="full")
+    )
+    f_state = jax.jit(jax.vmap(full.reset))(keys)
     for name, per_rollout, rollout_env, start in (
         ("env_step", True, train_env, state),
         ("env_step_reset_every_step", False, train_env, state),
         ("env_step_analytic", True, analytic, a_state),
+        ("env_step_analytic_full", True, full, f_state),
     ):
         fn = env_rollout(per_rollout, rollout_env)
         t = _best_time(
@@ -227,6 +236,10 @@ def _step_timings(results, env, train_env, num_envs, steps, repeats):
     results["ratio_analytic_to_mjx_contacts"] = (
         results["env_step_analytic"]["env_steps_per_s"]
         / results["env_step"]["env_steps_per_s"]
+    )
+    results["ratio_drone_model_to_full"] = (
+        results["env_step_analytic"]["env_steps_per_s"]
+        / results["env_step_analytic_full"]["env_steps_per_s"]
     )
     mjx_rate = results["mjx_step"]["env_steps_per_s"]
     results["ratio_env_to_mjx"] = results["env_step"]["env_steps_per_s"] / mjx_rate
@@ -393,6 +406,10 @@ def format_results(r: dict[str, Any]) -> str:
             f"{r['env_step_analytic']['env_steps_per_s'] / 1e6:8.3f} M env-steps/s"
             f"  (x{r['ratio_analytic_to_mjx_contacts']:.2f} of env.step; "
             "contacts=analytic)",
+            "  the whole model   "
+            f"{r['env_step_analytic_full']['env_steps_per_s'] / 1e6:8.3f} M env-steps/s"
+            f"  (the drone alone x{r['ratio_drone_model_to_full']:.2f}; "
+            "physics_model=full)",
             "env.step, reset every "
             f"step {r['env_step_reset_every_step']['env_steps_per_s'] / 1e6:8.3f} "
             "M env-steps/s"

@@ -24,6 +24,9 @@ def test_bench_tiny_reports_every_section(tmp_path, capsys):
     assert r["ratio_analytic_to_mjx_contacts"] == pytest.approx(
         analytic / r["env_step"]["env_steps_per_s"]
     )
+    assert r["ratio_drone_model_to_full"] == pytest.approx(
+        analytic / r["env_step_analytic_full"]["env_steps_per_s"]
+    )
     p = r["ppo_2_runs"]  # --ppo-runs: only the counts asked for
     assert p["iteration_s"] > 0 and p["runs"] == 2 and "ppo_1_runs" not in r
     # 2 runs x 4 envs x 2 steps per iteration

@@ -92,18 +92,29 @@ def test_analytic_contacts_end_the_same_episodes_on_the_same_steps():
     start = np.asarray(s0.pipeline_state.qpos[:, :3])
     vel = (target - start) / rng.uniform(0.4, 1.2, (n, 1))
     qvel = s0.pipeline_state.qvel.at[:, :3].set(jnp.asarray(vel, jnp.float32))
-    s0 = s0.replace(pipeline_state=s0.pipeline_state.replace(qvel=qvel))
     actions = jnp.asarray(rng.uniform(-0.4, 0.4, (steps, n, 4)), jnp.float32)
 
     def rollout(env):
+        """The flights from env's own reset (its Data is its model's) of the same
+        keys, so the same tracks and starts, and the same start velocities."""
+        start = jax.vmap(env.reset)(keys)
+        start = start.replace(pipeline_state=start.pipeline_state.replace(qvel=qvel))
+
         def body(s, a):
             s = jax.vmap(env.step)(s, a)
-            return s, (s.metrics["collision"], s.done)
+            return s, (s.metrics["collision"], s.done, s.pipeline_state.qpos)
 
-        return jax.jit(lambda s: jax.lax.scan(body, s, actions)[1])(s0)
+        return jax.jit(lambda s: jax.lax.scan(body, s, actions)[1])(start)
 
-    col_m, done_m = map(np.asarray, rollout(mjx_env))
-    col_a, done_a = map(np.asarray, rollout(ana_env))
+    col_m, done_m, _ = map(np.asarray, rollout(mjx_env))
+    col_a, done_a, qpos_a = map(np.asarray, rollout(ana_env))
+    # the drone alone (physics_model="lean", the default) and the whole model with
+    # MJX's contacts off integrate the same flights
+    full = make("hard", "nonfuzzy", contacts="analytic", physics_model="full")
+    col_f, done_f, qpos_f = map(np.asarray, rollout(full))
+    np.testing.assert_array_equal(col_f, col_a)
+    np.testing.assert_array_equal(done_f, done_a)
+    np.testing.assert_allclose(qpos_f, qpos_a, atol=1e-5)
     # up to each flight's first end (after it, MJX's contact forces push the drone
     # back and the analytic path lets it through: the env is meant to be reset)
     live = np.cumsum(np.cumsum(done_m, 0), 0) <= 1
@@ -117,5 +128,36 @@ def test_analytic_contacts_turn_mjx_contacts_off_but_not_the_c_models():
     env = make("easy", "nonfuzzy", contacts="analytic")
     assert env.mjx_model.opt.disableflags & mujoco.mjtDisableBit.mjDSBL_CONTACT
     assert not env.mj_model.opt.disableflags & mujoco.mjtDisableBit.mjDSBL_CONTACT
+    # MJX steps the drone alone; the C model (replay, renderer) keeps the gates
+    assert (env.mjx_model.nbody, env.mjx_model.ngeom, env.mjx_model.nmocap) == (2, 0, 0)
+    assert env.mj_model.nmocap == quadrotor.MAX_GATES
+    full = make("easy", "nonfuzzy", contacts="analytic", physics_model="full")
+    assert full.mjx_model.nbody == env.mj_model.nbody
+    with pytest.raises(ValueError, match="physics_model.*lean.*full"):
+        make("easy", "nonfuzzy", physics_model="drone")
     with pytest.raises(ValueError, match="contacts.*mjx.*analytic"):
         make("easy", "nonfuzzy", contacts="fast")
+
+
+def test_the_drone_model_flies_as_the_whole_model_in_the_c_engine():
+    """Under the same motor commands the drone alone and the drone among the gates
+    (mocap bodies, contacts off) integrate to the same state, bit for bit."""
+    whole = quadrotor.build_model(0.45)
+    whole.opt.disableflags |= mujoco.mjtDisableBit.mjDSBL_CONTACT
+    alone = quadrotor.build_drone_model()
+    assert (alone.nbody, alone.ngeom, alone.nu) == (2, 0, whole.nu)
+    np.testing.assert_array_equal(alone.body_mass[1], whole.body_mass[1])
+    np.testing.assert_array_equal(alone.body_inertia[1], whole.body_inertia[1])
+    np.testing.assert_array_equal(alone.dof_damping, whole.dof_damping)
+    a, b = mujoco.MjData(whole), mujoco.MjData(alone)
+    for d in (a, b):
+        d.qpos[2] = 1.0
+        d.qvel[3:] = [0.5, -0.3, 0.2]
+    rng = np.random.default_rng(0)
+    for _ in range(300):
+        a.ctrl[:] = b.ctrl[:] = rng.uniform(0.15, 0.35, 4)
+        mujoco.mj_step(whole, a)
+        mujoco.mj_step(alone, b)
+    assert np.abs(a.qpos[:3] - [0.0, 0.0, 1.0]).max() > 0.1  # it flew somewhere
+    np.testing.assert_array_equal(b.qpos, a.qpos)
+    np.testing.assert_array_equal(b.qvel, a.qvel)

@@ -57,6 +57,7 @@ def test_a_folder_without_the_record_reads_as_before():
     assert SweepSpec.from_dict(data).env_overrides == {
         "contacts": "analytic",
         "rules": "paper",  # FIELDS_ADDED: trained before the rule table was a field
+        "physics_model": "full",  # and before MJX stepped the drone alone
     }
 
 
@@ -70,6 +71,9 @@ def test_a_field_added_since_keeps_its_value_from_before():
     del data["env_resolved"]["rules"]  # as written before the field existed
     loaded = SweepSpec.from_dict(data)
     assert loaded.env_overrides == {"contacts": "analytic", "rules": "paper"}
+    # the same for physics_model: a folder from before it stepped the whole model
+    del data["env_resolved"]["physics_model"]
+    assert SweepSpec.from_dict(data).env_overrides["physics_model"] == "full"
     assert make_config(**loaded.env_overrides).rules == "paper"
     # a user's explicit choice wins over the old value
     data["env"]["rules"] = "monotone"

@@ -77,10 +77,10 @@ def _gate_bars(half: float) -> dict[str, np.ndarray]:
     }
 
 
-@functools.lru_cache(maxsize=16)
-def _build_model_cached(gate_diameter: float, params: DroneParams) -> mujoco.MjModel:
+def _drone_spec(params: DroneParams) -> mujoco.MjSpec:
+    """The asset's spec with ``params``' drone: mass, inertia, motor sites, thrust,
+    motor lag, reaction torques."""
     spec = mujoco.MjSpec.from_file(str(asset_path()))
-
     drone = spec.body("drone")
     drone.mass = params.mass
     drone.inertia = np.asarray(params.inertia, dtype=np.float64)
@@ -99,7 +99,18 @@ def _build_model_cached(gate_diameter: float, params: DroneParams) -> mujoco.MjM
         act.gainprm[0] = params.thrust_max
         act.dynprm[0] = params.motor_tau
         act.gear = np.array([0.0, 0.0, 1.0, 0.0, 0.0, spin[act.name] * params.kappa])
+    return spec
 
+
+def _set_drag(model: mujoco.MjModel, params: DroneParams) -> mujoco.MjModel:
+    model.dof_damping[:3] = params.linear_drag
+    model.dof_damping[3:6] = params.angular_drag
+    return model
+
+
+@functools.lru_cache(maxsize=16)
+def _build_model_cached(gate_diameter: float, params: DroneParams) -> mujoco.MjModel:
+    spec = _drone_spec(params)
     r = params.gate_frame_radius
     bars = _gate_bars(0.5 * gate_diameter + r)
     for g in range(MAX_GATES):
@@ -108,10 +119,33 @@ def _build_model_cached(gate_diameter: float, params: DroneParams) -> mujoco.MjM
             geom.fromto = fromto
             geom.size = np.array([r, 0.0, 0.0])
 
-    model = spec.compile()
-    model.dof_damping[:3] = params.linear_drag
-    model.dof_damping[3:6] = params.angular_drag
-    return model
+    return _set_drag(spec.compile(), params)
+
+
+@functools.lru_cache(maxsize=16)
+def _build_drone_model_cached(params: DroneParams) -> mujoco.MjModel:
+    spec = _drone_spec(params)
+    for body in [b for b in spec.bodies if b.name.startswith("gate")]:
+        spec.delete(body)
+    for geom in list(spec.geoms):  # the floor, the frames, the drone's own shapes
+        spec.delete(geom)
+    return _set_drag(spec.compile(), params)
+
+
+def build_drone_model(params: DroneParams | None = None) -> mujoco.MjModel:
+    """Compiles the drone alone: the asset's free body, its inertia (given, not from
+    its geoms), motor sites, actuators and drag, with no gates and no geoms.
+
+    The dynamics are `build_model`'s (the gates are mocap bodies and nothing here
+    collides): what MJX integrates under ``contacts="analytic"``, whose closed-form
+    test judges contacts from the track, so MJX's kinematics, inertia and velocity
+    terms run over 2 bodies and no geoms instead of 10 bodies and 42 geoms.
+
+    Returns:
+        A fresh mujoco.MjModel (a copy, safe to edit).
+    """
+    params = DroneParams() if params is None else params
+    return copy_model(_build_drone_model_cached(params))
 
 
 def build_model(

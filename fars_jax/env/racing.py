@@ -97,11 +97,16 @@ CONTACT_MODELS = ("mjx", "analytic")
 """How contacts are found: MJX's collision pipeline, or `fars_jax.env.collision`'s
 closed-form capsule test with MJX's contacts off (same episodes end, much cheaper)."""
 
+PHYSICS_MODELS = ("lean", "full")
+"""What MJX integrates under ``contacts="analytic"``: the drone alone
+(`quadrotor.build_drone_model`) or the whole model with MJX's contacts off."""
+
 ENV_CHOICES: dict[str, tuple[str, ...]] = {
     "vd_mode": VD_MODES,
     "vd_speed": VD_SPEEDS,
     "action_mapping": quadrotor.ACTION_MAPPINGS,
     "contacts": CONTACT_MODELS,
+    "physics_model": PHYSICS_MODELS,
     "rules": tuple(RULE_TABLES),
 }
 """The string fields of `EnvConfig` and their choices."""
@@ -139,6 +144,12 @@ class EnvConfig:
         contacts: "mjx" (MJX's collision pipeline finds contacts) or "analytic"
             (MJX's contacts off; `fars_jax.env.collision` tests the same capsules
             in closed form on the same pre-step state).
+        physics_model: what MJX steps under ``contacts="analytic"``: "lean"
+            (default) the drone alone, no gates and no geoms (the same dynamics; 2
+            bodies instead of 10, none of the 42 geoms), "full" the whole model with
+            MJX's contacts off (the path before 2026-12-23, kept to compare). MJX's
+            contacts need the gates: under ``contacts="mjx"`` it steps the whole
+            model either way.
         decimation: physics steps per control step (IsaacLab's name): the policy
             acts every ``decimation * timestep`` s and its action is held for that
             many mjx.steps; 1 = 100 Hz control (default), 2 = 50 Hz (IsaacLab's
@@ -169,6 +180,7 @@ class EnvConfig:
     vd_mode: str = "per_step"
     vd_speed: str = "speed"
     contacts: str = "mjx"
+    physics_model: str = "lean"
     decimation: int = 1
     rules: str = "monotone"
     drone: quadrotor.DroneParams = quadrotor.DroneParams()
@@ -302,7 +314,7 @@ def resolved_env_items(overrides: Mapping[str, Any]) -> dict[str, Any]:
     return {k: float(v) if _is_number(v) else v for k, v in out.items()}
 
 
-FIELDS_ADDED: dict[str, Any] = {"rules": "paper"}
+FIELDS_ADDED: dict[str, Any] = {"rules": "paper", "physics_model": "full"}
 """`EnvConfig` fields added after run folders began recording `resolved_env_items`
 -> the value every run had before the field existed: a folder that does not record
 the field was trained with it (`pinned_overrides`)."""
@@ -471,10 +483,15 @@ class RacingEnv(brax_base.Env):
         physics_model = self._mj_model
         if self._config.contacts == "analytic":
             # MJX never sees a contact (its collision pipeline is skipped); the C
-            # model keeps them, for the replay and the renderer
+            # model keeps them, for the replay and the renderer. The gates are
+            # mocap bodies, so the drone alone has the same dynamics.
             self._colliders = collision.colliders_from_model(self._mj_model)
-            physics_model = quadrotor.copy_model(self._mj_model)
+            if self._config.physics_model == "lean":
+                physics_model = quadrotor.build_drone_model(self._config.drone)
+            else:
+                physics_model = quadrotor.copy_model(self._mj_model)
             physics_model.opt.disableflags |= mujoco.mjtDisableBit.mjDSBL_CONTACT
+        self._gates_in_physics = physics_model.nmocap > 0
         # This process's first device, not MJX's default jax.devices()[0]: under
         # jax.distributed that is process 0's, which the others cannot address.
         device = jax.local_devices()[0]
@@ -589,9 +606,9 @@ class RacingEnv(brax_base.Env):
             qvel=jnp.concatenate([vel, angvel]).astype(jnp.float32),
             ctrl=u,
             act=u,
-            mocap_pos=track.gate_pos,
-            mocap_quat=track.gate_quat,
         )
+        if self._gates_in_physics:
+            data = data.replace(mocap_pos=track.gate_pos, mocap_quat=track.gate_quat)
         zero_i = jnp.zeros((), jnp.int32)
         dist, off_axis = self._distances(track, pos, zero_i, zero_i, params)
         tgt, _ = self._target(track, zero_i, zero_i)
@@ -729,8 +746,8 @@ class RacingEnv(brax_base.Env):
             self._colliders,
             d_prev.qpos[:3],
             d_prev.qpos[3:7],
-            d_prev.mocap_pos,
-            d_prev.mocap_quat,
+            track.gate_pos,  # the mocap poses of a full model hold the same
+            track.gate_quat,
             track.gate_radius,
         )
         return gap < 0.0
