@@ -209,9 +209,8 @@ def _step_timings(results, env, train_env, num_envs, steps, repeats):
         return rollout
 
     # ... and the trainer's path with MJX's contacts off and the closed-form capsule
-    # test
-    # contacts (EnvConfig.contacts = "analytic"), from the same starts (its Data holds
-    # no contact slots, so the states are its own): MJX stepping the drone alone (the
+    # test (EnvConfig.contacts = "analytic"), from the same starts (its Data holds no
+    # contact slots, so the states are its own): MJX stepping the drone alone (the
     # default physics_model) and the whole model
     analytic = AutoReset(make(env.scenario.name, "mamdani", contacts="analytic"))
     a_state = jax.jit(jax.vmap(analytic.reset))(keys)

@@ -491,7 +491,6 @@ class RacingEnv(brax_base.Env):
             else:
                 physics_model = quadrotor.copy_model(self._mj_model)
             physics_model.opt.disableflags |= mujoco.mjtDisableBit.mjDSBL_CONTACT
-        self._gates_in_physics = physics_model.nmocap > 0
         # This process's first device, not MJX's default jax.devices()[0]: under
         # jax.distributed that is process 0's, which the others cannot address.
         device = jax.local_devices()[0]
@@ -607,7 +606,7 @@ class RacingEnv(brax_base.Env):
             ctrl=u,
             act=u,
         )
-        if self._gates_in_physics:
+        if self._mjx_model.nmocap:  # the drone alone has no gates to place
             data = data.replace(mocap_pos=track.gate_pos, mocap_quat=track.gate_quat)
         zero_i = jnp.zeros((), jnp.int32)
         dist, off_axis = self._distances(track, pos, zero_i, zero_i, params)
