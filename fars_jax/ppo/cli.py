@@ -546,8 +546,9 @@ def _train(args: argparse.Namespace, parser: argparse.ArgumentParser) -> None:
         # Unspecified options come from the folder, so `--resume` alone suffices.
         saved = _saved_spec(out, "cannot resume: ")
         given = _given(args, parser)
-        kept = {"overrides", "env_overrides", "env_preset", "sweep", "skip_variant"}
-        if (kept | {"fuzzy_spec"}) & given:
+        kept = {"overrides", "env_overrides", "env_preset", "sweep", "skip_variant",
+                "fuzzy_spec"}  # fmt: skip
+        if kept & given:
             _fail(
                 "--set/--env/--sweep/--skip-variant/--fuzzy-spec cannot be combined "
                 f"with --resume: a resumed run keeps the settings in "
