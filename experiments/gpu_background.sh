@@ -37,8 +37,9 @@
 # --set obs_norm_clip=5; kl_sweep: the KL targets 0.008 (the default, a same-program
 # control) and 0.016 on seeds 5, 8 (the adaptive lr already sits at 1-10e-3 on
 # Hard; twice the KL a step for a faster Hard, 12 runs); retreat_half: the fuzzy
-# formulations charged half of each metre back, --sweep vd_retreat=0,0.5 (the full
-# charge lifted Sugeno on Hard to 92% and cost Mamdani a seed; 20 runs);
+# formulations charged nothing or half of each metre back, --sweep vd_retreat=0,0.5
+# (half is the default since 2026-12-23 evening, chosen from this step's run; 20
+# runs);
 # decimation2: IsaacLab's 50 Hz control, --env decimation=2, the same 400 iterations
 # then covering twice the simulated time and the discount 0.99 a 2 s horizon;
 # discount99: the 1 s horizon at 100 Hz, --set discount=0.99 (the default until

@@ -223,8 +223,9 @@ def _loop_vd_reward(method: str, weights: RewardWeights, d, v) -> float:
 @pytest.mark.parametrize("method", ["mamdani", "sugeno"])
 def test_progress_payment_is_pumped_by_a_loop_unless_retreat_costs_the_most(method):
     """Approach at 5 m/s, retreat at 1 m/s, between 3.5 m and 2.5 m of the gate, ten
-    times: with the symmetric payment (vd_retreat = 0, the default) the loop earns
-    (far + fast pays high, far + slow costs low), more than a gate bonus; with
+    times: with the symmetric payment (vd_retreat = 0) the loop earns (far + fast
+    pays high, far + slow costs low), more than a gate bonus; the default half
+    charge (vd_retreat = 0.5) cuts what it earns under a gate bonus; with
     vd_retreat = 1 every metre back costs vd_progress, so it loses."""
     leg_in = np.linspace(3.5, 2.5, 21)  # 1 m at 5 m/s: 20 steps of 5 cm
     leg_out = np.linspace(2.5, 3.5, 101)  # 1 m at 1 m/s: 100 steps of 1 cm
@@ -232,10 +233,13 @@ def test_progress_payment_is_pumped_by_a_loop_unless_retreat_costs_the_most(meth
     d = np.concatenate([d, leg_out[1:]])
     v = np.where(np.diff(d, prepend=d[0] + 0.05) < 0, 5.0, 1.0)
     assert d[0] == d[-1] == 3.5  # a closed loop: no net progress
-    symmetric = _loop_vd_reward(method, RewardWeights(), d, v)
+    symmetric = _loop_vd_reward(method, RewardWeights(vd_retreat=0.0), d, v)
     assert symmetric > RewardWeights().gate  # the pump pays more than a gate
+    assert RewardWeights().vd_retreat == 0.5
+    half = _loop_vd_reward(method, RewardWeights(), d, v)
+    assert half < RewardWeights().gate < symmetric
     strict = _loop_vd_reward(method, RewardWeights(vd_retreat=1.0), d, v)
-    assert strict < 0.0
+    assert strict < 0.0 < half
 
 
 def test_vd_retreat_one_makes_every_closed_loop_lose():

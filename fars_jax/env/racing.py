@@ -362,10 +362,16 @@ ENV_PRESETS: dict[str, dict[str, Any]] = {
         "vd_progress": 0.0,
         "rules": "paper",
     },
-    # The defaults of 2026-12-15 to 2026-12-21, today's with the paper's rule table
-    # (docs/RESULTS_ARCHIVE_2026-12-21-paper-table.md).
+    # The defaults of 2026-12-15 to 2026-12-21: the paper's rule table, a metre back
+    # paid as a metre of approach (docs/RESULTS_ARCHIVE_2026-12-21-paper-table.md).
     "defaults-2026-12-15": {
         "rules": "paper",
+        "vd_retreat": 0.0,
+    },
+    # The defaults of 2026-12-21 to 2026-12-23: the monotone table, a metre back paid
+    # as a metre of approach (docs/RESULTS_ARCHIVE_2026-12-23-afternoon.md).
+    "defaults-2026-12-21": {
+        "vd_retreat": 0.0,
     },
 }
 """Named sets of env overrides (``fars-train --env-preset``, ``experiments.paper

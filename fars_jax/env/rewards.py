@@ -60,6 +60,8 @@ class RewardWeights:
             (1: every metre back costs vd_progress, at least what any metre of
             approach pays, so no loop of approach and retreat earns; with 0 one
             that approaches where R is high and retreats where it is low does).
+            The default 0.5 charges half way (docs/rewards.md: the fuzzy runs'
+            seed failures at scale).
         center: weight of the centring potential Phi_c = -center * (distance of the
             drone from the active gate's axis), m^-1.
         gamma: discount of the shaping terms, r = gamma Phi(s_t) - Phi(s_{t-1}).
@@ -72,7 +74,7 @@ class RewardWeights:
     vd: jax.Array | float = 0.0
     vd_potential: jax.Array | float = 0.0
     vd_progress: jax.Array | float = 4.0
-    vd_retreat: jax.Array | float = 0.0
+    vd_retreat: jax.Array | float = 0.5
     center: jax.Array | float = 1.0
     gamma: jax.Array | float = 1.0
 
