@@ -500,18 +500,20 @@ def _subprocess_runner(entry: str) -> CliRunner:
 
 
 def _default_trajectories() -> TrajectoriesFn | str:
-    """``fars_jax.ppo.evaluate.trajectories``, or why it cannot be imported (with the
-    compilation cache of fars-train's, so a redrawn figure loads its rollout)."""
+    """A ``fars_jax.ppo.evaluate.FolderTrajectories`` (each folder restored and its
+    flight compiled once for all the stage's figures), or why it cannot be imported
+    (with the compilation cache of fars-train's, so a redrawn figure loads its
+    rollout)."""
     try:
         from fars_jax.compile_cache import CompileCacheError, enable_compile_cache
-        from fars_jax.ppo.evaluate import trajectories
+        from fars_jax.ppo.evaluate import FolderTrajectories
     except ImportError as err:
         return f"fars_jax.ppo.evaluate.trajectories is unavailable ({err})"
     try:
         enable_compile_cache()
     except CompileCacheError as err:  # the figure flies without the cache
         log(f"figures: no compilation cache ({err})")
-    return trajectories
+    return FolderTrajectories()
 
 
 # --------------------------------------------------------------------------- helpers
@@ -758,12 +760,13 @@ def _evaluate_with(
 def _trajectory_data(
     run_dir: Path,
     eval_json: Mapping[str, Any],
-    trajectories: TrajectoriesFn | str | None,
+    flier: Callable[[], TrajectoriesFn | str],
     scenario: str | None = None,
 ) -> dict[str, Any] | str:
     """The cached or freshly flown trajectories of the best run, or why none
-    (``scenario``: that scenario's runs of a one-program study's folder, cached as
-    ``trajectories_<scenario>.npz``)."""
+    (``flier``: the trajectories function or why there is none, asked only when the
+    run must fly; ``scenario``: that scenario's runs of a one-program study's folder,
+    cached as ``trajectories_<scenario>.npz``)."""
     import numpy as np
 
     name = "trajectories" if scenario is None else f"trajectories_{scenario}"
@@ -773,8 +776,7 @@ def _trajectory_data(
             return {k: data[k] for k in data.files}
     if not _has_checkpoint(run_dir):
         return f"no checkpoint in {run_dir}"
-    if trajectories is None:
-        trajectories = _default_trajectories()
+    trajectories = flier()
     if isinstance(trajectories, str):
         return trajectories
     config_path = run_dir / "config.json"
@@ -826,6 +828,14 @@ def stage_figures(
         )
         return 1
     failed = 0
+    made: list[TrajectoriesFn | str] = []
+
+    def flier() -> TrajectoriesFn | str:
+        """The stage's one trajectories function, made at the first figure that
+        flies (one restore and one compilation per folder for all its figures)."""
+        if not made:
+            made.append(trajectories or _default_trajectories())
+        return made[0]
 
     def save(fig: Any, name: str) -> None:
         log(f"figures: {fg.save_figure(fig, p.figures_dir / name, dpi=DPI)}")
@@ -843,7 +853,7 @@ def stage_figures(
                 p.run_dir(scenario), None
             )
             try:
-                traj = _trajectory_data(folder, eval_by[scenario], trajectories, part)
+                traj = _trajectory_data(folder, eval_by[scenario], flier, part)
             except Exception as err:  # one figure must not stop the rest
                 traj = f"trajectories failed: {type(err).__name__}: {err}"
                 failed = 1

@@ -264,6 +264,31 @@ def test_fars_eval_on_another_scenario_scores_the_runs_on_its_tracks(
     np.testing.assert_array_equal(easy_on_hard["gate_pos"], own["gate_pos"])
 
 
+def test_folder_trajectories_restore_and_compile_once_for_every_run(
+    scenario_sweep, monkeypatch
+):
+    """The figures stage's flier: the folder's checkpoint is restored once and its
+    flight compiled once for both runs (Easy's and Hard's, one program with the run
+    state as an argument), each flight equal to the one-off `trajectories`."""
+    from fars_jax.ppo import evaluate
+
+    loads = []
+    real_load = evaluate.load_run
+    monkeypatch.setattr(
+        evaluate, "load_run", lambda d: loads.append(d) or real_load(d)
+    )
+    flier = evaluate.FolderTrajectories()
+    easy, hard = flier(scenario_sweep, 0, num_tracks=2), flier(scenario_sweep, 1, 2)
+    assert len(loads) == 1
+    (program,) = flier._programs.values()
+    assert program._cache_size() == 1  # one compilation served both runs
+    assert (easy["num_gates"], hard["num_gates"]) == (6, 8)
+    for i, flown in enumerate((easy, hard)):
+        alone = evaluate.trajectories(scenario_sweep, i, num_tracks=2)
+        for key in ("pos", "alive", "gates_passed", "gate_pos", "gate_yaw"):
+            np.testing.assert_array_equal(flown[key], alone[key])
+
+
 def test_replay_against_another_scenarios_eval_flies_its_tracks(
     scenario_sweep, scored_on_hard, tmp_path, capsys
 ):

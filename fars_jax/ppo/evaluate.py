@@ -11,7 +11,7 @@ is not simulated (it is trained, but not scored by ``fars-eval``).
 from __future__ import annotations
 
 import dataclasses
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from pathlib import Path
 from typing import Any
 
@@ -403,20 +403,19 @@ def format_table(result: dict[str, Any]) -> str:
     return "\n".join(lines)
 
 
-def rollout_trajectories(
-    trainer: Trainer, state: RunState, num_tracks: int, seed: int = 0
-) -> dict[str, Any]:
-    """Fly one run's deterministic policy on ``num_tracks`` fresh tracks.
+def trajectory_program(trainer: Trainer, num_tracks: int) -> Callable:
+    """The jitted flight of `rollout_trajectories` for any run of ``trainer``:
+    ``(state, keys (num_tracks, 2)) -> (track, start, pos, alive, gates_passed)``.
 
-    Returns numpy arrays: ``pos`` (N, T, 3), ``alive`` (N, T) (True while the episode
-    runs, including the step that ends it), ``gates_passed`` (N, T), ``gate_pos``
-    (N, G, 3), ``gate_yaw`` (N, G), and scalars ``gate_radius``, ``num_gates``.
+    The run state is an argument, not a constant, so one compilation flies every run
+    of a folder (the figures stage flies a one-program study's best run of each
+    scenario: one program, not three).
     """
-    env = trainer.env_for(state)
-    policy = trainer.policy(state, deterministic=True)
-    keys = jax.random.split(jax.random.PRNGKey(seed), num_tracks)
+    episode_length = trainer.env.episode_length
 
-    def run(keys):
+    def fly(state: RunState, keys: jax.Array):
+        env = trainer.env_for(state)
+        policy = trainer.policy(state, deterministic=True)
         s0 = jax.vmap(env.reset)(keys)
 
         def step(carry, _):
@@ -427,12 +426,32 @@ def rollout_trajectories(
             return (s, alive & (s.done == 0)), out
 
         _, (pos, alive, gates) = jax.lax.scan(
-            step, (s0, jnp.ones((num_tracks,), bool)), None, length=env.episode_length
+            step, (s0, jnp.ones((num_tracks,), bool)), None, length=episode_length
         )
-        start = s0.pipeline_state.qpos[:, :3]
-        return s0.info["track"], start, pos, alive, gates
+        return s0.info["track"], s0.pipeline_state.qpos[:, :3], pos, alive, gates
 
-    track, start, pos, alive, gates = jax.device_get(jax.jit(run)(keys))
+    return jax.jit(fly)
+
+
+def rollout_trajectories(
+    trainer: Trainer,
+    state: RunState,
+    num_tracks: int,
+    seed: int = 0,
+    program: Callable | None = None,
+) -> dict[str, Any]:
+    """Fly one run's deterministic policy on ``num_tracks`` fresh tracks
+    (``program``: `trajectory_program` of ``trainer`` and ``num_tracks``, made here
+    when None).
+
+    Returns numpy arrays: ``pos`` (N, T, 3), ``alive`` (N, T) (True while the episode
+    runs, including the step that ends it), ``gates_passed`` (N, T), ``gate_pos``
+    (N, G, 3), ``gate_yaw`` (N, G), and scalars ``gate_radius``, ``num_gates``.
+    """
+    if program is None:
+        program = trajectory_program(trainer, num_tracks)
+    keys = jax.random.split(jax.random.PRNGKey(seed), num_tracks)
+    track, start, pos, alive, gates = jax.device_get(program(state, keys))
     pos = np.concatenate([np.asarray(start)[None], np.asarray(pos)], axis=0)
     alive = np.concatenate([np.ones((1, num_tracks), bool), np.asarray(alive)], axis=0)
     gates = np.concatenate([np.zeros((1, num_tracks)), np.asarray(gates)], axis=0)
@@ -447,11 +466,41 @@ def rollout_trajectories(
     }
 
 
+class FolderTrajectories:
+    """`trajectories` for several runs of the same folders: each folder's checkpoint
+    is restored once and each ``num_tracks``' flight compiled once, then reused
+    (a 45-run study's checkpoint is large; restoring and compiling per figure was
+    most of the figures stage, docs/PERFORMANCE.md). Call it as `trajectories`.
+    """
+
+    def __init__(self) -> None:
+        self._loaded: dict[Path, Any] = {}
+        self._programs: dict[tuple[Path, int], Callable] = {}
+
+    def __call__(
+        self,
+        run_dir: str | Path,
+        run_index: int = 0,
+        num_tracks: int = 4,
+        seed: int = 0,
+    ) -> dict[str, Any]:
+        key = Path(run_dir).resolve()
+        if key not in self._loaded:
+            self._loaded[key] = load_run(key)
+        loaded = self._loaded[key]
+        if (key, num_tracks) not in self._programs:
+            self._programs[key, num_tracks] = trajectory_program(
+                loaded.trainer, num_tracks
+            )
+        state = select_run(loaded.states, run_index)
+        return rollout_trajectories(
+            loaded.trainer, state, num_tracks, seed, self._programs[key, num_tracks]
+        )
+
+
 def trajectories(
     run_dir: str | Path, run_index: int = 0, num_tracks: int = 4, seed: int = 0
 ) -> dict[str, Any]:
     """Trajectories of run ``run_index`` of a fars-train folder (see
-    ``rollout_trajectories`` for the keys)."""
-    loaded = load_run(Path(run_dir))
-    state = select_run(loaded.states, run_index)
-    return rollout_trajectories(loaded.trainer, state, num_tracks, seed)
+    ``rollout_trajectories`` for the keys); `FolderTrajectories` for several."""
+    return FolderTrajectories()(run_dir, run_index, num_tracks, seed)
