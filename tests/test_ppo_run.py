@@ -289,6 +289,55 @@ def test_background_log_keeps_order_and_waits():
     assert inner.closed
 
 
+class _SlowBoard:
+    """A TensorBoard writer whose scalars take a while; it fails on a tag if told."""
+
+    def __init__(self, gate, fail_on: str | None = None):
+        self.gate, self.fail_on = gate, fail_on
+        self.scalars: list[tuple[str, float, int]] = []
+        self.closed = False
+
+    def add_scalar(self, tag, value, iteration):
+        self.gate.wait(5)
+        if tag == self.fail_on:
+            raise OSError("tb disk full")
+        self.scalars.append((tag, value, iteration))
+
+    def close(self):
+        self.closed = True
+
+
+@pytest.mark.parametrize("fail", [False, True])
+def test_metrics_log_writes_jsonl_without_waiting_for_tensorboard(tmp_path, fail):
+    """metrics.jsonl holds a chunk when ``write`` returns, while its TensorBoard
+    scalars are still blocked (a checkpoint waits for the file alone); ``close``
+    waits for them, and re-raises one that failed."""
+    import threading
+
+    from fars_jax.ppo.config import PPOConfig
+    from fars_jax.ppo.run import MetricsLog, SweepSpec
+
+    spec = SweepSpec("easy", ("nonfuzzy",), (3, 4), PPOConfig())
+    log = MetricsLog(tmp_path, spec, 0)
+    gate = threading.Event()
+    log._tb.close()
+    board = log._tb = _SlowBoard(gate, "nonfuzzy/seed4/kl" if fail else None)
+    log.write(0, {"kl": np.array([[0.1, 0.2], [0.3, 0.4]], np.float32)}, 5.0)
+    lines = (tmp_path / "metrics.jsonl").read_text().splitlines()
+    rows = [(r["iteration"], r["seed"]) for r in map(json.loads, lines)]
+    assert rows == [(1, 3), (1, 4), (2, 3), (2, 4)]
+    assert board.scalars == []  # the board is still blocked
+    gate.set()
+    if fail:
+        with pytest.raises(OSError, match="tb disk full"):
+            log.close()
+    else:
+        log.close()
+        assert ("nonfuzzy/seed4/kl", pytest.approx(0.3), 1) in board.scalars
+        assert len(board.scalars) == 4 * 2  # kl and env_steps_per_s per record
+    assert board.closed
+
+
 def test_background_log_raises_a_failed_write():
     from fars_jax.ppo.run import InBackground
 

@@ -459,7 +459,15 @@ def _json_value(x: float) -> float | None:
 
 
 class MetricsLog:
-    """metrics.jsonl + TensorBoard, one record per (iteration, run)."""
+    """metrics.jsonl + TensorBoard, one record per (iteration, run).
+
+    ``write`` returns once metrics.jsonl has the chunk; its TensorBoard scalars (a
+    45-run chunk is 15,000 ``add_scalar`` calls, seconds of host time, 98% of the
+    log's cost) go to a worker thread of their own, in order, and only ``close``
+    waits for them. So a checkpoint, which must not get ahead of metrics.jsonl (a
+    resume trims the file to it), waits for the file alone; a failed TensorBoard
+    write raises at ``close``.
+    """
 
     def __init__(self, run_dir: Path, spec: SweepSpec, resume_from: int):
         self.path = run_dir / METRICS_FILE
@@ -487,6 +495,8 @@ class MetricsLog:
             self._tb = SummaryWriter(str(run_dir / "tb"))
         except ImportError:  # optional at runtime; declared as a dependency
             self._tb = None
+        self._tb_pool = ThreadPoolExecutor(1, thread_name_prefix="tensorboard")
+        self._tb_writes: list[Future] = []
 
     def write(
         self, first_iteration: int, metrics: dict[str, np.ndarray], steps_per_s: float
@@ -494,6 +504,7 @@ class MetricsLog:
         """``metrics[key]`` has shape (R runs, K iterations)."""
         cfg = self.spec.train
         num_iters = next(iter(metrics.values())).shape[1]
+        scalars: list[tuple[str, float, int]] = []  # (tag, value, iteration)
         for j in range(num_iters):
             iteration = first_iteration + j + 1
             for r, run in enumerate(self.spec.runs):
@@ -514,15 +525,32 @@ class MetricsLog:
                 self._file.write(json.dumps(record) + "\n")
                 if self._tb is not None:
                     tag = f"{run['reward']}/{_variant_tag(run)}seed{run['seed']}"
-                    for name, value in record.items():
-                        if isinstance(value, float):
-                            self._tb.add_scalar(f"{tag}/{name}", value, iteration)
+                    scalars += [
+                        (f"{tag}/{name}", value, iteration)
+                        for name, value in record.items()
+                        if isinstance(value, float)
+                    ]
         self._file.flush()
+        if scalars:
+            # keep the pending writes and any that failed (close raises it)
+            self._tb_writes = [
+                w for w in self._tb_writes if not w.done() or w.exception()
+            ]
+            self._tb_writes.append(self._tb_pool.submit(self._write_tb, scalars))
+
+    def _write_tb(self, scalars: list[tuple[str, float, int]]) -> None:
+        for tag, value, iteration in scalars:
+            self._tb.add_scalar(tag, value, iteration)
 
     def close(self) -> None:
+        """Closes metrics.jsonl, then waits for the TensorBoard writes (re-raising
+        the first that failed)."""
         self._file.close()
+        self._tb_pool.shutdown(wait=True)
         if self._tb is not None:
             self._tb.close()
+        for w in self._tb_writes:
+            w.result()
 
 
 class InBackground:
@@ -779,8 +807,9 @@ def train_folder(
             "compile_s": compile_s,
             "train_s": train_s,
             # where the rest of wall_s goes: building (or restoring) the run states,
-            # checkpoint writes, and the loop's waits on the metrics.jsonl and
-            # TensorBoard writes (InBackground: they overlap the next chunk)
+            # checkpoint writes, and the loop's waits on the metrics.jsonl writes
+            # (InBackground: they overlap the next chunk) and, at the end, on the
+            # TensorBoard writes (MetricsLog: their own thread)
             "setup_s": setup_s,
             "checkpoint_s": checkpoint_s,
             "log_s": log_s,
