@@ -556,9 +556,10 @@ class MetricsLog:
 class InBackground:
     """A log whose writes run in order on one worker thread.
 
-    TensorBoard's per-scalar cost adds up over a sweep's chunk (docs/PERFORMANCE.md):
-    written on the loop's thread it idles the device. Here it overlaps the next
-    chunk, which the loop has already dispatched and waits for with the GIL released.
+    A sweep's chunk of rows is host work (and `MetricsLog` hands its TensorBoard
+    scalars on to a thread of their own): on the loop's thread it would idle the
+    device. Here it overlaps the next chunk, which the loop has already dispatched
+    and waits for with the GIL released.
     At most one write is pending; a failed write raises at the next ``write``,
     ``flush`` or ``close``.
     """
