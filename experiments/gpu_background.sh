@@ -64,6 +64,11 @@
 # its figures (the iteration budget a bar needs); without that folder, the study's
 # runs of the scenario (--from study --sweep scenario=NAME) into
 # $WORK/extended/NAME/study, evaluated as a one-program study of that scenario.
+# checkpoint:ITER evaluates the one-program study's runs at their checkpoint of
+# iteration ITER (fars-train keeps the last two: 350 and 400 for the protocol;
+# fars-eval --iteration ITER, EVAL_ARGS, default --episodes 5000) into
+# $WORK/study/study/eval_iter<ITER>.json: whether a run that loses laps at 400 lost
+# them at ITER too (a learned line) or not (the last iterate's noise).
 # policies:NAME scores the scenario's protocol runs' mean action and samples beside
 # their mode (experiments.paper --policies mode,mean,sample --stages eval,figures:
 # results/NAME/eval_mean.json, eval_sample.json, and their columns in the table).
@@ -107,7 +112,8 @@
 # AB_SCENARIO, default easy, for mjx_contacts),
 # PROTO_ARGS (extra flags, e.g. for a CPU dry run), STUDY_ARGS (the study step's
 # flags after PROTO_ARGS), EXTEND_ARGS (extend's evaluation flags, e.g. --episodes
-# 4), PACK_S (default 60), PART_MB (default 15).
+# 4), EVAL_ARGS (checkpoint's fars-eval flags, default --episodes 5000), PACK_S
+# (default 60), PART_MB (default 15).
 set -u
 mode=${1:?usage: gpu_background.sh start|collect}
 OUT=${OUT:-results/gpu}; WORK=${WORK:-/tmp/fars}; WAIT_S=${WAIT_S:-540}
@@ -171,12 +177,15 @@ step_error() {
       sc=${step#extend:}; its=${sc#*:}; sc=${sc%%:*}
       one_of "$sc" "$SCENARIOS" && [[ $its =~ ^[1-9][0-9]*$ ]] || \
         echo "extend needs SCENARIO:ITERATIONS (SCENARIO one of $SCENARIOS), got '${step#extend:}'" ;;
+    checkpoint:*)
+      [[ ${step#checkpoint:} =~ ^[1-9][0-9]*$ ]] || \
+        echo "checkpoint needs an ITERATION, got '${step#checkpoint:}'" ;;
     policies:*|video:*|probe:*)
       one_of "${step#*:}" "$SCENARIOS" || \
         echo "unknown scenario '${step#*:}' in '$step'; valid: $SCENARIOS" ;;
     *)
       for sc in ${step//,/ }; do
-        one_of "$sc" "$SCENARIOS" || { echo "unknown step '$step'; a step is a scenario ($SCENARIOS, or a comma list of them), study, single, sweepbench, bench:SECTIONS, ablate:NAME, screen:NAME, extend:SCENARIO:ITERATIONS, policies:SCENARIO, video:SCENARIO or probe:SCENARIO"; break; }
+        one_of "$sc" "$SCENARIOS" || { echo "unknown step '$step'; a step is a scenario ($SCENARIOS, or a comma list of them), study, single, sweepbench, bench:SECTIONS, ablate:NAME, screen:NAME, extend:SCENARIO:ITERATIONS, checkpoint:ITERATION, policies:SCENARIO, video:SCENARIO or probe:SCENARIO"; break; }
       done ;;
   esac
 }
@@ -390,6 +399,13 @@ for step in $STEPS; do
       python3 -m experiments.paper \$stages --stages eval,figures ${EXTEND_ARGS:-} 2>&1 \
         | grep --line-buffered -v -E "warp|^\s*\$"
       echo "extend \$sc to \$its exit \${PIPESTATUS[0]} after \$(( \$(date +%s) - t0 ))s" ;;
+    checkpoint:*)
+      its=\${step#checkpoint:}; src="$WORK/study/study"
+      [ -f "\$src/eval_iter\$its.json" ] && continue
+      python3 -c "import sys; from fars_jax.ppo.cli import eval_main; sys.exit(eval_main())" \
+        "\$src" --iteration \$its --out "\$src/eval_iter\$its.json" \
+        ${EVAL_ARGS:---episodes 5000} 2>&1 | grep --line-buffered -v -E "warp|^\s*\$"
+      echo "checkpoint \$its exit \${PIPESTATUS[0]} after \$(( \$(date +%s) - t0 ))s" ;;
     policies:*)
       # the policy's mean action and samples beside its mode: the protocol's eval
       # and figures stages with --policies (results/NAME/eval_mean.json,

@@ -35,6 +35,7 @@ def _start(tmp_path: pathlib.Path, steps: str, mode: str = "start"):
         ("easy,hardd", "unknown step 'easy,hardd'"),
         ("bench:step,rte", "unknown bench section 'rte' in 'bench:step,rte'"),
         ("bench:", "bench needs SECTIONS"),
+        ("checkpoint:last", "checkpoint needs an ITERATION, got 'last'"),
     ],
 )
 def test_a_bad_step_exits_2_naming_it_and_writes_nothing(tmp_path, steps, message):
@@ -241,6 +242,27 @@ def test_extend_continues_the_studys_runs_of_a_scenario(tmp_path):
     assert json.loads((branch / "eval.json").read_text())["episodes"] == 4
     with tarfile.open(tmp_path / "out" / "policies.tgz") as tgz:
         assert {"study/run0.npz", "extended_easy/run0.npz"} <= set(tgz.getnames())
+
+
+def test_checkpoint_evaluates_the_studys_earlier_checkpoint(tmp_path):
+    """checkpoint:1 scores the one-program study's runs at their iteration-1
+    checkpoint (fars-train keeps the last two) into eval_iter1.json, which the pack
+    brings back beside the study's eval.json."""
+    import tarfile
+
+    _, done = _cpu_job(
+        tmp_path, "study checkpoint:1",
+        "--scenarios easy --set checkpoint_every=1 --set chunk_iterations=1",
+        EVAL_ARGS="--episodes 4",
+    )  # fmt: skip
+    log = (tmp_path / "out" / "job.log").read_text()
+    assert done.returncode == 0 and "checkpoint 1 exit 0" in log, log
+    study = tmp_path / "work" / "study" / "study"
+    earlier = json.loads((study / "eval_iter1.json").read_text())
+    assert (earlier["iteration"], earlier["episodes"]) == (1, 4)
+    assert json.loads((study / "eval.json").read_text())["iteration"] == 2
+    with tarfile.open(tmp_path / "out" / "results.tgz") as tgz:
+        assert "study/study/eval_iter1.json" in tgz.getnames()
 
 
 def test_the_packs_policy_export_stays_off_the_gpu():
