@@ -403,9 +403,9 @@ def format_table(result: dict[str, Any]) -> str:
     return "\n".join(lines)
 
 
-def trajectory_program(trainer: Trainer, num_tracks: int) -> Callable:
+def trajectory_program(trainer: Trainer) -> Callable:
     """The jitted flight of `rollout_trajectories` for any run of ``trainer``:
-    ``(state, keys (num_tracks, 2)) -> (track, start, pos, alive, gates_passed)``.
+    ``(state, keys (N, 2)) -> (track, start, pos, alive, gates_passed)``, N tracks.
 
     The run state is an argument, not a constant, so one compilation flies every run
     of a folder (the figures stage flies a one-program study's best run of each
@@ -426,7 +426,7 @@ def trajectory_program(trainer: Trainer, num_tracks: int) -> Callable:
             return (s, alive & (s.done == 0)), out
 
         _, (pos, alive, gates) = jax.lax.scan(
-            step, (s0, jnp.ones((num_tracks,), bool)), None, length=episode_length
+            step, (s0, jnp.ones(keys.shape[:1], bool)), None, length=episode_length
         )
         return s0.info["track"], s0.pipeline_state.qpos[:, :3], pos, alive, gates
 
@@ -441,15 +441,14 @@ def rollout_trajectories(
     program: Callable | None = None,
 ) -> dict[str, Any]:
     """Fly one run's deterministic policy on ``num_tracks`` fresh tracks
-    (``program``: `trajectory_program` of ``trainer`` and ``num_tracks``, made here
-    when None).
+    (``program``: `trajectory_program` of ``trainer``, made here when None).
 
     Returns numpy arrays: ``pos`` (N, T, 3), ``alive`` (N, T) (True while the episode
     runs, including the step that ends it), ``gates_passed`` (N, T), ``gate_pos``
     (N, G, 3), ``gate_yaw`` (N, G), and scalars ``gate_radius``, ``num_gates``.
     """
     if program is None:
-        program = trajectory_program(trainer, num_tracks)
+        program = trajectory_program(trainer)
     keys = jax.random.split(jax.random.PRNGKey(seed), num_tracks)
     track, start, pos, alive, gates = jax.device_get(program(state, keys))
     pos = np.concatenate([np.asarray(start)[None], np.asarray(pos)], axis=0)
@@ -468,14 +467,14 @@ def rollout_trajectories(
 
 class FolderTrajectories:
     """`trajectories` for several runs of the same folders: each folder's checkpoint
-    is restored once and each ``num_tracks``' flight compiled once, then reused
+    is restored and its flight compiled once (per track count), then reused
     (a 45-run study's checkpoint is large; restoring and compiling per figure was
     most of the figures stage, docs/PERFORMANCE.md). Call it as `trajectories`.
     """
 
     def __init__(self) -> None:
         self._loaded: dict[Path, Any] = {}
-        self._programs: dict[tuple[Path, int], Callable] = {}
+        self._programs: dict[Path, Callable] = {}
 
     def __call__(
         self,
@@ -488,13 +487,11 @@ class FolderTrajectories:
         if key not in self._loaded:
             self._loaded[key] = load_run(key)
         loaded = self._loaded[key]
-        if (key, num_tracks) not in self._programs:
-            self._programs[key, num_tracks] = trajectory_program(
-                loaded.trainer, num_tracks
-            )
+        if key not in self._programs:
+            self._programs[key] = trajectory_program(loaded.trainer)
         state = select_run(loaded.states, run_index)
         return rollout_trajectories(
-            loaded.trainer, state, num_tracks, seed, self._programs[key, num_tracks]
+            loaded.trainer, state, num_tracks, seed, self._programs[key]
         )
 
 

@@ -532,10 +532,6 @@ class MetricsLog:
                     ]
         self._file.flush()
         if scalars:
-            # keep the pending writes and any that failed (close raises it)
-            self._tb_writes = [
-                w for w in self._tb_writes if not w.done() or w.exception()
-            ]
             self._tb_writes.append(self._tb_pool.submit(self._write_tb, scalars))
 
     def _write_tb(self, scalars: list[tuple[str, float, int]]) -> None:
