@@ -44,6 +44,9 @@
 # then covering twice the simulated time and the discount 0.99 a 2 s horizon;
 # discount99: the 1 s horizon at 100 Hz, --set discount=0.99 (the default until
 # 2026-12-23; its run as discount995, --set discount=0.995, chose 0.995);
+# discount_pair: both discounts in ONE program, --sweep discount=0.99,0.995 (the
+# 0.995 half a same-program control; ABLATE_SCENARIO=easy asks whether 0.995 costs
+# Easy, 30 runs);
 # horizon: 50 Hz's discount and GAE horizons in seconds at 100 Hz, --set
 # discount=0.995 --set gae_lambda=0.975; held_action: 50 Hz with 100 Hz's horizons in
 # seconds, --env decimation=2 --set discount=0.98 --set gae_lambda=0.9025;
@@ -144,6 +147,7 @@ declare -A ABLATIONS=(
   [clip5]="--set obs_norm_clip=5"
   [decimation2]="--env decimation=2"
   [discount99]="--set discount=0.99"
+  [discount_pair]="--sweep discount=0.99,0.995"
   [horizon]="--set discount=0.995 --set gae_lambda=0.975"
   [held_action]="--env decimation=2 --set discount=0.98 --set gae_lambda=0.9025"
   [value_norm]="--set value_normalization=true"
