@@ -22,7 +22,7 @@
 # --env vd_progress=0; vd_closing: --env
 # vd_speed=closing; norm_fixed: --set obs_norm_iterations=100; no_norm: --set
 # normalize_observations=false; kl_stop: --set kl_stop=0.012; mjx_contacts: --env
-# contacts=mjx, the same-seed A/B of the two contact paths when PROTO_ARGS picks analytic;
+# contacts=mjx, the same-seed A/B of the two contact paths (analytic is the default);
 # monotone: the fuzzy formulations with the monotone rule table, --rewards mamdani,sugeno
 # --sweep rules=monotone, beside the protocol's paper table on the same seeds; progress8:
 # the fuzzy formulations with twice the progress weight, --env vd_progress=8 (their late
@@ -82,7 +82,8 @@
 # python -m fars_jax.replay POLICY.npz --video 1 --out FILE.gif (the README's GIF).
 # study is the whole protocol as one program (experiments.paper --one-program, its
 # PROTO_ARGS then STUDY_ARGS, e.g. STUDY_ARGS="--env decimation=2" for a candidate
-# default set; Hard with Easy and Medium needs contacts=analytic) into $WORK/study.
+# default set; Hard with Easy and Medium needs the default contacts=analytic, not
+# mjx) into $WORK/study.
 # single is one paper run in its own process (fars-train --scenario hard --rewards
 # nonfuzzy --seeds 5 PROTO_ARGS, 400 iterations, cold unless an earlier step compiled
 # the same program) into $WORK/single: its timings.json holds issue 15's single-run

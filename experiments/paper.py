@@ -20,8 +20,9 @@ With ``--one-program`` every scenario's runs are ONE ``fars-train`` program inst
 (``--sweep scenario=easy,medium,hard``, the scenario the outermost variant) into
 ``RESULTS/study``, evaluated by one ``fars-eval``; the figures and tables split it back
 by scenario (`experiments.figures.read_study`), so they read as with one folder per
-scenario. Scenarios of different gate sizes share a program only with ``--env
-contacts=analytic``.
+scenario. Scenarios of different gate sizes share a program only with the closed-form
+contact test (``contacts=analytic``, the env's default), not with ``--env
+contacts=mjx``.
 
 Work whose output exists is skipped, so an interrupted study is continued by running the
 same command again:
@@ -371,7 +372,7 @@ def build_parser() -> argparse.ArgumentParser:
         action="store_true",
         help="train every scenario's runs as ONE program (fars-train --sweep "
         f"scenario=...) into RESULTS/{STUDY} and evaluate them in one fars-eval; "
-        "Hard with Easy or Medium needs --env contacts=analytic",
+        "Hard with Easy or Medium needs the default contacts=analytic (not mjx)",
     )
     parser.add_argument(
         "--policies",

@@ -162,8 +162,26 @@ def test_reset_start_pose_and_metric_keys():
         "rng",
         "truncation",
     }
-    np.testing.assert_array_equal(s.pipeline_state.mocap_pos, tr.gate_pos)
+    assert s.pipeline_state.mocap_pos.shape == (0, 3)  # MJX steps the drone alone
     assert float(s.done) == 0.0
+
+
+def test_under_mjx_contacts_the_models_gates_follow_the_track():
+    """MJX's contacts need the gate geoms where the track's gates are: reset poses the
+    model's mocap gates at them, and AutoReset again with each new track."""
+    env = make("easy", "nonfuzzy", contacts="mjx")
+    s = jax.jit(env.reset)(jax.random.PRNGKey(1))
+    np.testing.assert_array_equal(s.pipeline_state.mocap_pos, s.info["track"].gate_pos)
+    auto = AutoReset(env)
+    s = jax.vmap(auto.reset)(jax.random.split(jax.random.PRNGKey(0), 2))
+    old_track = np.asarray(s.info["track"].gate_pos)
+    ps = s.pipeline_state
+    s = s.replace(pipeline_state=ps.replace(qpos=ps.qpos.at[0, 2].set(10.0)))
+    s1 = jax.tree.map(np.asarray, jax.jit(jax.vmap(auto.step))(s, jnp.zeros((2, 4))))
+    assert s1.done[0] == 1.0 and s1.done[1] == 0.0
+    assert not np.allclose(s1.info["track"].gate_pos[0], old_track[0])
+    gates = s1.info["track"].gate_pos
+    np.testing.assert_array_equal(s1.pipeline_state.mocap_pos, gates)
 
 
 def test_flight_through_gate_centre_counts_a_pass_and_rebases():
@@ -440,9 +458,6 @@ def test_64_envs_autoreset_random_actions_stay_finite():
         assert not np.allclose(s1.info["track"].gate_pos[i], old_track[i])
         assert s1.info["steps"][i] == 0 and s1.info["gate_index"][i] == 0
         assert not np.array_equal(s1.info["rng"][i], old_rng[i])
-        np.testing.assert_array_equal(
-            s1.pipeline_state.mocap_pos[i], s1.info["track"].gate_pos[i]
-        )
     assert np.all(s1.info["steps"][2:] == 1)
     np.testing.assert_array_equal(s1.info["track"].gate_pos[2:], old_track[2:])
 
@@ -584,5 +599,6 @@ def test_autoreset_step_from_restarts_done_envs_from_the_given_state():
         out.info["track"].gate_pos[0], np.asarray(fresh.info["track"].gate_pos[0])
     )
     assert out.info["steps"][0] == 0 and out.info["truncation"][0] == 0.0
-    np.testing.assert_array_equal(out.obs[1:], plain.obs[1:])
+    # two compiled programs: equal to float reassociation (XLA fuses them apart)
+    np.testing.assert_allclose(out.obs[1:], plain.obs[1:], rtol=1e-6, atol=1e-8)
     np.testing.assert_array_equal(out.info["steps"][1:], plain.info["steps"][1:])

@@ -108,7 +108,7 @@ def scenario_sweep(tmp_path_factory):
             "--rewards", "nonfuzzy", "--seeds", "1", "--num-envs", "4",
             "--horizon", "4", "--iterations", "1", "--chunk", "1",
             "--set", "update_epochs=1", "--set", "num_minibatches=1",
-            "--sweep", "scenario=easy,hard", "--env", "contacts=analytic",
+            "--sweep", "scenario=easy,hard",  # the default contacts=analytic
         ]
     )  # fmt: skip
     eval_main([str(out), "--episodes", "4"])
@@ -128,7 +128,8 @@ def test_mjx_contacts_refuse_scenarios_of_other_gate_sizes(tmp_path, capsys):
     out = tmp_path / "never"
     with pytest.raises(SystemExit) as err:
         train_main(
-            ["--out", str(out), "--iterations", "1", "--sweep", "scenario=easy,hard"]
+            ["--out", str(out), "--iterations", "1", "--sweep", "scenario=easy,hard",
+             "--env", "contacts=mjx"]  # fmt: skip
         )
     assert err.value.code == 2
     assert "need --env contacts=analytic" in capsys.readouterr().err

@@ -335,12 +335,15 @@ def test_policies_evaluate_each_run_again_into_a_column_of_the_table(tmp_path, c
 
 
 def test_one_program_of_different_gate_sizes_needs_analytic_contacts(capsys):
+    argv = ["--one-program", "--scenarios", "easy,hard"]
     with pytest.raises(SystemExit) as err:
-        paper.parse_args(["--one-program", "--scenarios", "easy,hard"])
+        paper.parse_args([*argv, "--env", "contacts=mjx"])
     assert err.value.code == 2
     assert "need --env contacts=analytic" in capsys.readouterr().err
-    p = paper.parse_args(["--one-program", "--scenarios", "easy,medium"])
-    assert p.units == (paper.STUDY,)
+    assert paper.parse_args(argv).units == (paper.STUDY,)  # the default contacts
+    p = paper.parse_args(["--one-program", "--scenarios", "easy,medium", "--env",
+                          "contacts=mjx"])  # fmt: skip
+    assert p.units == (paper.STUDY,)  # one gate size: MJX's contacts will do
 
 
 def test_stages_subset_and_figures_only(tmp_path):

@@ -390,16 +390,25 @@ def test_env_presets_expand_before_explicit_env_items():
         env_preset_items("nope")
 
 
-def test_dated_presets_restore_the_retreat_charge_of_their_dates():
-    """Half the retreat charge is the default; the presets of the defaults before it
-    (2026-12-15, 2026-12-21) charge nothing for a metre back, each with its table."""
+def test_dated_presets_restore_the_defaults_of_their_dates():
+    """Half the retreat charge and the closed-form contacts are the defaults; the
+    presets of the defaults before them charge nothing for a metre back (2026-12-15,
+    2026-12-21, each with its table) and use MJX's contacts (all three)."""
     from fars_jax.env.racing import ENV_PRESETS, make_config
 
-    assert make_config().weights.vd_retreat == 0.5
-    dated = (("defaults-2026-12-15", "paper"), ("defaults-2026-12-21", "monotone"))
-    for name, rules in dated:
+    now = make_config()
+    assert now.weights.vd_retreat == 0.5 and now.rules == "monotone"
+    assert now.contacts == "analytic"
+    dated = (
+        ("defaults-2026-12-15", 0.0, "paper"),
+        ("defaults-2026-12-21", 0.0, "monotone"),
+        ("defaults-2026-12-23", 0.5, "monotone"),
+    )
+    for name, retreat, rules in dated:
         cfg = make_config(**ENV_PRESETS[name])
-        assert (cfg.weights.vd_retreat, cfg.rules) == (0.0, rules), name
+        assert (cfg.weights.vd_retreat, cfg.rules, cfg.contacts) == (
+            retreat, rules, "mjx"
+        ), name
 
 
 def test_a_miss_ends_the_episode_only_where_miss_ends_episode():

@@ -141,9 +141,11 @@ class EnvConfig:
         vd_speed: the fuzzy system's speed input: "speed" (default, the paper's
             |v|) or "closing" (the velocity component towards the active target,
             0 when moving away); docs/rewards.md.
-        contacts: "mjx" (MJX's collision pipeline finds contacts) or "analytic"
-            (MJX's contacts off; `fars_jax.env.collision` tests the same capsules
-            in closed form on the same pre-step state).
+        contacts: "analytic" (default: MJX's contacts off; `fars_jax.env.collision`
+            tests the same capsules in closed form on the same pre-step state, the
+            same episodes end; 3.5x the env step on an H100, docs/PERFORMANCE.md)
+            or "mjx" (MJX's collision pipeline finds contacts: the default before
+            2026-12-23 night, kept to compare).
         physics_model: what MJX steps under ``contacts="analytic"``: "lean"
             (default) the drone alone, no gates and no geoms (the same dynamics; 2
             bodies instead of 10, none of the 42 geoms), "full" the whole model with
@@ -179,7 +181,7 @@ class EnvConfig:
     obs_clip: float = 10.0
     vd_mode: str = "per_step"
     vd_speed: str = "speed"
-    contacts: str = "mjx"
+    contacts: str = "analytic"
     physics_model: str = "lean"
     decimation: int = 1
     rules: str = "monotone"
@@ -367,11 +369,18 @@ ENV_PRESETS: dict[str, dict[str, Any]] = {
     "defaults-2026-12-15": {
         "rules": "paper",
         "vd_retreat": 0.0,
+        "contacts": "mjx",
     },
     # The defaults of 2026-12-21 to 2026-12-23: the monotone table, a metre back paid
     # as a metre of approach (docs/RESULTS_ARCHIVE_2026-12-23-afternoon.md).
     "defaults-2026-12-21": {
         "vd_retreat": 0.0,
+        "contacts": "mjx",
+    },
+    # The defaults of the evening of 2026-12-23: half the retreat charge, MJX's
+    # contacts (docs/RESULTS.md; the analytic test is the default since).
+    "defaults-2026-12-23": {
+        "contacts": "mjx",
     },
 }
 """Named sets of env overrides (``fars-train --env-preset``, ``experiments.paper
