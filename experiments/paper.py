@@ -63,6 +63,7 @@ import json
 import os
 import subprocess
 import sys
+import threading
 import time
 from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass
@@ -475,8 +476,9 @@ def _check_one_program(scenarios: Sequence[str], env_items: Sequence[str]) -> No
 # --------------------------------------------------------------------------- runners
 
 
-def _subprocess_runner(entry: str) -> CliRunner:
-    """Runs ``fars_jax.ppo.cli.<entry>`` (a console-script entry) in a child Python.
+def _subprocess_runner(entry: str, env: Mapping[str, str] | None = None) -> CliRunner:
+    """Runs ``fars_jax.ppo.cli.<entry>`` (a console-script entry) in a child Python
+    (``env``: its environment; None: this process's).
 
     On Ctrl-C the child (same process group) gets the SIGINT too; fars-train then saves
     a checkpoint and exits 130. So the first KeyboardInterrupt here waits for the child
@@ -485,7 +487,10 @@ def _subprocess_runner(entry: str) -> CliRunner:
     code = f"import sys; from fars_jax.ppo.cli import {entry}; sys.exit({entry}())"
 
     def run(argv: Sequence[str]) -> int:
-        proc = subprocess.Popen([sys.executable, "-c", code, *argv])
+        proc = subprocess.Popen(
+            [sys.executable, "-c", code, *argv],
+            env=None if env is None else dict(env),
+        )
         try:
             return proc.wait()
         except KeyboardInterrupt:
@@ -515,6 +520,79 @@ def _default_trajectories() -> TrajectoriesFn | str:
     except CompileCacheError as err:  # the figure flies without the cache
         log(f"figures: no compilation cache ({err})")
     return FolderTrajectories()
+
+
+class Flier:
+    """The study's one trajectories function (``given``, else
+    `_default_trajectories`), made when first asked for, so that a study that flies
+    nothing imports nothing; shared by the figures stage and `FlightWarmer`."""
+
+    def __init__(self, given: TrajectoriesFn | str | None = None):
+        self._given = given
+        self._made: list[TrajectoriesFn | str] = []
+
+    @property
+    def starts_jax(self) -> bool:
+        """Whether asking for it starts JAX here: the default, not yet made."""
+        return self._given is None and not self._made
+
+    def __call__(self) -> TrajectoriesFn | str:
+        if not self._made:
+            self._made.append(self._given or _default_trajectories())
+        return self._made[0]
+
+
+class FlightWarmer:
+    """Has the figures' trajectories function restore a trained folder and compile
+    its flight on a thread while fars-eval evaluates it (``prepare``, which
+    `fars_jax.ppo.evaluate.FolderTrajectories` has; a stand-in without it is left
+    alone): the figures stage's first flight was most of its time, a compilation
+    (docs/PERFORMANCE.md). A failed preparation is logged; the figure then flies
+    as before."""
+
+    def __init__(self, flier: Flier):
+        self.flier = flier
+        self._threads: list[threading.Thread] = []
+
+    def start(self, folder: Path, scenarios: Sequence[str | None]) -> None:
+        """Prepare ``folder``'s flight unless every figure of ``scenarios`` (None: a
+        folder of one scenario) has its cached trajectories or nothing is trained."""
+        names = [f"trajectories_{s}" if s else "trajectories" for s in scenarios]
+        if all((folder / f"{name}.npz").exists() for name in names):
+            return
+        if not _has_checkpoint(folder):
+            return
+        if self.flier.starts_jax:
+            # this process's JAX then starts beside fars-eval, which takes JAX's
+            # default share of GPU memory (75%): here it allocates what it uses (read
+            # when JAX starts its backend, which nothing here has done before; the
+            # children get the environment as it was given, `main`)
+            os.environ.setdefault("XLA_PYTHON_CLIENT_PREALLOCATE", "false")
+        prepare = getattr(self.flier(), "prepare", None)
+        if prepare is None:
+            return
+        thread = threading.Thread(
+            target=self._prepare, args=(prepare, folder), daemon=True
+        )
+        thread.start()
+        self._threads.append(thread)
+
+    @staticmethod
+    def _prepare(prepare: Callable[..., None], folder: Path) -> None:
+        start = time.perf_counter()
+        try:
+            prepare(str(folder), num_tracks=NUM_TRACKS, seed=0)
+        except Exception as err:  # the figure flies as before
+            log(f"figures: preparing the flight of {folder} failed: "
+                f"{type(err).__name__}: {err}")  # fmt: skip
+        else:
+            log(f"figures: the flight of {folder} restored and compiled beside "
+                f"fars-eval in {time.perf_counter() - start:.1f} s")  # fmt: skip
+
+    def join(self) -> None:
+        """Wait for every preparation (before the figures fly)."""
+        for thread in self._threads:
+            thread.join()
 
 
 # --------------------------------------------------------------------------- helpers
@@ -796,11 +874,9 @@ def _trajectory_data(
     return traj
 
 
-def stage_figures(
-    p: Protocol,
-    timings: Timings,
-    trajectories: TrajectoriesFn | str | None = None,
-) -> int:
+def stage_figures(p: Protocol, timings: Timings, flier: Flier) -> int:
+    """Draws every figure, the table and runs.md; returns 1 if a figure failed
+    (``flier``: the trajectories function, asked for at the first flight)."""
     from experiments import figures as fg
     from fars_jax.ppo.evaluate import eval_file_name
 
@@ -829,15 +905,6 @@ def stage_figures(
         )
         return 1
     failed = 0
-    made: list[TrajectoriesFn | str] = []
-
-    def flier() -> TrajectoriesFn | str:
-        """The stage's one trajectories function, made at the first figure that
-        flies (one restore and one compilation per folder for all its figures)."""
-        if not made:
-            made.append(trajectories or _default_trajectories())
-        return made[0]
-
     def save(fig: Any, name: str) -> None:
         log(f"figures: {fg.save_figure(fig, p.figures_dir / name, dpi=DPI)}")
 
@@ -908,8 +975,13 @@ def main(
             imported when first needed).
     """
     p = parse_args(argv)
-    train = train or _subprocess_runner("train_main")
-    evaluate = evaluate or _subprocess_runner("eval_main")
+    children = dict(os.environ)  # the children's environment, as it was given
+    train = train or _subprocess_runner("train_main", children)
+    evaluate = evaluate or _subprocess_runner("eval_main", children)
+    flier = Flier(trajectories)
+    warmer = None
+    if "figures" in p.stages and "eval" in p.stages:
+        warmer = FlightWarmer(flier)
     p.results.mkdir(parents=True, exist_ok=True)
     timings = Timings(p.results / "timings.json")
     log(
@@ -924,11 +996,16 @@ def main(
                 if rc:
                     return rc
             if "eval" in p.stages:
+                if warmer is not None:
+                    parts = p.scenarios if p.one_program else [None]
+                    warmer.start(p.run_dir(scenario), parts)
                 rc = stage_eval(p, scenario, evaluate, timings)
                 if rc:
                     return rc
         if "figures" in p.stages:
-            return stage_figures(p, timings, trajectories)
+            if warmer is not None:
+                warmer.join()
+            return stage_figures(p, timings, flier)
     except KeyboardInterrupt:
         log("interrupted; run the same command again to continue")
         return 130

@@ -270,7 +270,11 @@ def test_folder_trajectories_restore_and_compile_once_for_every_run(
 ):
     """The figures stage's flier: the folder's checkpoint is restored once and its
     flight compiled once for both runs (Easy's and Hard's, one program with the run
-    state as an argument), each flight equal to the one-off `trajectories`."""
+    state as an argument), each flight equal to the one-off `trajectories`; its
+    preparation on another thread (as beside fars-eval) is that one restore and
+    compilation too."""
+    import threading
+
     from fars_jax.ppo import evaluate
 
     loads = []
@@ -279,7 +283,10 @@ def test_folder_trajectories_restore_and_compile_once_for_every_run(
         evaluate, "load_run", lambda d: loads.append(d) or real_load(d)
     )
     flier = evaluate.FolderTrajectories()
+    preparing = threading.Thread(target=flier.prepare, args=(scenario_sweep, 2))
+    preparing.start()
     easy, hard = flier(scenario_sweep, 0, num_tracks=2), flier(scenario_sweep, 1, 2)
+    preparing.join()
     assert len(loads) == 1
     (program,) = flier._programs.values()
     assert program._cache_size() == 1  # one compilation served both runs

@@ -7,6 +7,8 @@ figures stage runs for real on them.
 import json
 import subprocess
 import sys
+import threading
+import time
 from pathlib import Path
 
 import numpy as np
@@ -477,9 +479,11 @@ class FakePopen:
     """A child that is interrupted once (Ctrl-C), then exits 130 after saving."""
 
     seen: list = []
+    envs: list = []
 
-    def __init__(self, cmd):
+    def __init__(self, cmd, env=None):
         self.seen.append(cmd)
+        self.envs.append(env)
         self.waits = 0
 
     def wait(self):
@@ -499,6 +503,13 @@ def test_default_runner_calls_the_console_entry_point(monkeypatch):
     assert cmd[0] == sys.executable and cmd[1] == "-c"
     assert "from fars_jax.ppo.cli import eval_main" in cmd[2]
     assert cmd[3:] == ["DIR", "--episodes", "5"]
+    assert FakePopen.envs == [None]  # this process's environment
+    # main's children get the environment as it was given, whatever this process
+    # sets for itself later (XLA_PYTHON_CLIENT_PREALLOCATE beside fars-eval)
+    given = {"PATH": "/bin"}
+    assert paper._subprocess_runner("train_main", given)(["--out", "x"]) == 130
+    given["XLA_PYTHON_CLIENT_PREALLOCATE"] = "false"
+    assert FakePopen.envs[-1] == {"PATH": "/bin"}
 
 
 @pytest.mark.parametrize(
@@ -586,3 +597,69 @@ def test_shard_reaches_fars_train_and_bad_value_exits_2(capsys):
         paper.parse_args(["--shard", "hosts"])
     assert err.value.code == 2
     assert "--shard 'hosts': valid: runs, envs" in capsys.readouterr().err
+
+
+class PreparingFake(FakeCli):
+    """A trajectories function with `FolderTrajectories.prepare`: records when each
+    folder's flight is prepared against the fars-eval calls (``fail``: it raises)."""
+
+    def __init__(self, fail=False):
+        super().__init__()
+        self.events, self.fail = [], fail
+        self.prepare_thread = None
+
+    def evaluate(self, argv):
+        time.sleep(0.2)  # the preparation's thread runs meanwhile
+        self.events.append(("eval", argv[0]))
+        return super().evaluate(argv)
+
+    def prepare(self, run_dir, num_tracks=4, seed=0):
+        self.prepare_thread = threading.current_thread()
+        self.events.append(("prepare", run_dir, num_tracks, seed))
+        if self.fail:
+            raise RuntimeError("no GPU memory (test)")
+
+
+class _Flights:
+    """A trajectories function with `prepare`, both the fake's."""
+
+    def __init__(self, fake):
+        self.fake = fake
+
+    def __call__(self, *args, **kwargs):
+        return self.fake.trajectories(*args, **kwargs)
+
+    def prepare(self, *args, **kwargs):
+        return self.fake.prepare(*args, **kwargs)
+
+
+def _run_preparing(tmp_path, fake, *extra):
+    return paper.main(
+        [*ARGS, "--results", str(tmp_path), *extra],
+        train=fake.train, evaluate=fake.evaluate, trajectories=_Flights(fake),
+    )  # fmt: skip
+
+
+def test_each_folders_flight_is_prepared_beside_its_evaluation(tmp_path):
+    """The figures' flight of a trained folder is restored and compiled on another
+    thread while fars-eval evaluates it (one preparation per folder, before the
+    figures fly); folders whose trajectories are cached are not prepared again."""
+    fake = PreparingFake()
+    assert _run_preparing(tmp_path, fake, "--one-program") == 0
+    study = str(tmp_path / paper.STUDY)
+    assert fake.events[0] == ("prepare", study, paper.NUM_TRACKS, 0)
+    assert ("eval", study) in fake.events
+    assert fake.prepare_thread is not threading.main_thread()
+    assert len(fake.traj_calls) == 2  # the figures' flights: each scenario's best
+    again = PreparingFake()
+    (tmp_path / paper.STUDY / "eval.json").unlink()  # evaluated again, flights cached
+    assert _run_preparing(tmp_path, again, "--one-program") == 0
+    assert again.events == [("eval", study)] and again.traj_calls == []
+
+
+def test_a_failed_preparation_is_logged_and_the_figures_fly_as_before(tmp_path, capsys):
+    fake = PreparingFake(fail=True)
+    assert _run_preparing(tmp_path, fake, "--scenarios", "easy") == 0
+    assert "preparing" in capsys.readouterr().out
+    assert len(fake.traj_calls) == 1
+    assert (tmp_path / "figures" / "trajectories_easy.png").exists()

@@ -11,6 +11,7 @@ is not simulated (it is trained, but not scored by ``fars-eval``).
 from __future__ import annotations
 
 import dataclasses
+import threading
 from collections.abc import Callable, Sequence
 from pathlib import Path
 from typing import Any
@@ -475,6 +476,9 @@ class FolderTrajectories:
     def __init__(self) -> None:
         self._loaded: dict[Path, Any] = {}
         self._programs: dict[Path, Callable] = {}
+        # `prepare` may run on another thread: one flight at a time, so a call waits
+        # for a folder's preparation instead of restoring and compiling it again
+        self._lock = threading.Lock()
 
     def __call__(
         self,
@@ -484,15 +488,22 @@ class FolderTrajectories:
         seed: int = 0,
     ) -> dict[str, Any]:
         key = Path(run_dir).resolve()
-        if key not in self._loaded:
-            self._loaded[key] = load_run(key)
-        loaded = self._loaded[key]
-        if key not in self._programs:
-            self._programs[key] = trajectory_program(loaded.trainer)
-        state = select_run(loaded.states, run_index)
-        return rollout_trajectories(
-            loaded.trainer, state, num_tracks, seed, self._programs[key]
-        )
+        with self._lock:
+            if key not in self._loaded:
+                self._loaded[key] = load_run(key)
+            loaded = self._loaded[key]
+            if key not in self._programs:
+                self._programs[key] = trajectory_program(loaded.trainer)
+            state = select_run(loaded.states, run_index)
+            return rollout_trajectories(
+                loaded.trainer, state, num_tracks, seed, self._programs[key]
+            )
+
+    def prepare(self, run_dir: str | Path, num_tracks: int = 4, seed: int = 0) -> None:
+        """Restore ``run_dir`` and compile its flight of ``num_tracks`` tracks now (by
+        flying its run 0 once, discarded), so that later calls only fly: the
+        protocol's figures stage has it done on a thread while fars-eval runs."""
+        self(run_dir, 0, num_tracks, seed)
 
 
 def trajectories(
