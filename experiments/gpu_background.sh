@@ -72,6 +72,9 @@
 # fars-eval --iteration ITER, EVAL_ARGS, default --episodes 5000) into
 # $WORK/study/study/eval_iter<ITER>.json: whether a run that loses laps at 400 lost
 # them at ITER too (a learned line) or not (the last iterate's noise).
+# replicate:SEEDS is the study again on other seeds (a comma list: the study's
+# --one-program with --seeds SEEDS last) into $WORK/replicates/SEEDS (commas as _):
+# more seeds a cell measure the spread that five draw (docs/RESULTS.md finding 15).
 # policies:NAME scores the scenario's protocol runs' mean action and samples beside
 # their mode (experiments.paper --policies mode,mean,sample --stages eval,figures:
 # results/NAME/eval_mean.json, eval_sample.json, and their columns in the table).
@@ -185,12 +188,15 @@ step_error() {
     checkpoint:*)
       [[ ${step#checkpoint:} =~ ^[1-9][0-9]*$ ]] || \
         echo "checkpoint needs an ITERATION, got '${step#checkpoint:}'" ;;
+    replicate:*)
+      [[ ${step#replicate:} =~ ^[0-9]+(,[0-9]+)*$ ]] || \
+        echo "replicate needs SEEDS, a comma list of integers, got '${step#replicate:}'" ;;
     policies:*|video:*|probe:*)
       one_of "${step#*:}" "$SCENARIOS" || \
         echo "unknown scenario '${step#*:}' in '$step'; valid: $SCENARIOS" ;;
     *)
       for sc in ${step//,/ }; do
-        one_of "$sc" "$SCENARIOS" || { echo "unknown step '$step'; a step is a scenario ($SCENARIOS, or a comma list of them), study, single, sweepbench, bench:SECTIONS, ablate:NAME, screen:NAME, extend:SCENARIO:ITERATIONS, checkpoint:ITERATION, policies:SCENARIO, video:SCENARIO or probe:SCENARIO"; break; }
+        one_of "$sc" "$SCENARIOS" || { echo "unknown step '$step'; a step is a scenario ($SCENARIOS, or a comma list of them), study, single, sweepbench, bench:SECTIONS, ablate:NAME, screen:NAME, extend:SCENARIO:ITERATIONS, checkpoint:ITERATION, replicate:SEEDS, policies:SCENARIO, video:SCENARIO or probe:SCENARIO"; break; }
       done ;;
   esac
 }
@@ -269,7 +275,7 @@ PY
   # shellcheck disable=SC2086  # file names without spaces
   [ -n "$extras" ] && tar -C "$WORK" -czf "$OUT/extras.tgz.part" $extras && \
     mv "$OUT/extras.tgz.part" "$OUT/extras.tgz"
-  dirs=""; for d in results study single extended ablations screens sweepbench; do [ -d "$WORK/$d" ] && dirs="$dirs $d"; done
+  dirs=""; for d in results study replicates single extended ablations screens sweepbench; do [ -d "$WORK/$d" ] && dirs="$dirs $d"; done
   if [ -n "$dirs" ]; then
     # shellcheck disable=SC2086  # $dirs is a list of folder names without spaces
     tar -C "$WORK" --exclude=checkpoints --exclude='events.*' --exclude=tb \
@@ -404,6 +410,11 @@ for step in $STEPS; do
       python3 -m experiments.paper \$stages --stages eval,figures ${EXTEND_ARGS:-} 2>&1 \
         | grep --line-buffered -v -E "warp|^\s*\$"
       echo "extend \$sc to \$its exit \${PIPESTATUS[0]} after \$(( \$(date +%s) - t0 ))s" ;;
+    replicate:*)
+      seeds=\${step#replicate:}
+      python3 -m experiments.paper --one-program --results "$WORK/replicates/\${seeds//,/_}" \
+        ${PROTO_ARGS:-} ${STUDY_ARGS:-} --seeds \$seeds 2>&1 | grep --line-buffered -v -E "warp|^\s*\$"
+      echo "replicate \$seeds exit \${PIPESTATUS[0]} after \$(( \$(date +%s) - t0 ))s" ;;
     checkpoint:*)
       its=\${step#checkpoint:}; src="$WORK/study/study"
       [ -f "\$src/eval_iter\$its.json" ] && continue

@@ -36,6 +36,7 @@ def _start(tmp_path: pathlib.Path, steps: str, mode: str = "start"):
         ("bench:step,rte", "unknown bench section 'rte' in 'bench:step,rte'"),
         ("bench:", "bench needs SECTIONS"),
         ("checkpoint:last", "checkpoint needs an ITERATION, got 'last'"),
+        ("replicate:1,,2", "replicate needs SEEDS, a comma list of integers"),
     ],
 )
 def test_a_bad_step_exits_2_naming_it_and_writes_nothing(tmp_path, steps, message):
@@ -247,11 +248,12 @@ def test_extend_continues_the_studys_runs_of_a_scenario(tmp_path):
 def test_checkpoint_evaluates_the_studys_earlier_checkpoint(tmp_path):
     """checkpoint:1 scores the one-program study's runs at their iteration-1
     checkpoint (fars-train keeps the last two) into eval_iter1.json, which the pack
-    brings back beside the study's eval.json."""
+    brings back beside the study's eval.json; replicate:4,6 is the study again on
+    seeds 4 and 6, its folder in the pack too."""
     import tarfile
 
     _, done = _cpu_job(
-        tmp_path, "study checkpoint:1",
+        tmp_path, "study checkpoint:1 replicate:4,6",
         "--scenarios easy --set checkpoint_every=1 --set chunk_iterations=1",
         EVAL_ARGS="--episodes 4",
     )  # fmt: skip
@@ -261,8 +263,15 @@ def test_checkpoint_evaluates_the_studys_earlier_checkpoint(tmp_path):
     earlier = json.loads((study / "eval_iter1.json").read_text())
     assert (earlier["iteration"], earlier["episodes"]) == (1, 4)
     assert json.loads((study / "eval.json").read_text())["iteration"] == 2
+    again = tmp_path / "work" / "replicates" / "4_6" / "study"
+    assert "replicate 4,6 exit 0" in log, log
+    runs = json.loads((again / "eval.json").read_text())["runs"]
+    assert sorted(r["seed"] for r in runs) == [4, 6]
     with tarfile.open(tmp_path / "out" / "results.tgz") as tgz:
-        assert "study/study/eval_iter1.json" in tgz.getnames()
+        names = tgz.getnames()
+    assert {"study/study/eval_iter1.json", "replicates/4_6/study/eval.json"} <= set(
+        names
+    )
 
 
 def test_the_packs_policy_export_stays_off_the_gpu():
