@@ -1,8 +1,8 @@
 """The night's H100 runs side by side: per scenario and formulation the final-gate
 success of each seed at iteration 400 (the protocol's) and 350 (`checkpoint:350`),
 mean [min, max], seed std (population, as table.md), the mean lap and the iteration
-at which half the training episodes first finish (``success_rate >= 0.5``, as
-`experiments.run_outcomes`'s ``half_finish_iteration``); then the bars of the issue
+at which half the training episodes first finish (runs.json's
+``half_finish_iteration``, `experiments.run_outcomes`); then the bars of the issue
 "Fuzzy rewards that race" for the study, and the seeds' 350-to-400 change.
 
     python docs/data/2026-12-23-gpu-h100-study-night/summarise.py > summary.md
@@ -11,7 +11,6 @@ at which half the training episodes first finish (``success_rate >= 0.5``, as
 from __future__ import annotations
 
 import json
-import lzma
 import statistics
 from collections import defaultdict
 from pathlib import Path
@@ -21,16 +20,13 @@ SEEDS = (5, 8, 16, 32, 36)
 BARS = {"easy": 98.0, "medium": 95.0, "hard": 90.0}  # mean final-gate success
 
 
-def half_finish(folder: Path) -> dict[tuple[str, int, int], int | None]:
-    """(reward, variant, seed) -> first iteration with success_rate >= 0.5."""
-    first: dict[tuple[str, int, int], int | None] = defaultdict(lambda: None)
-    with lzma.open(folder / "metrics.jsonl.xz", "rt") as f:
-        for line in f:
-            r = json.loads(line)
-            k = (r["reward"], r.get("variant", 0), r["seed"])
-            if first[k] is None and r["success_rate"] >= 0.5:
-                first[k] = r["iteration"]
-    return first
+def half_finish(results: Path) -> dict[tuple[str, str, int], int | None]:
+    """(scenario, group, seed) -> the first iteration with success_rate >= 0.5, from
+    the figures stage's runs.json (`experiments.run_outcomes`'s
+    ``half_finish_iteration``; the group is "reward [variant]" in a sweep)."""
+    runs = json.loads((results / "runs.json").read_text())["runs"]
+    return {(r["scenario"], r["reward"], r["seed"]): r["half_finish_iteration"]
+            for r in runs}  # fmt: skip
 
 
 def groups(folder: Path, name: str = "eval.json") -> dict[tuple, list[dict]]:
@@ -53,7 +49,7 @@ def pct(runs: list[dict]) -> list[float]:
 
 
 def table(folder: Path, title: str, earlier: str | None = None) -> None:
-    hf = half_finish(folder)
+    hf = half_finish(folder.parent)
     late = groups(folder, earlier) if earlier else {}
     print(f"\n## {title}\n")
     head = "| scenario | formulation | final gate % per seed (5, 8, 16, 32, 36) | mean [min, max] | std | lap s | half finish per seed (mean) |"
@@ -66,9 +62,9 @@ def table(folder: Path, title: str, earlier: str | None = None) -> None:
     for (sc, reward, label), runs in groups(folder).items():
         f = pct(runs)
         laps = [r["mean_lap_time"] for r in runs if r["mean_lap_time"] is not None]
-        its = [hf[(r["reward"], r.get("variant", 0), r["seed"])] for r in runs]
-        done = [i for i in its if i is not None]
         name = reward + (f" [{label}]" if label else "")
+        its = [hf[(sc, name, r["seed"])] for r in runs]
+        done = [i for i in its if i is not None]
         line = (
             f"| {sc} | {name} | {', '.join(f'{x:.1f}' for x in f)} | "
             f"{statistics.mean(f):.1f} [{min(f):.1f}, {max(f):.1f}] | "
