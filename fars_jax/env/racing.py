@@ -378,7 +378,8 @@ ENV_PRESETS: dict[str, dict[str, Any]] = {
         "contacts": "mjx",
     },
     # The defaults of the evening of 2026-12-23: half the retreat charge, MJX's
-    # contacts (docs/RESULTS.md; the analytic test is the default since).
+    # contacts (docs/RESULTS_ARCHIVE_2026-12-23-evening.md; the closed-form test is
+    # the default since that night).
     "defaults-2026-12-23": {
         "contacts": "mjx",
     },
