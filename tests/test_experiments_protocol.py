@@ -5,6 +5,7 @@ figures stage runs for real on them.
 """
 
 import json
+import os
 import subprocess
 import sys
 import threading
@@ -663,3 +664,35 @@ def test_a_failed_preparation_is_logged_and_the_figures_fly_as_before(tmp_path, 
     assert "preparing" in capsys.readouterr().out
     assert len(fake.traj_calls) == 1
     assert (tmp_path / "figures" / "trajectories_easy.png").exists()
+
+
+def test_only_the_default_flier_makes_this_process_allocate_gpu_memory_on_demand(
+    tmp_path, monkeypatch
+):
+    """Preparing the default trajectories function beside fars-eval sets
+    XLA_PYTHON_CLIENT_PREALLOCATE=false here before JAX starts (fars-eval holds
+    JAX's default 75% of the GPU), and the children still get the environment as it
+    was given; a caller's own function leaves this process's environment alone."""
+    monkeypatch.delenv("XLA_PYTHON_CLIENT_PREALLOCATE", raising=False)
+    fake = PreparingFake()
+    assert _run_preparing(tmp_path / "given", fake, "--scenarios", "easy") == 0
+    assert "XLA_PYTHON_CLIENT_PREALLOCATE" not in os.environ
+
+    default = PreparingFake()
+    monkeypatch.setattr(paper, "_default_trajectories", lambda: _Flights(default))
+    given_to = {}  # entry -> the environment its child would get, when it runs
+
+    def runner(entry, env=None):
+        def run(argv):
+            given_to[entry] = dict(env)  # a live os.environ would show the setting
+            cli = default.train if entry == "train_main" else default.evaluate
+            return cli(argv)
+
+        return run
+
+    monkeypatch.setattr(paper, "_subprocess_runner", runner)
+    rc = paper.main([*ARGS, "--scenarios", "easy", "--results", str(tmp_path / "d")])
+    assert rc == 0 and default.events[0][0] == "prepare"
+    assert os.environ["XLA_PYTHON_CLIENT_PREALLOCATE"] == "false"
+    assert set(given_to) == {"train_main", "eval_main"}
+    assert "XLA_PYTHON_CLIENT_PREALLOCATE" not in given_to["eval_main"]
