@@ -673,7 +673,10 @@ def test_only_the_default_flier_makes_this_process_allocate_gpu_memory_on_demand
     XLA_PYTHON_CLIENT_PREALLOCATE=false here before JAX starts (fars-eval holds
     JAX's default 75% of the GPU), and the children still get the environment as it
     was given; a caller's own function leaves this process's environment alone."""
-    monkeypatch.delenv("XLA_PYTHON_CLIENT_PREALLOCATE", raising=False)
+    # set, then unset: monkeypatch then restores the variable as it was after the
+    # test, also where the code under test set it
+    monkeypatch.setenv("XLA_PYTHON_CLIENT_PREALLOCATE", "unset below")
+    monkeypatch.delenv("XLA_PYTHON_CLIENT_PREALLOCATE")
     fake = PreparingFake()
     assert _run_preparing(tmp_path / "given", fake, "--scenarios", "easy") == 0
     assert "XLA_PYTHON_CLIENT_PREALLOCATE" not in os.environ
