@@ -529,17 +529,17 @@ class Flier:
 
     def __init__(self, given: TrajectoriesFn | str | None = None):
         self._given = given
-        self._made: list[TrajectoriesFn | str] = []
+        self._made: TrajectoriesFn | str | None = None
 
     @property
     def starts_jax(self) -> bool:
         """Whether asking for it starts JAX here: the default, not yet made."""
-        return self._given is None and not self._made
+        return self._given is None and self._made is None
 
     def __call__(self) -> TrajectoriesFn | str:
-        if not self._made:
-            self._made.append(self._given or _default_trajectories())
-        return self._made[0]
+        if self._made is None:
+            self._made = self._given or _default_trajectories()
+        return self._made
 
 
 class FlightWarmer:
@@ -557,8 +557,7 @@ class FlightWarmer:
     def start(self, folder: Path, scenarios: Sequence[str | None]) -> None:
         """Prepare ``folder``'s flight unless every figure of ``scenarios`` (None: a
         folder of one scenario) has its cached trajectories or nothing is trained."""
-        names = [f"trajectories_{s}" if s else "trajectories" for s in scenarios]
-        if all((folder / f"{name}.npz").exists() for name in names):
+        if all(trajectory_cache(folder, s).exists() for s in scenarios):
             return
         if not _has_checkpoint(folder):
             return
@@ -836,6 +835,13 @@ def _evaluate_with(
     return 0
 
 
+def trajectory_cache(run_dir: Path, scenario: str | None = None) -> Path:
+    """Where a folder's trajectories figure keeps its flights: ``trajectories.npz``,
+    or ``trajectories_<scenario>.npz`` for a scenario of a one-program study."""
+    return run_dir / ("trajectories.npz" if scenario is None
+                      else f"trajectories_{scenario}.npz")  # fmt: skip
+
+
 def _trajectory_data(
     run_dir: Path,
     eval_json: Mapping[str, Any],
@@ -848,8 +854,7 @@ def _trajectory_data(
     cached as ``trajectories_<scenario>.npz``)."""
     import numpy as np
 
-    name = "trajectories" if scenario is None else f"trajectories_{scenario}"
-    cache = run_dir / f"{name}.npz"
+    cache = trajectory_cache(run_dir, scenario)
     if cache.exists():
         with np.load(cache) as data:
             return {k: data[k] for k in data.files}
@@ -866,7 +871,7 @@ def _trajectory_data(
         trajectories(str(run_dir), run_index=index, num_tracks=NUM_TRACKS, seed=0)
     )
     traj.update(run_index=index, run_seed=best["seed"], run_reward=best["reward"])
-    tmp = cache.with_name(f"{name}.tmp.npz")
+    tmp = cache.with_name(f"{cache.stem}.tmp.npz")
     # compressed: half the size (the GPU jobs' copies of docs/data count against the
     # lent machine's 64 MiB); np.load reads either
     np.savez_compressed(tmp, **{k: np.asarray(v) for k, v in traj.items()})
