@@ -601,8 +601,11 @@ def test_shard_reaches_fars_train_and_bad_value_exits_2(capsys):
 
 
 class PreparingFake(FakeCli):
-    """A trajectories function with `FolderTrajectories.prepare`: records when each
-    folder's flight is prepared against the fars-eval calls (``fail``: it raises)."""
+    """Also a trajectories function with `FolderTrajectories.prepare` (call it as
+    ``trajectories``): records when each folder's flight is prepared against the
+    fars-eval calls (``fail``: it raises)."""
+
+    __call__ = FakeCli.trajectories
 
     def __init__(self, fail=False):
         super().__init__()
@@ -621,23 +624,10 @@ class PreparingFake(FakeCli):
             raise RuntimeError("no GPU memory (test)")
 
 
-class _Flights:
-    """A trajectories function with `prepare`, both the fake's."""
-
-    def __init__(self, fake):
-        self.fake = fake
-
-    def __call__(self, *args, **kwargs):
-        return self.fake.trajectories(*args, **kwargs)
-
-    def prepare(self, *args, **kwargs):
-        return self.fake.prepare(*args, **kwargs)
-
-
 def _run_preparing(tmp_path, fake, *extra):
     return paper.main(
         [*ARGS, "--results", str(tmp_path), *extra],
-        train=fake.train, evaluate=fake.evaluate, trajectories=_Flights(fake),
+        train=fake.train, evaluate=fake.evaluate, trajectories=fake,
     )  # fmt: skip
 
 
@@ -682,7 +672,7 @@ def test_only_the_default_flier_makes_this_process_allocate_gpu_memory_on_demand
     assert "XLA_PYTHON_CLIENT_PREALLOCATE" not in os.environ
 
     default = PreparingFake()
-    monkeypatch.setattr(paper, "_default_trajectories", lambda: _Flights(default))
+    monkeypatch.setattr(paper, "_default_trajectories", lambda: default)
     given_to = {}  # entry -> the environment its child would get, when it runs
 
     def runner(entry, env=None):
