@@ -84,7 +84,7 @@ def run(
     log: Callable[[str], None] = lambda line: None,
     sections: tuple[str, ...] = DEFAULT_SECTIONS,
     profile_dir: str | None = None,
-    contacts: str = "analytic",
+    contacts: str | None = None,
     ppo_runs: tuple[int, ...] | None = None,
 ) -> dict[str, Any]:
     """Times ``sections`` (a subset of SECTIONS) and returns the results dict (one
@@ -93,12 +93,15 @@ def run(
     ``profile_dir`` (and the ppo section), one chunk of the smallest of them is
     traced there with ``jax.profiler`` after it is timed (``python -m
     fars_jax.trace_summary DIR``).
-    ``contacts`` is the ppo and rate sections' `EnvConfig.contacts` (the env's
+    ``contacts`` is the ppo and rate sections' `EnvConfig.contacts` (None: the env's
     default; the step section times both)."""
     check_sections(sections)
     from fars_jax.env import AutoReset, make
+    from fars_jax.env.racing import EnvConfig
     from fars_jax.ppo.config import preset
     from fars_jax.ppo.train import Trainer
+
+    contacts = contacts or EnvConfig().contacts
 
     # the step section's reference: MJX's own contacts on the whole model (what
     # bare mjx.step runs), the analytic paths timed beside it
