@@ -3,10 +3,11 @@
 Measures, in one process on the current device, side by side:
 
 1. bare ``mjx.step`` rollout of the racing model (vmap over envs, ``lax.scan``),
-2. ``env.step`` of the training env (AutoReset + rewards + observations), as the
-   trainer runs it (one reset state per env per rollout: ``AutoReset.step_from``) and
-   through the Brax API (``AutoReset.step``, a reset computed on every step), and
-   the trainer's path with ``contacts="analytic"`` (MJX's contacts off),
+2. ``env.step`` of the training env (AutoReset + rewards + observations) with MJX's
+   contacts (``contacts="mjx"``, the reference), as the trainer runs it (one reset
+   state per env per rollout: ``AutoReset.step_from``) and through the Brax API
+   (``AutoReset.step``, a reset computed on every step), and the trainer's path
+   with ``contacts="analytic"`` (the default: MJX's contacts off),
 3. the fuzzy r_vd reward for ``num_envs`` (distance, speed) pairs,
 4. the PPO update alone (samples/s),
 5. end-to-end training iterations for 1 run and for ``--runs`` vmapped runs (the env
