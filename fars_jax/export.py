@@ -196,6 +196,7 @@ def run_metadata(loaded: Any, run: int, source: str) -> dict[str, Any]:
         "reward": r["reward"],
         "seed": r["seed"],
         "iteration": loaded.iteration,
+        "weights": loaded.weights,
         "env_overrides": run_env_overrides(loaded.spec, run),
         "control_hz": 1.0 / env.dt,
         "observation": {
@@ -425,12 +426,15 @@ def check_writable(path: Path, flag: str = "--out") -> None:
         )
 
 
-def select_loaded_run(run_dir: Path, run: int, iteration: int | None = None):
-    """``(LoadedRun, RunState of run ``run``)`` of a fars-train folder.
+def select_loaded_run(
+    run_dir: Path, run: int, iteration: int | None = None, weights: str = "last"
+):
+    """``(LoadedRun, RunState of run ``run``)`` of a fars-train folder, flying its
+    ``weights`` (`fars_jax.ppo.run.POLICY_WEIGHTS`).
 
     Raises:
-        ExportError: no folder/config/checkpoint, or ``run`` out of range (the
-            message lists the runs).
+        ExportError: no folder/config/checkpoint, ``run`` out of range (the
+            message lists the runs), or average weights the runs did not keep.
     """
     from fars_jax.ppo.checkpoint import CheckpointError, read_json, select_run
     from fars_jax.ppo.run import CONFIG_FILE, SweepSpec, load_run
@@ -453,9 +457,11 @@ def select_loaded_run(run_dir: Path, run: int, iteration: int | None = None):
         # checked here: opening the checkpoint manager would create the folder
         raise ExportError(f"no checkpoint found in {run_dir / 'checkpoints'}; {hint}")
     try:
-        loaded = load_run(run_dir, iteration=iteration)
+        loaded = load_run(run_dir, iteration=iteration, weights=weights)
     except CheckpointError as err:
         raise ExportError(f"{err}; {hint}") from None
+    except ValueError as err:  # weights
+        raise ExportError(str(err)) from None
     return loaded, select_run(loaded.states, run)
 
 
@@ -472,6 +478,15 @@ def _parser() -> argparse.ArgumentParser:
     p.add_argument("--run", type=int, default=0, help="run index (config.json runs)")
     p.add_argument(
         "--iteration", type=int, default=None, help="checkpoint (default: latest)"
+    )
+    from fars_jax.ppo.run import POLICY_WEIGHTS
+
+    p.add_argument(
+        "--weights",
+        choices=POLICY_WEIGHTS,
+        default=POLICY_WEIGHTS[0],
+        help="the policy's last weights, or their moving average (runs trained "
+        "with --set policy_average=DECAY)",
     )
     p.add_argument(
         "--format", choices=FORMATS, default=None, help="default: from --out's suffix"
@@ -493,7 +508,9 @@ def export_main(argv: Sequence[str] | None = None) -> None:
                 "or end the name in .onnx or .npz"
             )
         check_writable(args.out)
-        loaded, state = select_loaded_run(args.dir, args.run, args.iteration)
+        loaded, state = select_loaded_run(
+            args.dir, args.run, args.iteration, args.weights
+        )
         meta = run_metadata(loaded, args.run, str(args.dir))
         weights = policy_weights(loaded.trainer, state, meta)
         save(weights, args.out, fmt)

@@ -402,10 +402,12 @@ def eval_video(
     width: int | None = None,
     height: int | None = None,
     start: int = 0,
+    weights: str = "last",
 ) -> tuple[Path, list[dict[str, Any]]]:
     """Render ``videos`` of fars-eval's episodes of each run (or ``run``), from
     episode ``start`` on, into one video, and beside it FILE.json saying which (run,
-    episode, outcome); returns (path, those rows).
+    episode, outcome); returns (path, those rows). ``weights``: the policies' last
+    weights or their average (`fars_jax.ppo.run.POLICY_WEIGHTS`).
 
     Raises:
         fars_jax.export.ExportError (a ValueError): bad folder, run or path.
@@ -426,7 +428,9 @@ def eval_video(
             f"0..{episodes - videos}: the episodes {start}..{start + videos - 1} "
             f"must be among the evaluation's {episodes} (--episodes)"
         )
-    loaded, _ = select_loaded_run(run_dir, 0 if run is None else run, iteration)
+    loaded, _ = select_loaded_run(
+        run_dir, 0 if run is None else run, iteration, weights
+    )
     from fars_jax.ppo.checkpoint import select_run
 
     indices = range(len(loaded.spec.runs)) if run is None else [run]

@@ -23,7 +23,7 @@ from fars_jax.export import (
     read_metadata,
 )
 from fars_jax.ppo.checkpoint import select_run
-from fars_jax.ppo.cli import eval_main
+from fars_jax.ppo.cli import eval_main, train_main
 from fars_jax.ppo.evaluate import evaluate_runs
 from fars_jax.ppo.run import load_run
 from fars_jax.replay import main as replay_main
@@ -79,6 +79,7 @@ def test_metadata_round_trips(trained, exported):
         "easy", "mamdani", 4,
     )  # fmt: skip
     assert onnx_meta["run_index"] == 1 and onnx_meta["iteration"] == 2
+    assert onnx_meta["weights"] == "last"
     layout = onnx_meta["observation"]["layout"]
     assert [(x["name"], x["size"]) for x in layout] == list(OBS_LAYOUT)
     assert layout[-1]["start"] + layout[-1]["size"] == 33
@@ -264,3 +265,50 @@ def test_replay_video_bad_input_exits_2_before_flying(exported, tmp_path, capsys
         msg = capsys.readouterr().err
         assert want in msg, msg
     assert list(tmp_path.iterdir()) == []
+
+
+def test_average_weights_from_a_branch_through_resume_eval_and_export(
+    trained, tmp_path, capsys
+):
+    """A folder that kept no average refuses ``--weights average`` (exit 2, the way
+    out named, nothing written); a branch with ``--set policy_average`` starts the
+    average at the branch's weights and carries it through a resume exactly;
+    fars-eval and fars-export fly it."""
+    for main, args in ((eval_main, ["--episodes", "2"]),
+                       (export_main, ["--out", str(tmp_path / "no.npz")])):  # fmt: skip
+        with pytest.raises(SystemExit) as err:
+            main([str(trained), *args, "--weights", "average"])
+        assert err.value.code == 2
+        assert "--set policy_average=DECAY" in capsys.readouterr().err
+    assert not (trained / "eval_average.json").exists()
+    assert not (tmp_path / "no.npz").exists()
+    branch = ["--from", str(trained), "--no-progress", "--set", "policy_average=0.5"]
+    train_main([*branch, "--iterations", "4", "--out", str(tmp_path / "straight")])
+    out = tmp_path / "avg"
+    train_main([*branch, "--iterations", "3", "--out", str(out)])
+    train_main(["--out", str(out), "--resume", "--iterations", "4", "--no-progress"])
+    last, average = load_run(out), load_run(out, weights="average")
+    straight = load_run(tmp_path / "straight", weights="average")
+    assert (last.weights, average.weights, average.iteration) == ("last", "average", 4)
+    for a, b in zip(jax.tree.leaves(straight.states.params.policy),
+                    jax.tree.leaves(average.states.params.policy), strict=True):
+        np.testing.assert_allclose(a, b, rtol=1e-5, atol=1e-6)  # the resume's
+    # the average is not the last weights, nor the branch's (iteration 2) weights
+    source = load_run(trained)
+    for other in (last, source):
+        assert any(
+            not np.allclose(a, b)
+            for a, b in zip(jax.tree.leaves(other.states.params.policy),
+                            jax.tree.leaves(average.states.params.policy), strict=True)
+        )  # fmt: skip
+    eval_main([str(out), "--episodes", "2", "--weights", "average"])
+    scores = json.loads((out / "eval_average.json").read_text())
+    assert (scores["weights"], scores["iteration"]) == ("average", 4)
+    assert not (out / "eval.json").exists()
+    npz = tmp_path / "average.npz"
+    export_main([str(out), "--run", "1", "--weights", "average", "--out", str(npz)])
+    assert read_metadata(npz)["weights"] == "average"
+    state = select_run(average.states, 1)
+    obs = np.random.default_rng(1).normal(size=(200, 33)).astype(np.float32)
+    want = jax.jit(average.trainer.policy(state))(jnp.asarray(obs), jax.random.key(0))
+    np.testing.assert_allclose(act(load_npz(npz), obs), want[0], atol=1e-5, rtol=0)

@@ -200,6 +200,7 @@ def test_kl_adaptive_schedule():
         ({"kl_stop": 0.0}, "kl_stop must be > 0 or None"),
         ({"entropy_final": -0.01}, "entropy_final must be >= 0"),
         ({"obs_norm_iterations": -1}, "obs_norm_iterations must be an integer >= 0"),
+        ({"policy_average": 1.0}, r"policy_average must be in \[0, 1\)"),
     ],
 )
 def test_config_rejects_impossible_settings(overrides, message):
@@ -471,6 +472,42 @@ def test_entropy_final_takes_the_bonus_down_a_straight_line():
     hyper = PPOHyper.from_config(dataclasses.replace(cfg, entropy_final=0.002))
     at = [float(entropy_cost_at(hyper, jnp.int32(i), 5)) for i in (0, 2, 4, 9)]
     assert at == pytest.approx([0.01, 0.006, 0.002, 0.002])
+
+
+def test_policy_average_is_the_moving_average_and_leaves_training_alone():
+    """With ``policy_average`` d the run state carries a = d a + (1 - d) p after
+    each iteration, a starting at the initial weights; the parameters, optimiser
+    and metrics are those of the same run without it, bit for bit."""
+    cfg = PPOConfig(num_envs=8, horizon=8, num_minibatches=2, update_epochs=1,
+                    iterations=3)  # fmt: skip
+    probe, key = TargetProbe(), jax.random.PRNGKey(4)
+    plain = Trainer(cfg, probe)
+    kept = Trainer(dataclasses.replace(cfg, policy_average=0.75), probe)
+    s_plain, s_kept = plain.init(key, 0), kept.init(key, 0)
+    assert s_plain.average_policy is None
+    with pytest.raises(ValueError, match="kept no average"):
+        Trainer.with_average_policy(s_plain)
+    expected = s_kept.params.policy
+    for _ in range(3):
+        s_plain, m_plain = jax.jit(plain.iteration)(s_plain)
+        s_kept, m_kept = jax.jit(kept.iteration)(s_kept)
+        expected = jax.tree.map(
+            lambda a, p: 0.75 * a + 0.25 * p, expected, s_kept.params.policy
+        )
+        for a, b in zip(jax.tree.leaves(s_plain.params), jax.tree.leaves(s_kept.params),
+                        strict=True):  # fmt: skip
+            np.testing.assert_array_equal(a, b)
+        for name in m_plain:
+            np.testing.assert_array_equal(m_plain[name], m_kept[name])
+        for a, b in zip(jax.tree.leaves(expected),
+                        jax.tree.leaves(s_kept.average_policy), strict=True):  # fmt: skip
+            np.testing.assert_allclose(a, b, rtol=1e-6, atol=1e-7)
+    last = jax.tree.leaves(s_kept.params.policy)
+    average = jax.tree.leaves(s_kept.average_policy)
+    assert any(not np.allclose(a, b) for a, b in zip(last, average, strict=True))
+    swapped = Trainer.with_average_policy(s_kept)
+    for a, b in zip(jax.tree.leaves(swapped.params.policy), average, strict=True):
+        np.testing.assert_array_equal(a, b)
 
 
 @pytest.fixture(scope="module")

@@ -798,6 +798,16 @@ def eval_main(argv: Sequence[str] | None = None) -> None:
         "than mode, default --out DIR/eval_<policy>.json (with --scenario S: "
         "eval_S_<policy>.json)",
     )
+    from fars_jax.ppo.run import POLICY_WEIGHTS
+
+    p.add_argument(
+        "--weights",
+        choices=POLICY_WEIGHTS,
+        default=POLICY_WEIGHTS[0],
+        help="fly the policies' last weights, or their moving average over the "
+        "last iterations (runs trained with --set policy_average=DECAY; default "
+        "--out DIR/eval_average.json, after any _<policy>)",
+    )
     p.add_argument(
         "--force",
         action="store_true",
@@ -847,6 +857,7 @@ def eval_main(argv: Sequence[str] | None = None) -> None:
             out, rows = eval_video(
                 args.dir, args.video, args.out, args.camera, args.run,
                 args.episodes, args.seed, args.iteration, start=args.video_from,
+                weights=args.weights,
             )  # fmt: skip
         except ValueError as err:  # ExportError, RenderError: bad input, no OpenGL
             _fail(str(err))
@@ -867,10 +878,12 @@ def eval_main(argv: Sequence[str] | None = None) -> None:
 
 def _eval_out(args: argparse.Namespace, policy: str) -> Path:
     """Where fars-eval writes ``policy``'s scores: --out, else DIR/eval.json (with
-    --scenario S: DIR/eval_S.json; a policy other than mode adds _<policy>)."""
+    --scenario S: DIR/eval_S.json; a policy other than mode adds _<policy>, the
+    average weights _average)."""
     from fars_jax.ppo.evaluate import eval_file_name
 
-    return args.out or args.dir / eval_file_name(policy, args.scenario)
+    name = eval_file_name(policy, args.scenario, args.weights)
+    return args.out or args.dir / name
 
 
 def _on_scenario(scenario: str, spec, states):
@@ -917,7 +930,7 @@ def _eval_inputs(args: argparse.Namespace):
                     f"{out} exists (an earlier evaluation); pass --force to replace "
                     "it or --out another file"
                 )
-        loaded = load_run(args.dir, iteration=args.iteration)
+        loaded = load_run(args.dir, iteration=args.iteration, weights=args.weights)
     except (CheckpointError, ValueError) as err:
         publish("eval", {"error": str(err)})  # a no-op on one process
         _fail(str(err))
@@ -979,6 +992,7 @@ def _score(args: argparse.Namespace) -> None:
             "iteration": iteration,
             "seed": args.seed,
             "policy": policy,
+            "weights": args.weights,
             **summarize(
                 outcomes,
                 spec.runs,

@@ -38,6 +38,7 @@ HYPER_FIELDS: tuple[str, ...] = (
     "gae_lambda",
     "value_loss_coef",
     "reward_scaling",
+    "policy_average",
 )
 """The `PPOConfig` scalars the update reads as traced values (`PPOHyper`): runs
 that differ only in these vmap into one program (``fars-train --sweep``)."""
@@ -90,6 +91,12 @@ class PPOConfig:
     keeps it constant (Brax's). A constant bonus holds the policy's noise where it
     starts, none at all slows the early learning (docs/ppo.md): this keeps the early
     exploration and lets the noise fall late."""
+    policy_average: float | None = None
+    """Keep an exponential moving average of the policy's weights (Polyak
+    averaging), updated after every iteration with this decay: 0.95 weighs the last
+    ~20 iterations. It does not change training (the rollouts and updates use the
+    current weights); ``fars-eval --weights average`` scores it, with the run's last
+    observation statistics. None: no average is kept (the run state has none)."""
     discount: float = 0.995
     """Per control step: 0.995 looks 2 s ahead at 100 Hz (IsaacLab's quadcopter: 0.99
     at 50 Hz), long enough to see the gate after next; at 0.99 (1 s) Hard's policies
@@ -238,6 +245,10 @@ class PPOConfig:
             value = getattr(self, name)
             if value is not None and not value >= 0:
                 raise ValueError(f"{name} must be >= 0, got {value!r}")
+        if self.policy_average is not None and not 0.0 <= self.policy_average < 1.0:
+            raise ValueError(
+                f"policy_average must be in [0, 1) or None, got {self.policy_average!r}"
+            )
         for name in ("discount", "gae_lambda"):
             if not 0.0 <= getattr(self, name) <= 1.0:
                 raise ValueError(f"{name} must be in [0, 1], got {getattr(self, name)}")
@@ -293,8 +304,8 @@ class PPOConfig:
 class PPOHyper:
     """One run's traced PPO scalars (`HYPER_FIELDS`; their meaning: `PPOConfig`).
 
-    ``kl_target`` / ``kl_stop`` / ``entropy_final`` are None (a static "off")
-    where the config's are.
+    ``kl_target`` / ``kl_stop`` / ``entropy_final`` / ``policy_average`` are None
+    (a static "off") where the config's are.
     """
 
     learning_rate: Any
@@ -309,6 +320,7 @@ class PPOHyper:
     gae_lambda: Any
     value_loss_coef: Any
     reward_scaling: Any
+    policy_average: Any
 
     @classmethod
     def from_config(cls, config: PPOConfig, **overrides: float) -> PPOHyper:
@@ -316,8 +328,8 @@ class PPOHyper:
 
         Raises:
             ValueError: an override of a field that is not in HYPER_FIELDS, or of
-            ``kl_target``/``kl_stop``/``entropy_final`` where the config switches it
-            off (None).
+            one the config switches off (None: ``kl_target``, ``kl_stop``,
+            ``entropy_final``, ``policy_average``).
         """
         import jax.numpy as jnp
 

@@ -77,11 +77,21 @@ QUADRATURE_NODES = 16
 """Gauss-Hermite nodes per action dimension of `expected_action` (tanh-normal)."""
 
 
-def eval_file_name(policy: str = EVAL_POLICIES[0], scenario: str | None = None) -> str:
+def eval_file_name(
+    policy: str = EVAL_POLICIES[0],
+    scenario: str | None = None,
+    weights: str = "last",
+) -> str:
     """The file fars-eval writes into a run folder: ``eval.json``; ``eval_S.json``
-    for another scenario S; a policy other than the mode adds ``_<policy>``."""
+    for another scenario S; a policy other than the mode adds ``_<policy>``, the
+    average weights (`fars_jax.ppo.run.POLICY_WEIGHTS`) ``_average``."""
     stem = "eval" if scenario is None else f"eval_{scenario}"
-    return f"{stem}{'' if policy == EVAL_POLICIES[0] else f'_{policy}'}.json"
+    parts = [stem]
+    if policy != EVAL_POLICIES[0]:
+        parts.append(policy)
+    if weights != "last":
+        parts.append(weights)
+    return "_".join(parts) + ".json"
 
 
 def check_policy(policy: str) -> None:

@@ -315,25 +315,54 @@ def added_since(inputs: tuple) -> dict[str, Any]:
     return added
 
 
+POLICY_WEIGHTS: tuple[str, ...] = ("last", "average")
+"""Which policy weights a loaded run flies (`load_run`; ``fars-eval`` and
+``fars-export --weights``): the last iterate's, or their moving average over the
+last iterations (`PPOConfig.policy_average`, `Trainer.with_average_policy`)."""
+
+
 @dataclasses.dataclass
 class LoadedRun:
     spec: SweepSpec
     trainer: Trainer
     states: RunState  # stacked over runs
     iteration: int
+    weights: str = POLICY_WEIGHTS[0]  # which policy weights ``states`` fly
 
 
 def load_run(
-    run_dir: Path, iteration: int | None = None, env: Any | None = None
+    run_dir: Path,
+    iteration: int | None = None,
+    env: Any | None = None,
+    weights: str = POLICY_WEIGHTS[0],
 ) -> LoadedRun:
-    """Load a fars-train folder's config and (latest) checkpoint."""
+    """Load a fars-train folder's config and (latest) checkpoint; with ``weights``
+    "average" its states' policy weights are their moving average.
+
+    Raises:
+        ValueError: ``weights`` not one of `POLICY_WEIGHTS`, or "average" of runs
+        that kept none (checked before the checkpoint is read).
+        CheckpointError: no usable config or checkpoint.
+    """
+    if weights not in POLICY_WEIGHTS:
+        raise ValueError(
+            f"unknown policy weights {weights!r}; valid: {', '.join(POLICY_WEIGHTS)}"
+        )
     spec = SweepSpec.from_dict(read_json(run_dir / CONFIG_FILE))
+    if weights == "average" and spec.train.policy_average is None:
+        raise ValueError(
+            f"{run_dir} kept no average of its policies' weights (policy_average is "
+            "none in its config.json): score its last weights, or train with --set "
+            "policy_average=DECAY (e.g. 0.95)"
+        )
     trainer, inputs = build(spec, env)
     abstract = jax.eval_shape(trainer.init_runs, *inputs)
     states, meta = Checkpoints(run_dir / "checkpoints").restore(
         abstract, iteration, added_since(inputs)
     )
-    return LoadedRun(spec, trainer, states, int(meta["iteration"]))
+    if weights == "average":
+        states = trainer.with_average_policy(states)
+    return LoadedRun(spec, trainer, states, int(meta["iteration"]), weights)
 
 
 _SHAPES = "it fixes the run state's shapes"
@@ -403,6 +432,10 @@ def branch_folder(
     index = jnp.asarray(mapping)
     states = jax.tree.map(lambda x: x[index], loaded.states)
     states = states.replace(env_params=env_params, hyper=hyper)
+    if spec.train.policy_average is None:
+        states = states.replace(average_policy=None)
+    elif states.average_policy is None:  # the branch starts the average here
+        states = states.replace(average_policy=states.params.policy)
     config = {
         **spec.to_dict(),
         "branched_from": {

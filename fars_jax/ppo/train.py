@@ -66,6 +66,9 @@ class RunState:
     reward_index: jax.Array  # () int32 index of the reward formulation
     env_params: Any  # the env's traced parameters (EnvParams; None for envs without)
     hyper: PPOHyper  # the traced PPO scalars
+    # an exponential moving average of params.policy (PPOConfig.policy_average; None
+    # where the config keeps none, so such runs' states and checkpoints lack it)
+    average_policy: Any = None
 
 
 GRAD_METRICS = ("grad_norm", "grad_norm_policy", "grad_norm_value", "grad_clipped")
@@ -257,6 +260,7 @@ class Trainer:
             reward_index=reward_index,
             env_params=env_params,
             hyper=hyper,
+            average_policy=None if hyper.policy_average is None else params.policy,
         )
 
     @staticmethod
@@ -268,6 +272,22 @@ class Trainer:
     def env_for(self, state: RunState) -> Any:
         """The unwrapped env of one run (its formulation and parameters)."""
         return self._bind(self.env, state.reward_index, state.env_params)
+
+    @staticmethod
+    def with_average_policy(state: RunState) -> RunState:
+        """``state`` (one run or stacked) with its policy weights replaced by their
+        moving average, so that everything that reads ``params.policy`` (evaluation,
+        export, videos) uses the average.
+
+        Raises:
+            ValueError: the run kept no average (``policy_average`` None).
+        """
+        if state.average_policy is None:
+            raise ValueError(
+                "this run kept no average of its policy's weights: train it with "
+                "--set policy_average=DECAY (e.g. 0.95), or score its last weights"
+            )
+        return state.replace(params=state.params.replace(policy=state.average_policy))
 
     def policy(self, state: RunState, deterministic: bool = True) -> Callable:
         """Policy ``(obs (..., obs_size), key) -> (action (..., 4), extras)``."""
@@ -674,7 +694,14 @@ class Trainer:
             metrics.update(dict(zip(VALUE_METRICS, stats, strict=True)))
         finite = _tree_all_finite(params) & jnp.isfinite(losses["total_loss"])
         metrics["finite"] = finite.astype(jnp.float32)
+        average = state.average_policy
+        if average is not None:  # Polyak: a = d a + (1 - d) p, after the update
+            decay = state.hyper.policy_average
+            average = jax.tree.map(
+                lambda a, p: decay * a + (1.0 - decay) * p, average, params.policy
+            )
         new_state = state.replace(
+            average_policy=average,
             params=params,
             normalizer=normalizer,
             opt_state=opt_state,
