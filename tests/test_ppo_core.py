@@ -499,8 +499,8 @@ def test_policy_average_is_the_moving_average_and_leaves_training_alone():
             np.testing.assert_array_equal(a, b)
         for name in m_plain:
             np.testing.assert_array_equal(m_plain[name], m_kept[name])
-        for a, b in zip(jax.tree.leaves(expected),
-                        jax.tree.leaves(s_kept.average_policy), strict=True):  # fmt: skip
+        kept_average = jax.tree.leaves(s_kept.average_policy)
+        for a, b in zip(jax.tree.leaves(expected), kept_average, strict=True):
             np.testing.assert_allclose(a, b, rtol=1e-6, atol=1e-7)
     last = jax.tree.leaves(s_kept.params.policy)
     average = jax.tree.leaves(s_kept.average_policy)
