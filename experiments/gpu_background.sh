@@ -75,11 +75,11 @@
 # replicate:SEEDS is the study again on other seeds (a comma list: the study's
 # --one-program with --seeds SEEDS last) into $WORK/replicates/SEEDS (commas as _):
 # more seeds a cell measure the spread that five draw (docs/RESULTS.md finding 15).
-# average scores the moving average of the policy weights (fars-eval --weights
-# average, EVAL_ARGS, default --episodes 5000) of the study's and every replicate's
-# one-program folder that kept one (trained with STUDY_ARGS="--set
-# policy_average=DECAY") and has no eval_average.json yet, beside their eval.json
-# (the last weights of the same runs): run it after those steps.
+# last scores the last policy weights (fars-eval --weights last, EVAL_ARGS, default
+# --episodes 5000) of the study's and every replicate's one-program folder whose
+# eval.json flew the moving average of the weights (PPOConfig.policy_average, the
+# default) into eval_last.json: the same runs' last iterate beside their average;
+# run it after those steps.
 # policies:NAME scores the scenario's protocol runs' mean action and samples beside
 # their mode (experiments.paper --policies mode,mean,sample --stages eval,figures:
 # results/NAME/eval_mean.json, eval_sample.json, and their columns in the table).
@@ -173,7 +173,7 @@ one_of() { case " $2 " in *" $1 "*) return 0 ;; esac; return 1; }
 step_error() {
   local step=$1 name sc its
   case $step in
-    study|sweepbench|single|average) ;;
+    study|sweepbench|single|last) ;;
     bench:*)
       for name in $(echo "${step#bench:}" | tr , ' '); do
         one_of "$name" "$BENCH_SECTIONS" || echo "unknown bench section '$name' in '$step'; valid: $BENCH_SECTIONS"
@@ -201,7 +201,7 @@ step_error() {
         echo "unknown scenario '${step#*:}' in '$step'; valid: $SCENARIOS" ;;
     *)
       for sc in ${step//,/ }; do
-        one_of "$sc" "$SCENARIOS" || { echo "unknown step '$step'; a step is a scenario ($SCENARIOS, or a comma list of them), study, single, sweepbench, average, bench:SECTIONS, ablate:NAME, screen:NAME, extend:SCENARIO:ITERATIONS, checkpoint:ITERATION, replicate:SEEDS, policies:SCENARIO, video:SCENARIO or probe:SCENARIO"; break; }
+        one_of "$sc" "$SCENARIOS" || { echo "unknown step '$step'; a step is a scenario ($SCENARIOS, or a comma list of them), study, single, sweepbench, last, bench:SECTIONS, ablate:NAME, screen:NAME, extend:SCENARIO:ITERATIONS, checkpoint:ITERATION, replicate:SEEDS, policies:SCENARIO, video:SCENARIO or probe:SCENARIO"; break; }
       done ;;
   esac
 }
@@ -427,14 +427,14 @@ for step in $STEPS; do
         "\$src" --iteration \$its --out "\$src/eval_iter\$its.json" \
         ${EVAL_ARGS:---episodes 5000} 2>&1 | grep --line-buffered -v -E "warp|^\s*\$"
       echo "checkpoint \$its exit \${PIPESTATUS[0]} after \$(( \$(date +%s) - t0 ))s" ;;
-    average)
+    last)
       for src in "$WORK/study/study" "$WORK"/replicates/*/study; do
-        [ -f "\$src/eval.json" ] && [ ! -f "\$src/eval_average.json" ] || continue
-        grep -q '"policy_average": null' "\$src/config.json" && continue
+        [ -f "\$src/eval.json" ] && [ ! -f "\$src/eval_last.json" ] || continue
+        grep -q '"weights": "average"' "\$src/eval.json" || continue
         python3 -c "import sys; from fars_jax.ppo.cli import eval_main; sys.exit(eval_main())" \
-          "\$src" --weights average ${EVAL_ARGS:---episodes 5000} 2>&1 \
+          "\$src" --weights last ${EVAL_ARGS:---episodes 5000} 2>&1 \
           | grep --line-buffered -v -E "warp|^\s*\$"
-        echo "average \$src exit \${PIPESTATUS[0]} after \$(( \$(date +%s) - t0 ))s"
+        echo "last \$src exit \${PIPESTATUS[0]} after \$(( \$(date +%s) - t0 ))s"
       done ;;
     policies:*)
       # the policy's mean action and samples beside its mode: the protocol's eval

@@ -427,10 +427,10 @@ def check_writable(path: Path, flag: str = "--out") -> None:
 
 
 def select_loaded_run(
-    run_dir: Path, run: int, iteration: int | None = None, weights: str = "last"
+    run_dir: Path, run: int, iteration: int | None = None, weights: str | None = None
 ):
     """``(LoadedRun, RunState of run ``run``)`` of a fars-train folder, flying its
-    ``weights`` (`fars_jax.ppo.run.POLICY_WEIGHTS`).
+    ``weights`` (`fars_jax.ppo.run.resolve_weights`; None: its trained policy).
 
     Raises:
         ExportError: no folder/config/checkpoint, ``run`` out of range (the
@@ -484,9 +484,10 @@ def _parser() -> argparse.ArgumentParser:
     p.add_argument(
         "--weights",
         choices=POLICY_WEIGHTS,
-        default=POLICY_WEIGHTS[0],
+        default=None,
         help="the policy's last weights, or their moving average (runs trained "
-        "with --set policy_average=DECAY)",
+        "with policy_average); default: the average where the run kept one, else "
+        "the last",
     )
     p.add_argument(
         "--format", choices=FORMATS, default=None, help="default: from --out's suffix"
@@ -522,7 +523,8 @@ def export_main(argv: Sequence[str] | None = None) -> None:
         raise SystemExit(2) from None
     print(
         f"wrote {args.out} ({fmt}: run {args.run} {meta['reward']}/seed{meta['seed']}"
-        f", iteration {meta['iteration']}, {meta['scenario']})",
+        f", iteration {meta['iteration']}, {meta['weights']} weights, "
+        f"{meta['scenario']})",
         file=sys.stderr,
     )
 

@@ -402,12 +402,13 @@ def eval_video(
     width: int | None = None,
     height: int | None = None,
     start: int = 0,
-    weights: str = "last",
+    weights: str | None = None,
 ) -> tuple[Path, list[dict[str, Any]]]:
     """Render ``videos`` of fars-eval's episodes of each run (or ``run``), from
     episode ``start`` on, into one video, and beside it FILE.json saying which (run,
     episode, outcome); returns (path, those rows). ``weights``: the policies' last
-    weights or their average (`fars_jax.ppo.run.POLICY_WEIGHTS`).
+    weights or their average (`fars_jax.ppo.run.resolve_weights`; None: the
+    folder's trained policy, as fars-eval's).
 
     Raises:
         fars_jax.export.ExportError (a ValueError): bad folder, run or path.

@@ -249,12 +249,12 @@ def test_checkpoint_evaluates_the_studys_earlier_checkpoint(tmp_path):
     """checkpoint:1 scores the one-program study's runs at their iteration-1
     checkpoint (fars-train keeps the last two) into eval_iter1.json, which the pack
     brings back beside the study's eval.json; replicate:4,6 is the study again on
-    seeds 4 and 6, its folder in the pack too; average scores both folders' average
-    weights (STUDY_ARGS keep one) beside their eval.json."""
+    seeds 4 and 6, its folder in the pack too; last scores both folders' last
+    weights beside their eval.json, which flew the average (STUDY_ARGS keep one)."""
     import tarfile
 
     _, done = _cpu_job(
-        tmp_path, "study checkpoint:1 replicate:4,6 average",
+        tmp_path, "study checkpoint:1 replicate:4,6 last",
         "--scenarios easy --set checkpoint_every=1 --set chunk_iterations=1",
         EVAL_ARGS="--episodes 4", STUDY_ARGS="--set policy_average=0.9",
     )  # fmt: skip
@@ -268,15 +268,16 @@ def test_checkpoint_evaluates_the_studys_earlier_checkpoint(tmp_path):
     assert "replicate 4,6 exit 0" in log, log
     runs = json.loads((again / "eval.json").read_text())["runs"]
     assert sorted(r["seed"] for r in runs) == [4, 6]
-    scored = [x for x in log.splitlines() if x.startswith("average ")]
+    scored = [x for x in log.splitlines() if x.startswith("last ")]
     assert len(scored) == 2 and all(" exit 0 after " in x for x in scored), log
     for folder in (study, again):
-        scores = json.loads((folder / "eval_average.json").read_text())
-        assert (scores["weights"], scores["episodes"]) == ("average", 4)
+        assert json.loads((folder / "eval.json").read_text())["weights"] == "average"
+        scores = json.loads((folder / "eval_last.json").read_text())
+        assert (scores["weights"], scores["episodes"]) == ("last", 4)
     with tarfile.open(tmp_path / "out" / "results.tgz") as tgz:
         names = tgz.getnames()
     assert {"study/study/eval_iter1.json", "replicates/4_6/study/eval.json",
-            "replicates/4_6/study/eval_average.json"} <= set(names)  # fmt: skip
+            "replicates/4_6/study/eval_last.json"} <= set(names)  # fmt: skip
 
 
 def test_the_packs_policy_export_stays_off_the_gpu():

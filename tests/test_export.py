@@ -273,7 +273,7 @@ def test_average_weights_from_a_branch_through_resume_eval_and_export(
     """A folder that kept no average refuses ``--weights average`` (exit 2, the way
     out named, nothing written); a branch with ``--set policy_average`` starts the
     average at the branch's weights and carries it through a resume exactly;
-    fars-eval and fars-export fly it."""
+    fars-eval and fars-export fly it by default, and the last weights when named."""
     for main, args in ((eval_main, ["--episodes", "2"]),
                        (export_main, ["--out", str(tmp_path / "no.npz")])):  # fmt: skip
         with pytest.raises(SystemExit) as err:
@@ -287,7 +287,7 @@ def test_average_weights_from_a_branch_through_resume_eval_and_export(
     out = tmp_path / "avg"
     train_main([*branch, "--iterations", "3", "--out", str(out)])
     train_main(["--out", str(out), "--resume", "--iterations", "4", "--no-progress"])
-    last, average = load_run(out), load_run(out, weights="average")
+    last, average = load_run(out, weights="last"), load_run(out)
     straight = load_run(tmp_path / "straight", weights="average")
     assert (last.weights, average.weights, average.iteration) == ("last", "average", 4)
     for a, b in zip(jax.tree.leaves(straight.states.params.policy),
@@ -301,14 +301,17 @@ def test_average_weights_from_a_branch_through_resume_eval_and_export(
             for a, b in zip(jax.tree.leaves(other.states.params.policy),
                             jax.tree.leaves(average.states.params.policy), strict=True)
         )  # fmt: skip
-    eval_main([str(out), "--episodes", "2", "--weights", "average"])
-    scores = json.loads((out / "eval_average.json").read_text())
-    assert (scores["weights"], scores["iteration"]) == ("average", 4)
-    assert not (out / "eval.json").exists()
-    npz = tmp_path / "average.npz"
-    export_main([str(out), "--run", "1", "--weights", "average", "--out", str(npz)])
-    assert read_metadata(npz)["weights"] == "average"
-    state = select_run(average.states, 1)
+    eval_main([str(out), "--episodes", "2"])
+    eval_main([str(out), "--episodes", "2", "--weights", "last"])
+    for name, weights in (("eval.json", "average"), ("eval_last.json", "last")):
+        scores = json.loads((out / name).read_text())
+        assert (scores["weights"], scores["iteration"]) == (weights, 4)
     obs = np.random.default_rng(1).normal(size=(200, 33)).astype(np.float32)
-    want = jax.jit(average.trainer.policy(state))(jnp.asarray(obs), jax.random.key(0))
-    np.testing.assert_allclose(act(load_npz(npz), obs), want[0], atol=1e-5, rtol=0)
+    for loaded, args in ((average, []), (last, ["--weights", "last"])):
+        npz = tmp_path / f"{loaded.weights}.npz"
+        export_main([str(out), "--run", "1", *args, "--out", str(npz)])
+        assert read_metadata(npz)["weights"] == loaded.weights
+        state = select_run(loaded.states, 1)
+        pi = jax.jit(loaded.trainer.policy(state))
+        want = pi(jnp.asarray(obs), jax.random.key(0))[0]
+        np.testing.assert_allclose(act(load_npz(npz), obs), want, atol=1e-5, rtol=0)

@@ -223,6 +223,10 @@ def test_presets_and_round_trip():
     old = {k: v for k, v in paper.to_dict().items() if k != "obs_norm_clip"}
     assert paper.obs_norm_clip == 10.0
     assert PPOConfig.from_dict(old).obs_norm_clip is None
+    # ... and from before policy_average: kept no average (its checkpoints hold none)
+    old = {k: v for k, v in paper.to_dict().items() if k != "policy_average"}
+    assert (paper.policy_average, PRESETS["cpu"].policy_average) == (0.95, None)
+    assert PPOConfig.from_dict(old).policy_average is None
 
 
 def test_parse_overrides_types_each_field():
@@ -479,7 +483,7 @@ def test_policy_average_is_the_moving_average_and_leaves_training_alone():
     each iteration, a starting at the initial weights; the parameters, optimiser
     and metrics are those of the same run without it, bit for bit."""
     cfg = PPOConfig(num_envs=8, horizon=8, num_minibatches=2, update_epochs=1,
-                    iterations=3)  # fmt: skip
+                    iterations=3, policy_average=None)  # fmt: skip
     probe, key = TargetProbe(), jax.random.PRNGKey(4)
     plain = Trainer(cfg, probe)
     kept = Trainer(dataclasses.replace(cfg, policy_average=0.75), probe)

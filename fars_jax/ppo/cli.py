@@ -803,10 +803,11 @@ def eval_main(argv: Sequence[str] | None = None) -> None:
     p.add_argument(
         "--weights",
         choices=POLICY_WEIGHTS,
-        default=POLICY_WEIGHTS[0],
+        default=None,
         help="fly the policies' last weights, or their moving average over the "
-        "last iterations (runs trained with --set policy_average=DECAY; default "
-        "--out DIR/eval_average.json, after any _<policy>)",
+        "last iterations (runs trained with policy_average); default: the "
+        "average where the runs kept one, else the last. Named, default --out "
+        "DIR/eval_<weights>.json (after any _<policy>)",
     )
     p.add_argument(
         "--force",
@@ -882,7 +883,7 @@ def _eval_out(args: argparse.Namespace, policy: str) -> Path:
     average weights _average)."""
     from fars_jax.ppo.evaluate import eval_file_name
 
-    name = eval_file_name(policy, args.scenario, args.weights)
+    name = eval_file_name(policy, args.scenario, args.weights)  # named: a suffix
     return args.out or args.dir / name
 
 
@@ -955,9 +956,10 @@ def _score(args: argparse.Namespace) -> None:
         format_table,
         summarize,
     )
-    from fars_jax.ppo.run import run_scenario
+    from fars_jax.ppo.run import resolve_weights, run_scenario
 
     spec, trainer, states, iteration = _eval_inputs(args)
+    weights = resolve_weights(spec, args.weights)  # checked by process 0's load
     share = Share.here(len(spec.runs))
     if share.processes > 1:  # process 0's checkpoint, this process's runs of it
         leader_states = states if share.leader else None
@@ -992,7 +994,7 @@ def _score(args: argparse.Namespace) -> None:
             "iteration": iteration,
             "seed": args.seed,
             "policy": policy,
-            "weights": args.weights,
+            "weights": weights,
             **summarize(
                 outcomes,
                 spec.runs,
@@ -1009,7 +1011,8 @@ def _score(args: argparse.Namespace) -> None:
         print(format_table(result))
         print(
             f"wrote {out} ({args.episodes} episodes x {len(spec.runs)} runs, policy "
-            f"{policy}, in {wall:.1f}s, {share.processes} process(es))",
+            f"{policy}, {weights} weights, in {wall:.1f}s, {share.processes} "
+            "process(es))",
             file=sys.stderr,
         )
 

@@ -91,12 +91,15 @@ class PPOConfig:
     keeps it constant (Brax's). A constant bonus holds the policy's noise where it
     starts, none at all slows the early learning (docs/ppo.md): this keeps the early
     exploration and lets the noise fall late."""
-    policy_average: float | None = None
+    policy_average: float | None = 0.95
     """Keep an exponential moving average of the policy's weights (Polyak
     averaging), updated after every iteration with this decay: 0.95 weighs the last
     ~20 iterations. It does not change training (the rollouts and updates use the
-    current weights); ``fars-eval --weights average`` scores it, with the run's last
-    observation statistics. None: no average is kept (the run state has none)."""
+    current weights); it is the policy fars-eval, fars-export and the videos fly by
+    default (``--weights last``: the last iterate), with the run's last observation
+    statistics. At the paper's scale it lifted 31 of 45 runs' final-gate success
+    and lowered 12 (docs/ppo.md). None: no average is kept (the run state has none,
+    the last weights are the policy)."""
     discount: float = 0.995
     """Per control step: 0.995 looks 2 s ahead at 100 Hz (IsaacLab's quadcopter: 0.99
     at 50 Hz), long enough to see the gate after next; at 0.99 (1 s) Hard's policies
@@ -294,6 +297,8 @@ class PPOConfig:
         # Folders written before obs_norm_clip existed trained without a clip: keep
         # their policies' inputs as they were (evaluation, --resume).
         kwargs.setdefault("obs_norm_clip", None)
+        # ... and those from before policy_average kept no average of the weights
+        kwargs.setdefault("policy_average", None)
         return cls(**kwargs)
 
     def to_json(self) -> str:
@@ -375,6 +380,10 @@ PRESETS: dict[str, PPOConfig] = {
         chunk_iterations=10,
         checkpoint_every=50,
         discount=0.99,
+        # at 150 iterations the runs still climb and an average over the last ~20
+        # lags them: the quick start's three seeds passed fewer gates with it
+        # (docs/ppo.md)
+        policy_average=None,
     ),
 }
 

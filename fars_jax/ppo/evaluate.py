@@ -80,16 +80,16 @@ QUADRATURE_NODES = 16
 def eval_file_name(
     policy: str = EVAL_POLICIES[0],
     scenario: str | None = None,
-    weights: str = "last",
+    weights: str | None = None,
 ) -> str:
     """The file fars-eval writes into a run folder: ``eval.json``; ``eval_S.json``
-    for another scenario S; a policy other than the mode adds ``_<policy>``, the
-    average weights (`fars_jax.ppo.run.POLICY_WEIGHTS`) ``_average``."""
+    for another scenario S; a policy other than the mode adds ``_<policy>``, weights
+    named (`fars_jax.ppo.run.POLICY_WEIGHTS`; None: the folder's) ``_<weights>``."""
     stem = "eval" if scenario is None else f"eval_{scenario}"
     parts = [stem]
     if policy != EVAL_POLICIES[0]:
         parts.append(policy)
-    if weights != "last":
+    if weights is not None:
         parts.append(weights)
     return "_".join(parts) + ".json"
 

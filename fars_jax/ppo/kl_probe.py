@@ -83,7 +83,7 @@ def kl_probe(
     Raises:
         ValueError: a run index outside the folder's runs.
     """
-    loaded = load_run(run_dir, iteration, env)
+    loaded = load_run(run_dir, iteration, env, weights="last")  # the trained ones
     runs = loaded.spec.runs
     indices = range(len(runs)) if run_indices is None else run_indices
     for i in indices:

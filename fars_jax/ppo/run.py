@@ -318,7 +318,31 @@ def added_since(inputs: tuple) -> dict[str, Any]:
 POLICY_WEIGHTS: tuple[str, ...] = ("last", "average")
 """Which policy weights a loaded run flies (`load_run`; ``fars-eval`` and
 ``fars-export --weights``): the last iterate's, or their moving average over the
-last iterations (`PPOConfig.policy_average`, `Trainer.with_average_policy`)."""
+last iterations (`PPOConfig.policy_average`, `Trainer.with_average_policy`). Not
+named, a folder flies its trained policy (`resolve_weights`)."""
+
+
+def resolve_weights(spec: SweepSpec, weights: str | None = None) -> str:
+    """``weights``, or where None the folder's trained policy: "average" where its
+    runs kept one (``policy_average`` set), else "last".
+
+    Raises:
+        ValueError: ``weights`` not one of `POLICY_WEIGHTS`, or "average" of runs
+        that kept none.
+    """
+    if weights is None:
+        return "last" if spec.train.policy_average is None else "average"
+    if weights not in POLICY_WEIGHTS:
+        raise ValueError(
+            f"unknown policy weights {weights!r}; valid: {', '.join(POLICY_WEIGHTS)}"
+        )
+    if weights == "average" and spec.train.policy_average is None:
+        raise ValueError(
+            "these runs kept no average of their policies' weights (policy_average "
+            "is none in their config.json): score their last weights, or train "
+            "with --set policy_average=DECAY (e.g. 0.95)"
+        )
+    return weights
 
 
 @dataclasses.dataclass
@@ -334,27 +358,21 @@ def load_run(
     run_dir: Path,
     iteration: int | None = None,
     env: Any | None = None,
-    weights: str = POLICY_WEIGHTS[0],
+    weights: str | None = None,
 ) -> LoadedRun:
-    """Load a fars-train folder's config and (latest) checkpoint; with ``weights``
-    "average" its states' policy weights are their moving average.
+    """Load a fars-train folder's config and (latest) checkpoint; its states fly
+    ``weights`` (`resolve_weights`: None is the trained policy, the average where
+    the runs kept one). What continues training needs ``weights="last"``.
 
     Raises:
-        ValueError: ``weights`` not one of `POLICY_WEIGHTS`, or "average" of runs
-        that kept none (checked before the checkpoint is read).
+        ValueError: bad ``weights`` (checked before the checkpoint is read).
         CheckpointError: no usable config or checkpoint.
     """
-    if weights not in POLICY_WEIGHTS:
-        raise ValueError(
-            f"unknown policy weights {weights!r}; valid: {', '.join(POLICY_WEIGHTS)}"
-        )
     spec = SweepSpec.from_dict(read_json(run_dir / CONFIG_FILE))
-    if weights == "average" and spec.train.policy_average is None:
-        raise ValueError(
-            f"{run_dir} kept no average of its policies' weights (policy_average is "
-            "none in its config.json): score its last weights, or train with --set "
-            "policy_average=DECAY (e.g. 0.95)"
-        )
+    try:
+        weights = resolve_weights(spec, weights)
+    except ValueError as err:
+        raise ValueError(f"{run_dir}: {err}") from None
     trainer, inputs = build(spec, env)
     abstract = jax.eval_shape(trainer.init_runs, *inputs)
     states, meta = Checkpoints(run_dir / "checkpoints").restore(
@@ -395,7 +413,7 @@ def branch_folder(
         ValueError: ``spec`` changes a field a branch keeps (`BRANCH_FIXED`), the
         scenario, or a run that has no source run.
     """
-    loaded = load_run(source, iteration)
+    loaded = load_run(source, iteration, weights="last")  # the weights training moves
     old = loaded.spec
     for name, reason in BRANCH_FIXED.items():
         a, b = getattr(old.train, name), getattr(spec.train, name)
