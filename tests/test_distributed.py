@@ -28,7 +28,11 @@ from fars_jax.ppo.config import PPOConfig
 from fars_jax.ppo.probe import TargetProbe
 from fars_jax.ppo.run import SweepSpec, load_run, train_folder
 
+# without the weights' average: with it, the 2- and 3-run programs' parameters
+# agreed to ~1e-8 here, not bit for bit (XLA on the CPU rounds the two programs'
+# steps alike only without it; docs/distributed.md)
 CFG = PPOConfig(
+    policy_average=None,
     num_envs=8,
     horizon=8,
     iterations=2,
@@ -56,7 +60,8 @@ JOB = textwrap.dedent(
     from fars_jax.ppo.probe import TargetProbe
     from fars_jax.ppo.run import SweepSpec, train_folder
     cfg = PPOConfig(num_envs=8, horizon=8, iterations=2, update_epochs=2,
-                    num_minibatches=2, chunk_iterations=1, checkpoint_every=1)
+                    num_minibatches=2, chunk_iterations=1, checkpoint_every=1,
+                    policy_average=None)
     spec = SweepSpec("easy", ("nonfuzzy",), (1, 2, 3), cfg)
     root = Path(sys.argv[1])
     mine = root if s.process_id == 0 else root / "follower"

@@ -223,8 +223,9 @@ def test_fars_eval_scenario_writes_eval_scenario_json_by_default():
 
     from fars_jax.ppo.cli import _eval_out
 
-    def out(policy="mode", **kw):
-        return _eval_out(argparse.Namespace(dir=Path("d"), **kw), policy)
+    def out(policy="mode", weights=None, **kw):
+        namespace = argparse.Namespace(dir=Path("d"), weights=weights, **kw)
+        return _eval_out(namespace, policy)
 
     assert out(out=None, scenario="medium") == Path("d/eval_medium.json")
     assert out(out=None, scenario=None) == Path("d/eval.json")
@@ -232,6 +233,10 @@ def test_fars_eval_scenario_writes_eval_scenario_json_by_default():
     # --policy other than the mode names its file after the policy
     assert out("sample", out=None, scenario=None) == Path("d/eval_sample.json")
     assert out("mean", out=None, scenario="hard") == Path("d/eval_hard_mean.json")
+    # --weights named (not the folder's default) names its file after them too
+    assert out(weights="last", out=None, scenario=None) == Path("d/eval_last.json")
+    got = out("mean", weights="average", out=None, scenario="hard")
+    assert got == Path("d/eval_hard_mean_average.json")
 
 
 def test_fars_eval_on_another_scenario_scores_the_runs_on_its_tracks(

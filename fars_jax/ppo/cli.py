@@ -879,8 +879,8 @@ def eval_main(argv: Sequence[str] | None = None) -> None:
 
 def _eval_out(args: argparse.Namespace, policy: str) -> Path:
     """Where fars-eval writes ``policy``'s scores: --out, else DIR/eval.json (with
-    --scenario S: DIR/eval_S.json; a policy other than mode adds _<policy>, the
-    average weights _average)."""
+    --scenario S: DIR/eval_S.json; a policy other than mode adds _<policy>, named
+    --weights _<weights>)."""
     from fars_jax.ppo.evaluate import eval_file_name
 
     name = eval_file_name(policy, args.scenario, args.weights)  # named: a suffix
