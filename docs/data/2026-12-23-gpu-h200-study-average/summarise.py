@@ -1,8 +1,9 @@
-"""The H200 study's 45 runs flown with their last policy weights (``eval.json``) and
-with the moving average of those weights (``eval_average.json``, decay 0.95,
-`PPOConfig.policy_average`) on the same 5000 tracks a run: per scenario and
-formulation each seed's final-gate success both ways, mean and seed minimum, the
-issue "Fuzzy rewards that race"'s bars both ways, and the paired differences.
+"""Two H200 programs of the protocol (the study on seeds 5, 8, 16, 32, 36 and its
+replicate on seeds 1, 2, 3, 4, 6), each run flown with its last policy weights and
+with the moving average of those weights (decay 0.95, `PPOConfig.policy_average`)
+on the same 5000 tracks: per scenario and formulation each seed's final-gate success
+both ways, mean and seed minimum, the issue "Fuzzy rewards that race"'s bars both
+ways, and the paired differences; then both programs pooled (10 seeds a cell).
 
     python docs/data/2026-12-23-gpu-h200-study-average/summarise.py > summary.md
 """
@@ -15,40 +16,53 @@ from pathlib import Path
 
 from scipy import stats
 
-HERE = Path(__file__).parent / "study" / "study"
+HERE = Path(__file__).parent
+FOLDERS = {"study": HERE / "study" / "study", "replicate": HERE / "replicate" / "study"}
 BARS = {"easy": 98.0, "medium": 95.0, "hard": 90.0}  # mean final-gate success
 SCENARIOS = tuple(BARS)
 REWARDS = ("nonfuzzy", "mamdani", "sugeno")
+Runs = dict[tuple[str, str, int], dict]
 
 
-def runs(name: str) -> dict[tuple[str, str, int], dict]:
-    """(scenario, reward, seed) -> that run's row of ``name``."""
-    return {(r["scenario"], r["reward"], r["seed"]): r
-            for r in json.loads((HERE / name).read_text())["runs"]}  # fmt: skip
+def by_weights(folder: Path) -> dict[str, Runs]:
+    """{"last": runs, "average": runs} from the folder's evaluations (each file
+    records its ``weights``: the study's eval.json flew the last weights, the
+    replicate's the average), runs keyed by (scenario, reward, seed)."""
+    out = {}
+    for path in sorted(folder.glob("eval*.json")):
+        data = json.loads(path.read_text())
+        out[data["weights"]] = {(r["scenario"], r["reward"], r["seed"]): r
+                                for r in data["runs"]}  # fmt: skip
+    assert out.keys() == {"last", "average"} and out["last"].keys() == out[
+        "average"
+    ].keys()
+    return out
 
 
-def main() -> None:
-    last, average = runs("eval.json"), runs("eval_average.json")
-    assert last.keys() == average.keys()
+def pct(runs: Runs, sc: str, rw: str, seeds: list[int]) -> list[float]:
+    return [100 * runs[(sc, rw, s)]["final_gate_success"] for s in seeds]
+
+
+def report(title: str, weights: dict[str, Runs]) -> None:
+    last, average = weights["last"], weights["average"]
     seeds = sorted({k[2] for k in last})
-    print("# Last weights against their moving average (H200, 45 runs, one program)\n")
+    print(f"\n## {title}\n")
     print(f"Final-gate success % per seed ({', '.join(map(str, seeds))}): last -> "
           "average; mean and seed minimum; lap s (mean over seeds).\n")  # fmt: skip
     print("| scenario | formulation | per seed | mean | min | lap s |")
     print("|---|---|---|---|---|---|")
     bars = {"last": 0, "average": 0}
-    diffs = []
+    diffs: dict[str, list[float]] = {sc: [] for sc in SCENARIOS}
     for sc in SCENARIOS:
         for rw in REWARDS:
-            a = [100 * last[(sc, rw, s)]["final_gate_success"] for s in seeds]
-            b = [100 * average[(sc, rw, s)]["final_gate_success"] for s in seeds]
-            diffs += [y - x for x, y in zip(a, b, strict=True)]
+            a, b = pct(last, sc, rw, seeds), pct(average, sc, rw, seeds)
+            diffs[sc] += [y - x for x, y in zip(a, b, strict=True)]
             laps = [
                 statistics.mean(
                     t for s in seeds
-                    if (t := table[(sc, rw, s)]["mean_lap_time"]) is not None
+                    if (t := runs[(sc, rw, s)]["mean_lap_time"]) is not None
                 )
-                for table in (last, average)
+                for runs in (last, average)
             ]  # fmt: skip
             for name, f in (("last", a), ("average", b)):
                 mean = statistics.mean(f)
@@ -59,20 +73,34 @@ def main() -> None:
                 f"{statistics.mean(b):.1f} | {min(a):.1f} -> {min(b):.1f} | "
                 f"{laps[0]:.2f} -> {laps[1]:.2f} |"
             )
-    up = sum(d > 0 for d in diffs)
-    down = sum(d < 0 for d in diffs)
-    print(f"\nBars met (mean and seed minimum, 18 in all): last {bars['last']}, "
-          f"average {bars['average']}.\n")  # fmt: skip
-    print(f"Paired over the 45 runs: the average higher in {up}, lower in {down}, "
-          f"equal in {len(diffs) - up - down}; mean change "
-          f"{statistics.mean(diffs):+.2f} points (median "
-          f"{statistics.median(diffs):+.2f}); sign test p = "
-          f"{stats.binomtest(up, up + down).pvalue:.4f}; Wilcoxon signed-rank p = "
-          f"{stats.wilcoxon([d for d in diffs if d]).pvalue:.4f}.")  # fmt: skip
+    every = [d for sc in SCENARIOS for d in diffs[sc]]
+    up, down = sum(d > 0 for d in every), sum(d < 0 for d in every)
+    for name, runs in (("last", last), ("average", average)):
+        low = sum(100 * r["final_gate_success"] < 90 for r in runs.values())
+        race = sum(r["final_gate_success"] >= 0.5 for r in runs.values())
+        print(f"\n{name}: {bars[name]} of 18 bars met (mean and seed minimum), "
+              f"{race} of {len(runs)} runs race, {low} under 90%.", end="")  # fmt: skip
+    print(f"\n\nPaired over the {len(every)} runs: the average higher in {up}, lower "
+          f"in {down}, equal in {len(every) - up - down}; mean change "
+          f"{statistics.mean(every):+.2f} points (median "
+          f"{statistics.median(every):+.2f}); sign test p = "
+          f"{stats.binomtest(up, up + down).pvalue:.2g}; Wilcoxon signed-rank p = "
+          f"{stats.wilcoxon([d for d in every if d]).pvalue:.2g}.\n")  # fmt: skip
     for sc in SCENARIOS:
-        d = diffs[SCENARIOS.index(sc) * 15:(SCENARIOS.index(sc) + 1) * 15]
-        print(f"- {sc}: mean change {statistics.mean(d):+.2f}, higher in "
-              f"{sum(x > 0 for x in d)}, lower in {sum(x < 0 for x in d)} of 15")  # fmt: skip
+        d = diffs[sc]
+        higher, lower = sum(x > 0 for x in d), sum(x < 0 for x in d)
+        print(f"- {sc}: mean change {statistics.mean(d):+.2f}, higher in {higher}, "
+              f"lower in {lower} of {len(d)}")  # fmt: skip
+
+
+def main() -> None:
+    print("# Last weights against their moving average (H200, two 45-run programs)")
+    folders = {name: by_weights(path) for name, path in FOLDERS.items()}
+    for name, weights in folders.items():
+        report(f"The {name}", weights)
+    pooled = {w: {k: v for f in folders.values() for k, v in f[w].items()}
+              for w in ("last", "average")}  # fmt: skip
+    report("Both programs pooled (10 seeds a cell)", pooled)
 
 
 if __name__ == "__main__":
