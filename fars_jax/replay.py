@@ -424,6 +424,14 @@ def _reference(p: argparse.ArgumentParser, args: argparse.Namespace) -> dict:
             "flies its mode: give the folder's eval.json"
         )
     meta = read_metadata(args.policy)
+    # files from before the keys flew (and exported) the last weights
+    flown, exported = ev.get("weights", "last"), meta.get("weights", "last")
+    if flown != exported:
+        p.error(
+            f"--against {args.against} flew the {flown} weights, {args.policy} holds "
+            f"the {exported} ones: export with fars-export --weights {flown}, or "
+            f"score with fars-eval --weights {exported}"
+        )
     run = int(meta["run_index"])
     if run >= len(runs) or (runs[run]["reward"], runs[run]["seed"]) != (
         meta["reward"],

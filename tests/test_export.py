@@ -206,6 +206,12 @@ def test_replay_against_an_eval_json_prints_the_gap(trained, exported, capsys):
         replay_main([str(exported[1]), "--against", str(bad)])
     assert exit_info.value.code == 2
     assert "scored the policy's sample" in capsys.readouterr().err
+    # an evaluation of the other weights than those exported
+    bad.write_text(json.dumps({**json.loads(out.read_text()), "weights": "average"}))
+    with pytest.raises(SystemExit) as exit_info:
+        replay_main([str(exported[1]), "--against", str(bad)])
+    assert exit_info.value.code == 2
+    assert "flew the average weights" in capsys.readouterr().err
 
 
 def test_replay_video_shows_the_c_engine_flights(exported, tmp_path, capsys):
