@@ -3,7 +3,8 @@ replicate on seeds 1, 2, 3, 4, 6), each run flown with its last policy weights a
 with the moving average of those weights (decay 0.95, `PPOConfig.policy_average`)
 on the same 5000 tracks: per scenario and formulation each seed's final-gate success
 both ways, mean and seed minimum, the issue "Fuzzy rewards that race"'s bars both
-ways, and the paired differences; then both programs pooled (10 seeds a cell).
+ways, and the paired differences; then both programs pooled (10 seeds a cell), and
+Hard's runs by when they learned.
 
     python docs/data/2026-12-23-gpu-h200-study-average/summarise.py > summary.md
 """
@@ -93,6 +94,44 @@ def report(title: str, weights: dict[str, Runs]) -> None:
               f"lower in {lower} of {len(d)}")  # fmt: skip
 
 
+def hard_by_learning(folders: dict[str, dict[str, Runs]]) -> None:
+    """Hard's runs of both programs, flown with the average, ordered by the first
+    iteration at which half their training episodes finish (runs.json's
+    ``half_finish_iteration``): early learners (before 200) against late ones, and
+    the rank correlation of that iteration and of the lap with final-gate success."""
+    print("\n## Hard: when a run learned against how it flies (average weights)\n")
+    print("| formulation | program | seed | half finish | final gate % | lap s |")
+    print("|---|---|---|---|---|---|")
+    groups: dict[str, list[tuple]] = {"nonfuzzy": [], "fuzzy": []}
+    for name, weights in folders.items():
+        half = {(r["scenario"], r["reward"], r["seed"]): r["half_finish_iteration"]
+                for r in json.loads((FOLDERS[name].parent / "runs.json").read_text())[
+                    "runs"]}  # fmt: skip
+        for (sc, rw, seed), r in weights["average"].items():
+            if sc == "hard":
+                row = (rw, name, seed, half[(sc, rw, seed)],
+                       100 * r["final_gate_success"], r["mean_lap_time"])  # fmt: skip
+                groups["nonfuzzy" if rw == "nonfuzzy" else "fuzzy"].append(row)
+    for rows in groups.values():
+        for rw, name, seed, it, f, lap in sorted(rows, key=lambda x: x[3]):
+            print(f"| {rw} | {name} | {seed} | {it} | {f:.1f} | {lap:.2f} |")
+    for kind, rows in groups.items():
+        its, f, laps = zip(*[(x[3], x[4], x[5]) for x in rows], strict=True)
+        early = [x[4] for x in rows if x[3] < 200]
+        late = [x[4] for x in rows if x[3] >= 200]
+        low = [sum(v < 90 for v in g) for g in (early, late)]
+        test = stats.fisher_exact([[low[0], len(early) - low[0]],
+                                   [low[1], len(late) - low[1]]])  # fmt: skip
+        rho_it = stats.spearmanr(its, f).statistic
+        rho_lap = stats.spearmanr(laps, f).statistic
+        print(f"\n{kind} ({len(rows)} runs): under 90% {low[0]} of {len(early)} early "
+              f"learners (half finish before 200), {low[1]} of {len(late)} late "
+              f"(Fisher p = {test.pvalue:.2g}); Spearman of the half-finish iteration "
+              f"with final-gate success {rho_it:+.2f}, of the lap {rho_lap:+.2f}.",
+              end="")  # fmt: skip
+    print()
+
+
 def main() -> None:
     print("# Last weights against their moving average (H200, two 45-run programs)")
     folders = {name: by_weights(path) for name, path in FOLDERS.items()}
@@ -101,6 +140,7 @@ def main() -> None:
     pooled = {w: {k: v for f in folders.values() for k, v in f[w].items()}
               for w in ("last", "average")}  # fmt: skip
     report("Both programs pooled (10 seeds a cell)", pooled)
+    hard_by_learning(folders)
 
 
 if __name__ == "__main__":
