@@ -97,9 +97,8 @@ class PPOConfig:
     ~20 iterations. It does not change training (the rollouts and updates use the
     current weights); it is the policy fars-eval, fars-export and the videos fly by
     default (``--weights last``: the last iterate), with the run's last observation
-    statistics. At the paper's scale it lifted 31 of 45 runs' final-gate success
-    and lowered 12 (docs/ppo.md). None: no average is kept (the run state has none,
-    the last weights are the policy)."""
+    statistics (the evidence for the default: docs/ppo.md). None: no average is kept
+    (the run state has none, the last weights are the policy)."""
     discount: float = 0.995
     """Per control step: 0.995 looks 2 s ahead at 100 Hz (IsaacLab's quadcopter: 0.99
     at 50 Hz), long enough to see the gate after next; at 0.99 (1 s) Hard's policies
