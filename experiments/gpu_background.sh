@@ -40,6 +40,11 @@
 # formulations charged nothing or half of each metre back, --sweep vd_retreat=0,0.5
 # (half is the default since 2026-12-23 evening, chosen from this step's run; 20
 # runs);
+# vd_floor: the fuzzy formulations with the fuzzy distance input floored at 1 m
+# while racing, --sweep vd_floor=0,1 (the 0 half a same-program control): R in the
+# last metre before a gate as 1 m out, so "slow when near" does not pay for braking
+# in the opening (Hard's losing fuzzy runs brake there and sag, docs/RESULTS.md
+# finding 21; 20 runs);
 # decimation2: IsaacLab's 50 Hz control, --env decimation=2, the same 400 iterations
 # then covering twice the simulated time and the discount 0.99 a 2 s horizon;
 # discount99: the 1 s horizon at 100 Hz, --set discount=0.99 (the default until
@@ -154,6 +159,7 @@ declare -A ABLATIONS=(
   [crash_horizon]="--seeds 5,8 --sweep die=5,10 --sweep discount=0.99,0.995"
   [retreat_half]="--rewards mamdani,sugeno --sweep vd_retreat=0,0.5"
   [clip5]="--set obs_norm_clip=5"
+  [vd_floor]="--rewards mamdani,sugeno --sweep vd_floor=0,1"
   [decimation2]="--env decimation=2"
   [discount99]="--set discount=0.99"
   [discount_pair]="--sweep discount=0.99,0.995"

@@ -39,6 +39,8 @@ ENV_POT = make("easy", "nonfuzzy", vd_mode="potential", vd=5.0, vd_progress=0.0)
 STEP3_POT = jax.jit(jax.vmap(lambda i, s, a: ENV_POT.with_reward(i).step(s, a)))
 ENV_CLOSING = make("easy", "nonfuzzy", vd_speed="closing", vd=5.0, vd_progress=0.0)
 STEP3_CLOSING = jax.jit(jax.vmap(lambda i, s, a: ENV_CLOSING.with_reward(i).step(s, a)))
+ENV_FLOOR = make("easy", "nonfuzzy", vd_floor=2.0)
+STEP3_FLOOR = jax.jit(jax.vmap(lambda i, s, a: ENV_FLOOR.with_reward(i).step(s, a)))
 
 
 def make_track(gates, yaws=None, num_gates=None, radius=0.30) -> Track:
@@ -401,6 +403,35 @@ def test_closing_speed_feeds_r_vd_the_velocity_towards_the_target(vel):
     assert h.metrics["reward/vd"][1] != plain.metrics["reward/vd"][1]
     with pytest.raises(ValueError, match="valid choices: speed, closing"):
         make("easy", "mamdani", vd_speed="radial")
+
+
+def test_vd_floor_reads_the_last_metres_before_a_gate_as_the_floor():
+    """weights.vd_floor: while racing the fuzzy system reads the approach distance
+    as at least the floor (R 0.8 m before the gate is R at 2 m); the physics, the
+    distance the progress is paid on and non-fuzzy's reward do not change."""
+    s3 = start3(TRACK, (-0.8, 0.0, 1.0), (2.0, 0.0, 0.0))
+    (h,) = fly(s3, 1, step=STEP3_FLOOR)
+    (plain,) = fly(s3, 1)
+    np.testing.assert_array_equal(h.pipeline_state.qpos, plain.pipeline_state.qpos)
+    np.testing.assert_array_equal(h.info["dist"], plain.info["dist"])
+    assert float(h.info["dist"][1]) < 1.0  # inside the floor
+    assert h.reward[0] == plain.reward[0]  # nonfuzzy: no fuzzy term
+    for i, method in ((1, "mamdani"), (2, "sugeno")):
+        speed = float(np.linalg.norm(h.pipeline_state.qvel[i, :3]))
+        near = _env_vd(float(plain.info["dist"][i]), speed, method)
+        np.testing.assert_allclose(plain.info["phi_vd"][i], near, rtol=1e-5)
+        np.testing.assert_allclose(
+            h.info["phi_vd"][i], _env_vd(2.0, speed, method), rtol=1e-5
+        )
+        assert abs(_env_vd(2.0, speed, method) - near) > 1e-3  # the floor matters
+        assert h.metrics["reward/vd"][i] != plain.metrics["reward/vd"][i]
+    # hovering (the goal's distance), the floor is not applied
+    env = ENV_FLOOR.with_reward(1)
+    args = (jnp.full(3, 2.0), jnp.zeros(3), jnp.array([0.5, 0.0, 0.0]))
+    hover = env._vd(env.params, jnp.float32(0.5), *args, jnp.bool_(False))
+    racing = env._vd(env.params, jnp.float32(0.5), *args, jnp.bool_(True))
+    at_floor = env._vd(env.params, jnp.float32(2.0), *args, jnp.bool_(False))
+    assert racing == at_floor and hover != racing
 
 
 def test_nonfinite_action_and_state_never_poison():

@@ -325,13 +325,17 @@ def test_replay_against_another_scenarios_eval_flies_its_tracks(
 
 
 @pytest.mark.parametrize(
-    "lacks", [(".track.", ".value_stats."), (".value_stats.",)], ids=["12-15", "12-16"]
-)
+    "lacks",
+    [(".track.", ".value_stats.", ".vd_floor"), (".value_stats.", ".vd_floor"),
+     (".vd_floor",)],
+    ids=["12-15", "12-16", "12-23"],
+)  # fmt: skip
 def test_a_checkpoint_from_before_track_params_loads_with_its_runs_scenarios(
     scenario_sweep, tmp_path, lacks
 ):
-    """A folder written before `EnvParams.track` (2026-12-16) or
-    `RunState.value_stats` (2026-12-17) existed (its checkpoint lacks those leaves:
+    """A folder written before `EnvParams.track` (2026-12-16),
+    `RunState.value_stats` (2026-12-17) or `RewardWeights.vd_floor` (2026-12-24)
+    existed (its checkpoint lacks those leaves:
     simulated by rewriting this one without them) still loads, each run's
     TrackParams from its scenario and empty value statistics, the leaves it holds
     from it; without that rule the restore fails."""

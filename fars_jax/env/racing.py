@@ -316,7 +316,11 @@ def resolved_env_items(overrides: Mapping[str, Any]) -> dict[str, Any]:
     return {k: float(v) if _is_number(v) else v for k, v in out.items()}
 
 
-FIELDS_ADDED: dict[str, Any] = {"rules": "paper", "physics_model": "full"}
+FIELDS_ADDED: dict[str, Any] = {
+    "rules": "paper",
+    "physics_model": "full",
+    "vd_floor": 0.0,
+}
 """`EnvConfig` fields added after run folders began recording `resolved_env_items`
 -> the value every run had before the field existed: a folder that does not record
 the field was trained with it (`pinned_overrides`)."""
@@ -636,7 +640,7 @@ class RacingEnv(brax_base.Env):
             "prev_action": jnp.full((4,), self._hover_action, jnp.float32),
             "dist": dist,
             "off_axis": off_axis,
-            "phi_vd": self._vd(params, dist, vel, pos, tgt),
+            "phi_vd": self._vd(params, dist, vel, pos, tgt, jnp.bool_(True)),
             "rng": rng,
             "truncation": jnp.zeros(()),
         }
@@ -673,8 +677,11 @@ class RacingEnv(brax_base.Env):
         off_axis = jnp.where(racing, off_axis, 0.0)
         return dist.astype(jnp.float32), off_axis.astype(jnp.float32)
 
-    def _vd(self, params: EnvParams, dist, vel, p, target) -> jax.Array:
-        """Fuzzy R(approach distance, speed input) of this formulation, float32."""
+    def _vd(self, params: EnvParams, dist, vel, p, target, racing) -> jax.Array:
+        """Fuzzy R(approach distance, speed input) of this formulation, float32;
+        while ``racing`` (bool, dist's shape) the distance is read as at least
+        ``weights.vd_floor``."""
+        dist = jnp.where(racing, jnp.maximum(dist, params.weights.vd_floor), dist)
         speed = vd_speed_input(self._config.vd_speed, vel, p, target)
         systems = (params.mamdani, params.sugeno)
         return vd_value(self._reward_idx, dist, speed, systems).astype(jnp.float32)
@@ -826,6 +833,7 @@ class RacingEnv(brax_base.Env):
             jnp.stack([vel, vel]),
             jnp.stack([p, p]),
             jnp.stack([tgt, tgt_new]),
+            jnp.stack([phase == RACING, new_phase == RACING]),
         )
         geo = StepGeometry(
             passed=ev["passed"],

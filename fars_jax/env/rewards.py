@@ -62,6 +62,12 @@ class RewardWeights:
             that approaches where R is high and retreats where it is low does).
             The default 0.5 charges half way (docs/rewards.md: the fuzzy runs'
             seed failures at scale).
+        vd_floor: m: while racing the fuzzy system reads the approach distance as
+            at least this, so R in the last ``vd_floor`` metres before a gate is
+            what it is that far out and "slow when near" pays nothing for braking
+            in the opening (Hard's losing fuzzy runs brake there and sag into the
+            bottom bar, docs/RESULTS.md finding 21). 0 (default): the distance as
+            it is.
         center: weight of the centring potential Phi_c = -center * (distance of the
             drone from the active gate's axis), m^-1.
         gamma: discount of the shaping terms, r = gamma Phi(s_t) - Phi(s_{t-1}).
@@ -75,6 +81,7 @@ class RewardWeights:
     vd_potential: jax.Array | float = 0.0
     vd_progress: jax.Array | float = 4.0
     vd_retreat: jax.Array | float = 0.5
+    vd_floor: jax.Array | float = 0.0
     center: jax.Array | float = 1.0
     gamma: jax.Array | float = 1.0
 

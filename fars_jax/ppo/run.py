@@ -300,9 +300,11 @@ def build(spec: SweepSpec, env: Any | None = None) -> tuple[Trainer, tuple]:
 def added_since(inputs: tuple) -> dict[str, Any]:
     """The run-state leaves that checkpoints written before them lack, with their
     values for these runs (``inputs``: `build`'s): each run's `TrackParams`
-    (``RunState.env_params.track``, added 2026-12-16), from its scenario, and the
+    (``RunState.env_params.track``, added 2026-12-16), from its scenario, the
     value statistics (``RunState.value_stats``, added 2026-12-17), empty: those
-    runs trained with raw values."""
+    runs trained with raw values, and the fuzzy distance floor
+    (``RewardWeights.vd_floor``, added 2026-12-24), the run's (0: as they
+    trained)."""
     from fars_jax.ppo.checkpoint import flat_leaves
     from fars_jax.ppo.value_norm import init_value_stats
 
@@ -312,6 +314,8 @@ def added_since(inputs: tuple) -> dict[str, Any]:
     env_params = inputs[2]
     if env_params is not None:  # None: an env without EnvParams (the probe)
         added.update(flat_leaves(env_params.track, prefix=".env_params.track"))
+        weights = flat_leaves(env_params.weights, prefix=".env_params.weights")
+        added.update({k: v for k, v in weights.items() if k.endswith(".vd_floor")})
     return added
 
 
