@@ -43,8 +43,8 @@
 # vd_floor: the fuzzy formulations with the fuzzy distance input floored at 1 m
 # while racing, --sweep vd_floor=0,1 (the 0 half a same-program control): R in the
 # last metre before a gate as 1 m out, so "slow when near" does not pay for braking
-# in the opening (Hard's losing fuzzy runs brake there and sag, docs/RESULTS.md
-# finding 21; 20 runs);
+# in the opening (Hard's losing fuzzy runs pass the gates slowly and crash there,
+# docs/RESULTS.md finding 21; 20 runs);
 # decimation2: IsaacLab's 50 Hz control, --env decimation=2, the same 400 iterations
 # then covering twice the simulated time and the discount 0.99 a 2 s horizon;
 # discount99: the 1 s horizon at 100 Hz, --set discount=0.99 (the default until

@@ -65,8 +65,8 @@ class RewardWeights:
         vd_floor: m: while racing the fuzzy system reads the approach distance as
             at least this, so R in the last ``vd_floor`` metres before a gate is
             what it is that far out and "slow when near" pays nothing for braking
-            in the opening (Hard's losing fuzzy runs brake there and sag into the
-            bottom bar, docs/RESULTS.md finding 21). 0 (default): the distance as
+            in the opening (Hard's losing fuzzy runs pass the gates slowly and
+            crash there, docs/RESULTS.md finding 21). 0 (default): the distance as
             it is.
         center: weight of the centring potential Phi_c = -center * (distance of the
             drone from the active gate's axis), m^-1.
