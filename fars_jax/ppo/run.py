@@ -314,8 +314,8 @@ def added_since(inputs: tuple) -> dict[str, Any]:
     env_params = inputs[2]
     if env_params is not None:  # None: an env without EnvParams (the probe)
         added.update(flat_leaves(env_params.track, prefix=".env_params.track"))
-        weights = flat_leaves(env_params.weights, prefix=".env_params.weights")
-        added.update({k: v for k, v in weights.items() if k.endswith(".vd_floor")})
+        floor = env_params.weights.vd_floor  # one leaf: its key is the prefix
+        added.update(flat_leaves(floor, prefix=".env_params.weights.vd_floor"))
     return added
 
 
@@ -355,7 +355,7 @@ class LoadedRun:
     trainer: Trainer
     states: RunState  # stacked over runs
     iteration: int
-    weights: str = POLICY_WEIGHTS[0]  # which policy weights ``states`` fly
+    weights: str  # which policy weights ``states`` fly (`POLICY_WEIGHTS`)
 
 
 def load_run(
