@@ -3,8 +3,9 @@ replicate on seeds 1, 2, 3, 4, 6), each run flown with its last policy weights a
 with the moving average of those weights (decay 0.95, `PPOConfig.policy_average`)
 on the same 5000 tracks: per scenario and formulation each seed's final-gate success
 both ways, mean and seed minimum, the issue "Fuzzy rewards that race"'s bars both
-ways, and the paired differences; then both programs pooled (10 seeds a cell), and
-Hard's runs by when they learned.
+ways, and the paired differences; then both programs pooled (10 seeds a cell),
+Hard's runs by when they learned, and Hard with the better of each run's two
+weights.
 
     python docs/data/2026-12-23-gpu-h200-study-average/summarise.py > summary.md
 """
@@ -132,6 +133,21 @@ def hard_by_learning(folders: dict[str, dict[str, Runs]]) -> None:
     print()
 
 
+def best_of_two(folders: dict[str, dict[str, Runs]]) -> None:
+    """Hard's mean and seed minimum if each run were flown with the better of its
+    two weights on these same tracks: an upper bound on what choosing between them
+    (on validation tracks) could reach."""
+    print("\n## Hard: the better of each run's two weights (an upper bound)\n")
+    print("| program | formulation | mean | min |")
+    print("|---|---|---|---|")
+    for name, weights in folders.items():
+        for rw in REWARDS:
+            keys = [k for k in weights["last"] if k[:2] == ("hard", rw)]
+            best = [100 * max(weights[w][k]["final_gate_success"]
+                              for w in ("last", "average")) for k in keys]  # fmt: skip
+            print(f"| {name} | {rw} | {statistics.mean(best):.1f} | {min(best):.1f} |")
+
+
 def main() -> None:
     print("# Last weights against their moving average (H200, two 45-run programs)")
     folders = {name: by_weights(path) for name, path in FOLDERS.items()}
@@ -141,6 +157,7 @@ def main() -> None:
               for w in ("last", "average")}  # fmt: skip
     report("Both programs pooled (10 seeds a cell)", pooled)
     hard_by_learning(folders)
+    best_of_two(folders)
 
 
 if __name__ == "__main__":
