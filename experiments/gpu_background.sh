@@ -45,7 +45,8 @@
 # last metre before a gate as 1 m out, so "slow when near" does not pay for braking
 # in the opening (Hard's losing fuzzy runs pass the gates slowly and crash there,
 # docs/RESULTS.md finding 21; 20 runs); vd_floor10: the same on the study's and the
-# replicate's ten seeds (40 runs in one program, 20 a floor);
+# replicate's ten seeds (40 runs in one program, 20 a floor); vd_floor1: the floor
+# alone (10 runs, the smallest test; its control another program's runs);
 # decimation2: IsaacLab's 50 Hz control, --env decimation=2, the same 400 iterations
 # then covering twice the simulated time and the discount 0.99 a 2 s horizon;
 # discount99: the 1 s horizon at 100 Hz, --set discount=0.99 (the default until
@@ -161,6 +162,7 @@ declare -A ABLATIONS=(
   [retreat_half]="--rewards mamdani,sugeno --sweep vd_retreat=0,0.5"
   [clip5]="--set obs_norm_clip=5"
   [vd_floor]="--rewards mamdani,sugeno --sweep vd_floor=0,1"
+  [vd_floor1]="--rewards mamdani,sugeno --env vd_floor=1"
   [vd_floor10]="--rewards mamdani,sugeno --seeds 1,2,3,4,5,6,8,16,32,36 --sweep vd_floor=0,1"
   [decimation2]="--env decimation=2"
   [discount99]="--set discount=0.99"
