@@ -95,8 +95,8 @@ def test_every_ablation_parses_and_changes_what_the_run_trains():
         cfg = make_config(**spec.env_overrides)
         paid = cfg.weights.for_vd_mode(cfg.vd_mode)
         env = dataclasses.replace(cfg, vd_mode="per_step", weights=paid)
-        return (repr(env), repr(spec.train), spec.rewards, repr(spec.sweep),
-                repr(spec.skip_variants))  # fmt: skip
+        return (repr(env), repr(spec.train), spec.rewards, spec.seeds,
+                repr(spec.sweep), repr(spec.skip_variants))  # fmt: skip
 
     table = _ablations()
     assert {"held_action", "decimation2", "vd_potential", "fuzzy_grid"} <= set(table)
