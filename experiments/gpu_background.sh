@@ -46,7 +46,12 @@
 # in the opening (Hard's losing fuzzy runs pass the gates slowly and crash there,
 # docs/RESULTS.md finding 21; 20 runs); vd_floor10: the same on the study's and the
 # replicate's ten seeds (40 runs in one program, 20 a floor); vd_floor1: the floor
-# alone (10 runs, the smallest test; its control another program's runs);
+# alone (10 runs, the smallest test; its control another program's runs); the
+# floor is predicted weak at the speeds flown (docs/data/2026-12-24-cpu-fuzzy-
+# braking-pay/: for Mamdani almost a no-op), so progress_floor crosses it with half
+# the progress weight, --sweep vd_progress=4,2 --sweep vd_floor=0,1 (Hard's fuzzy
+# early learners lose, finding 21, and twice the weight learned sooner, not surer;
+# 40 runs in one program, its 4/0 cell a same-program control);
 # decimation2: IsaacLab's 50 Hz control, --env decimation=2, the same 400 iterations
 # then covering twice the simulated time and the discount 0.99 a 2 s horizon;
 # discount99: the 1 s horizon at 100 Hz, --set discount=0.99 (the default until
@@ -162,6 +167,7 @@ declare -A ABLATIONS=(
   [retreat_half]="--rewards mamdani,sugeno --sweep vd_retreat=0,0.5"
   [clip5]="--set obs_norm_clip=5"
   [vd_floor]="--rewards mamdani,sugeno --sweep vd_floor=0,1"
+  [progress_floor]="--rewards mamdani,sugeno --sweep vd_progress=4,2 --sweep vd_floor=0,1"
   [vd_floor1]="--rewards mamdani,sugeno --env vd_floor=1"
   [vd_floor10]="--rewards mamdani,sugeno --seeds 1,2,3,4,5,6,8,16,32,36 --sweep vd_floor=0,1"
   [decimation2]="--env decimation=2"
