@@ -4,8 +4,8 @@ with the moving average of those weights (decay 0.95, `PPOConfig.policy_average`
 on the same 5000 tracks: per scenario and formulation each seed's final-gate success
 both ways, mean and seed minimum, the issue "Fuzzy rewards that race"'s bars both
 ways, and the paired differences; then both programs pooled (10 seeds a cell),
-Hard's runs by when they learned, and Hard with the better of each run's two
-weights.
+Hard's runs by when they learned (with their training episodes of the last 50
+iterations), and Hard with the better of each run's two weights.
 
     python docs/data/2026-12-23-gpu-h200-study-average/summarise.py > summary.md
 """
@@ -13,6 +13,7 @@ weights.
 from __future__ import annotations
 
 import json
+import lzma
 import statistics
 from pathlib import Path
 
@@ -95,29 +96,62 @@ def report(title: str, weights: dict[str, Runs]) -> None:
               f"lower in {lower} of {len(d)}")  # fmt: skip
 
 
+TAIL = range(351, 401)  # the last 50 training iterations
+TAIL_KEYS = ("success_rate", "collision", "episode_length")
+
+
+def training_tail(folder: Path) -> dict[tuple[str, str, int], tuple[float, ...]]:
+    """(scenario, reward, seed) -> the means of TAIL_KEYS over the TAIL iterations
+    of the folder's training metrics (stochastic policy; `collision` the share of
+    ended episodes that ended in a collision, after the lap too)."""
+    runs = json.loads((folder / "config.json").read_text())["runs"]
+    scenario = {(r["reward"], r["seed"], r["variant"]): r["sweep"]["scenario"]
+                for r in runs}  # fmt: skip
+    sums: dict[tuple, list[list[float]]] = {}
+    with lzma.open(folder / "metrics.jsonl.xz", "rt") as f:
+        for line in f:
+            m = json.loads(line)
+            if m["iteration"] in TAIL:
+                key = (scenario[(m["reward"], m["seed"], m["variant"])], m["reward"],
+                       m["seed"])  # fmt: skip
+                sums.setdefault(key, []).append([m[k] for k in TAIL_KEYS])
+    return {k: tuple(statistics.mean(c) for c in zip(*v, strict=True))
+            for k, v in sums.items()}  # fmt: skip
+
+
 def hard_by_learning(folders: dict[str, dict[str, Runs]]) -> None:
     """Hard's runs of both programs, flown with the average, ordered by the first
     iteration at which half their training episodes finish (runs.json's
     ``half_finish_iteration``): early learners (before 200) against late ones, and
-    the rank correlation of that iteration and of the lap with final-gate success."""
+    the rank correlation of that iteration and of the lap with final-gate success;
+    beside each, its training episodes over the last 50 iterations."""
     print("\n## Hard: when a run learned against how it flies (average weights)\n")
-    print("| formulation | program | seed | half finish | final gate % | lap s |")
-    print("|---|---|---|---|---|---|")
+    print("Training, iterations 351-400 (the stochastic policy): the share of "
+          "episodes that finish the lap, that end in a collision (after the lap "
+          "too), and their length in steps.\n")  # fmt: skip
+    print("| formulation | program | seed | half finish | final gate % | lap s | "
+          "training: lap | collision | length |")  # fmt: skip
+    print("|---|---|---|---|---|---|---|---|---|")
     groups: dict[str, list[tuple]] = {"nonfuzzy": [], "fuzzy": []}
     for name, weights in folders.items():
         half = {(r["scenario"], r["reward"], r["seed"]): r["half_finish_iteration"]
                 for r in json.loads((FOLDERS[name].parent / "runs.json").read_text())[
                     "runs"]}  # fmt: skip
+        tail = training_tail(FOLDERS[name])
         for (sc, rw, seed), r in weights["average"].items():
             if sc == "hard":
                 row = (rw, name, seed, half[(sc, rw, seed)],
-                       100 * r["final_gate_success"], r["mean_lap_time"])  # fmt: skip
+                       100 * r["final_gate_success"], r["mean_lap_time"],
+                       tail[(sc, rw, seed)])  # fmt: skip
                 groups["nonfuzzy" if rw == "nonfuzzy" else "fuzzy"].append(row)
     for rows in groups.values():
-        for rw, name, seed, it, f, lap in sorted(rows, key=lambda x: x[3]):
-            print(f"| {rw} | {name} | {seed} | {it} | {f:.1f} | {lap:.2f} |")
+        for rw, name, seed, it, f, lap, tail in sorted(rows, key=lambda x: x[3]):
+            ok, hit, steps = tail
+            print(f"| {rw} | {name} | {seed} | {it} | {f:.1f} | {lap:.2f} | "
+                  f"{ok:.2f} | {hit:.2f} | {steps:.0f} |")  # fmt: skip
     for kind, rows in groups.items():
         its, f, laps = zip(*[(x[3], x[4], x[5]) for x in rows], strict=True)
+        hover = [x for x in rows if x[6][1] < 0.7]  # episodes run on after the lap
         early = [x[4] for x in rows if x[3] < 200]
         late = [x[4] for x in rows if x[3] >= 200]
         low = [sum(v < 90 for v in g) for g in (early, late)]
@@ -128,7 +162,11 @@ def hard_by_learning(folders: dict[str, dict[str, Runs]]) -> None:
         print(f"\n{kind} ({len(rows)} runs): under 90% {low[0]} of {len(early)} early "
               f"learners (half finish before 200), {low[1]} of {len(late)} late "
               f"(Fisher p = {test.pvalue:.2g}); Spearman of the half-finish iteration "
-              f"with final-gate success {rho_it:+.2f}, of the lap {rho_lap:+.2f}.",
+              f"with final-gate success {rho_it:+.2f}, of the lap {rho_lap:+.2f}. "
+              f"{len(hover)} run on after the lap in training (collision share under "
+              f"0.7), {sum(x[3] < 200 for x in hover)} of them early learners; the "
+              f"other {len(rows) - len(hover)} crash after it, "
+              f"{sum(x[3] < 200 for x in rows if x not in hover)} of them early.",
               end="")  # fmt: skip
     print()
 
