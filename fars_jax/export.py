@@ -89,11 +89,10 @@ OUTPUTS: dict[str, str] = {
 """`PolicyWeights.output` -> what the metadata says about it."""
 
 
-def act(weights: PolicyWeights, obs: np.ndarray) -> np.ndarray:
-    """The deterministic action: (..., obs_size) -> (..., action_size) in [-1, 1].
-
-    Every step in float32, as the JAX policy computes it.
-    """
+def network_output(weights: PolicyWeights, obs: np.ndarray) -> np.ndarray:
+    """The policy network's last layer: (..., obs_size) -> (..., out), for the
+    tanh-normal policy the Gaussian's mean then its raw (pre-softplus) scale, each
+    action_size wide. Every step in float32, as the JAX policy computes it."""
     x = (np.asarray(obs, np.float32) - weights.obs_mean) / weights.obs_std
     x = np.clip(x, -weights.obs_clip, weights.obs_clip)
     f = _NP_ACTIVATIONS[weights.activation]
@@ -102,6 +101,15 @@ def act(weights: PolicyWeights, obs: np.ndarray) -> np.ndarray:
         x = x @ w + b
         if i < last:
             x = f(x)
+    return x
+
+
+def act(weights: PolicyWeights, obs: np.ndarray) -> np.ndarray:
+    """The deterministic action: (..., obs_size) -> (..., action_size) in [-1, 1].
+
+    Every step in float32, as the JAX policy computes it.
+    """
+    x = network_output(weights, obs)
     if weights.output == "clip":
         return np.clip(x, -1.0, 1.0).astype(np.float32)
     return np.tanh(x[..., : weights.action_size]).astype(np.float32)

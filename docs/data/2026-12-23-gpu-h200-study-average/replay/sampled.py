@@ -16,26 +16,12 @@ import sys
 
 import numpy as np
 
-from fars_jax.export import _NP_ACTIVATIONS, act, load_npz, read_metadata
+from fars_jax.export import act, load_npz, network_output, read_metadata
 from fars_jax.ppo.evaluate import QUADRATURE_NODES
 from fars_jax.replay import eval_starts, fly, policy_env
 
 MIN_STD = 0.001  # brax.training.distribution.NormalTanhDistribution's
 POLICIES = ("mode", "mean", "sampled")
-
-
-def raw_output(weights, obs: np.ndarray) -> np.ndarray:
-    """The network's last layer before the tanh, (..., 2 * action_size): the
-    Gaussian's mean then its raw scale (``fars_jax.export.act`` up to the tanh)."""
-    x = (np.asarray(obs, np.float32) - weights.obs_mean) / weights.obs_std
-    x = np.clip(x, -weights.obs_clip, weights.obs_clip)
-    f = _NP_ACTIVATIONS[weights.activation]
-    last = len(weights.kernels) - 1
-    for i, (w, b) in enumerate(zip(weights.kernels, weights.biases, strict=True)):
-        x = x @ w + b
-        if i < last:
-            x = f(x)
-    return x
 
 
 def sampler(weights, rng: np.random.Generator, scales: list[float]):
@@ -44,7 +30,7 @@ def sampler(weights, rng: np.random.Generator, scales: list[float]):
     n = weights.action_size
 
     def policy(obs: np.ndarray) -> np.ndarray:
-        out = raw_output(weights, obs)
+        out = network_output(weights, obs)
         loc, raw = out[..., :n], out[..., n:]
         scale = np.logaddexp(0.0, raw) + MIN_STD  # softplus
         scales.append(float(scale.mean()))
@@ -56,7 +42,7 @@ def sampler(weights, rng: np.random.Generator, scales: list[float]):
 def expected(weights, obs: np.ndarray) -> np.ndarray:
     """E[tanh(mean + scale * noise)] per action dimension, (1, action_size)."""
     n = weights.action_size
-    out = raw_output(weights, obs)
+    out = network_output(weights, obs)
     loc, scale = out[..., :n], np.logaddexp(0.0, out[..., n:]) + MIN_STD
     nodes, w = np.polynomial.hermite.hermgauss(QUADRATURE_NODES)
     x = loc[..., None] + scale[..., None] * (np.sqrt(2.0) * nodes)
