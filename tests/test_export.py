@@ -20,6 +20,7 @@ from fars_jax.export import (
     export_main,
     load_npz,
     load_policy,
+    network_output,
     read_metadata,
 )
 from fars_jax.ppo.checkpoint import select_run
@@ -69,6 +70,13 @@ def test_onnx_and_numpy_equal_the_jax_policy(trained, exported):
     np.testing.assert_allclose(load_policy(onnx_path)(obs), want, atol=1e-5, rtol=0)
     np.testing.assert_allclose(act(load_npz(npz_path), obs), want, atol=1e-5, rtol=0)
     np.testing.assert_allclose(load_policy(npz_path)(obs[:1]), want[:1], atol=1e-5)
+    # the last layer before the squash: the stochastic policy's mean and raw scale
+    logits = loaded.trainer.networks.policy_network.apply(
+        state.normalizer, state.params.policy, jnp.asarray(obs)
+    )
+    out = network_output(load_npz(npz_path), obs)
+    assert out.shape == (1000, 8)
+    np.testing.assert_allclose(out, np.asarray(logits), atol=1e-4, rtol=1e-5)
 
 
 def test_metadata_round_trips(trained, exported):
