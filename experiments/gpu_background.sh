@@ -42,8 +42,8 @@
 # runs);
 # vd_floor: the fuzzy formulations with the fuzzy distance input floored at 1 m
 # while racing, --sweep vd_floor=0,1 (the 0 half a same-program control): R in the
-# last metre before a gate as 1 m out, so "slow when near" does not pay for braking
-# in the opening (Hard's losing fuzzy runs pass the gates slowly and crash there,
+# last metre before a gate as 1 m out, so "slow when near" pays less for braking in
+# the opening (Hard's losing fuzzy runs pass the gates slowly and crash there,
 # docs/RESULTS.md finding 21; 20 runs); vd_floor10: the same on the study's and the
 # replicate's ten seeds (40 runs in one program, 20 a floor); vd_floor1: the floor
 # alone (10 runs, the smallest test; its control another program's runs); the

@@ -64,10 +64,10 @@ class RewardWeights:
             seed failures at scale).
         vd_floor: m: while racing the fuzzy system reads the approach distance as
             at least this, so R in the last ``vd_floor`` metres before a gate is
-            what it is that far out and "slow when near" pays nothing for braking
-            in the opening (Hard's losing fuzzy runs pass the gates slowly and
-            crash there, docs/RESULTS.md finding 21). 0 (default): the distance as
-            it is.
+            what it is that far out: R no longer rises with nearness there, but
+            still depends on speed (at 1 m the slow-over-fast contrast of "slow
+            when near" is smaller than below 0.5 m; docs/rewards.md gives what it
+            pays for braking). 0 (default): the distance as it is.
         center: weight of the centring potential Phi_c = -center * (distance of the
             drone from the active gate's axis), m^-1.
         gamma: discount of the shaping terms, r = gamma Phi(s_t) - Phi(s_{t-1}).
