@@ -32,8 +32,8 @@ def r_vd(method: str, system, d: float, v: float) -> float:
 
 
 def main() -> None:
-    weights = make_config().weights
-    rules = make_config().rules
+    config = make_config()
+    weights, rules = config.weights, config.rules
     print(f"# The fuzzy reward's pay for braking (rules {rules!r}, vd_progress "
           f"{weights.vd_progress:g}, gate bonus {weights.gate:g})")  # fmt: skip
     for method in VD_METHODS:

@@ -24,15 +24,19 @@ MIN_STD = 0.001  # brax.training.distribution.NormalTanhDistribution's
 POLICIES = ("mode", "mean", "sampled")
 
 
+def loc_scale(weights, obs: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """The Gaussian's mean and scale before the tanh, each (1, action_size)."""
+    n = weights.action_size
+    out = network_output(weights, obs)
+    return out[..., :n], np.logaddexp(0.0, out[..., n:]) + MIN_STD  # softplus
+
+
 def sampler(weights, rng: np.random.Generator, scales: list[float]):
     """obs (1, obs_size) -> a sampled action (1, action_size); appends each
     step's mean scale to ``scales``."""
-    n = weights.action_size
 
     def policy(obs: np.ndarray) -> np.ndarray:
-        out = network_output(weights, obs)
-        loc, raw = out[..., :n], out[..., n:]
-        scale = np.logaddexp(0.0, raw) + MIN_STD  # softplus
+        loc, scale = loc_scale(weights, obs)
         scales.append(float(scale.mean()))
         return np.tanh(loc + scale * rng.standard_normal(loc.shape)).astype(np.float32)
 
@@ -41,9 +45,7 @@ def sampler(weights, rng: np.random.Generator, scales: list[float]):
 
 def expected(weights, obs: np.ndarray) -> np.ndarray:
     """E[tanh(mean + scale * noise)] per action dimension, (1, action_size)."""
-    n = weights.action_size
-    out = network_output(weights, obs)
-    loc, scale = out[..., :n], np.logaddexp(0.0, out[..., n:]) + MIN_STD
+    loc, scale = loc_scale(weights, obs)
     nodes, w = np.polynomial.hermite.hermgauss(QUADRATURE_NODES)
     x = loc[..., None] + scale[..., None] * (np.sqrt(2.0) * nodes)
     return np.sum(np.tanh(x) * (w / np.sqrt(np.pi)), axis=-1).astype(np.float32)
