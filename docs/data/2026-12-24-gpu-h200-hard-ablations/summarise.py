@@ -1,0 +1,281 @@
+"""Five Hard programs of one H200 lease (2026-12-24), each run flown with the moving
+average of its weights (the default): every ablation's cells per seed beside its
+same-program control, with the paired differences; then every Hard run trained with
+the defaults in any H200 program of 2026-12-23/24 (this folder's controls and the
+study and replicate of `../2026-12-23-gpu-h200-study-average/`), the same seed in
+several programs: how much of the spread is the seed and how much the program, and
+how often five such runs meet the Hard bars of the issue "Fuzzy rewards that race".
+
+    python docs/data/2026-12-24-gpu-h200-hard-ablations/summarise.py > summary.md
+"""
+
+from __future__ import annotations
+
+import json
+import lzma
+import random
+import statistics
+from pathlib import Path
+
+from scipy import stats
+
+HERE = Path(__file__).parent
+STUDY = HERE.parent / "2026-12-23-gpu-h200-study-average"
+ABLATIONS = (
+    "progress_floor",
+    "progress8",
+    "vd_floor10",
+    "discount_pair",
+    "retreat_half",
+)
+REWARDS = ("nonfuzzy", "mamdani", "sugeno")
+BAR, SPREAD = 90.0, 5.0  # Hard: mean final-gate success >= 90%, seed min >= mean - 5
+# The cell of each ablation that is the defaults (a same-program control); progress8
+# changes every run, so it has none.
+CONTROL = {
+    "progress_floor": "vd_progress=4.0,vd_floor=0.0",
+    "vd_floor10": "vd_floor=0.0",
+    "discount_pair": "discount=0.995",
+    "retreat_half": "vd_retreat=0.5",
+}
+Run = dict
+
+
+def runs_of(folder: Path, eval_name: str = "eval.json") -> list[Run]:
+    """The Hard runs of a folder's evaluation (average weights), with the training's
+    half-finish iteration of its runs.json joined in."""
+    data = json.loads((folder / eval_name).read_text())
+    assert data["weights"] == "average", folder
+    half = {}
+    for r in json.loads((folder.parent / "runs.json").read_text())["runs"]:
+        half[(r["scenario"], r["reward"], r["seed"])] = r["half_finish_iteration"]
+    out = []
+    for r in data["runs"]:
+        if r["scenario"] != "hard":
+            continue
+        # runs.json names a run by its group when its program sweeps a variant
+        # other than the scenario ("mamdani [vd_floor=0.0]"), else by its reward
+        label = r.get("variant_label") or ""
+        group = (
+            r["group"] if label and not label.startswith("scenario=") else r["reward"]
+        )
+        out.append(
+            {
+                **r,
+                "label": "" if label.startswith("scenario=") else label,
+                "half": half[("hard", group, r["seed"])],
+            }
+        )
+    return out
+
+
+def pct(r: Run) -> float:
+    return 100 * r["final_gate_success"]
+
+
+def fmt_cell(rs: list[Run]) -> str:
+    f = [pct(r) for r in rs]
+    laps = [r["mean_lap_time"] for r in rs if r["mean_lap_time"] is not None]
+    sd = statistics.stdev(f) if len(f) > 1 else 0.0
+    return (
+        f"{', '.join(f'{x:.1f}' for x in f)} | {statistics.mean(f):.1f} "
+        f"[{min(f):.1f}, {max(f):.1f}] | {sd:.1f} | {statistics.mean(laps):.2f} | "
+        f"{statistics.mean(r['half'] for r in rs):.0f} |"
+    )
+
+
+def ablation_tables(programs: dict[str, list[Run]]) -> None:
+    print("## Each ablation beside its same-program control\n")
+    print(
+        "Final-gate success % per seed (the seeds in the order of the header), "
+        "mean [min, max], seed std (pp), lap s, half finish (the first training "
+        "iteration at which half the episodes finish; mean over seeds).\n"
+    )
+    for name in ABLATIONS:
+        rs = programs[name]
+        seeds = sorted({r["seed"] for r in rs})
+        print(f"### {name} (seeds {', '.join(map(str, seeds))})\n")
+        print(
+            "| formulation | cell | per seed | mean [min, max] | std | lap s "
+            "| half finish |"
+        )
+        print("|---|---|---|---|---|---|---|")
+        cells = sorted({(r["reward"], r["label"]) for r in rs})
+        for rw, label in cells:
+            cell = sorted(
+                (r for r in rs if (r["reward"], r["label"]) == (rw, label)),
+                key=lambda r: r["seed"],
+            )
+            mark = " (control)" if label == CONTROL.get(name) else ""
+            print(f"| {rw} | {label or 'all'}{mark} | {fmt_cell(cell)}")
+        if name in CONTROL:
+            print()
+            for rw, label in cells:
+                if label == CONTROL[name]:
+                    continue
+                ctl = {
+                    r["seed"]: pct(r)
+                    for r in rs
+                    if (r["reward"], r["label"]) == (rw, CONTROL[name])
+                }
+                d = [
+                    pct(r) - ctl[r["seed"]]
+                    for r in rs
+                    if (r["reward"], r["label"]) == (rw, label)
+                ]
+                up = sum(x > 0 for x in d)
+                print(
+                    f"- {rw} {label} against the control: {statistics.mean(d):+.1f} "
+                    f"points on average, higher in {up} of {len(d)} seeds"
+                )
+        print()
+
+
+def training_rows(name: str) -> dict[tuple, dict]:
+    """An ablation's training metrics keyed by (reward, seed, sweep, iteration), the
+    timing fields left out (they differ between any two programs)."""
+    runs = json.loads((HERE / name / "hard" / "config.json").read_text())["runs"]
+    sweep = {r["variant"]: json.dumps(r["sweep"], sort_keys=True) for r in runs}
+    out = {}
+    with lzma.open(HERE / name / "hard" / "metrics.jsonl.xz", "rt") as f:
+        for line in f:
+            r = json.loads(line)
+            key = (r["reward"], r["seed"], sweep[r["variant"]], r["iteration"])
+            out[key] = {
+                k: v for k, v in r.items() if k not in ("variant", "env_steps_per_s")
+            }
+    return out
+
+
+def same_size_programs() -> None:
+    """progress_floor and vd_floor10 are both 40-run programs, and they share 20
+    runs (Mamdani and Sugeno, seeds 5, 8, 16, 32, 36, vd_progress 4, the floor 0 and
+    1): whether each shared run's training is the same to the bit."""
+    a, b = training_rows("progress_floor"), training_rows("vd_floor10")
+
+    def floor_only(key: tuple) -> tuple:  # progress_floor's sweep without vd_progress
+        sweep = json.loads(key[2])
+        if sweep.pop("vd_progress") != 4.0:
+            return ()
+        return (key[0], key[1], json.dumps(sweep, sort_keys=True), key[3])
+
+    shared = {floor_only(k): v for k, v in a.items() if floor_only(k)}
+    same = sum(shared[k] == b[k] for k in shared)
+    runs = {k[:3] for k in shared}
+    print("## Two programs of the same size\n")
+    print(
+        f"progress_floor and vd_floor10 (40 runs each, other seeds and cells beside "
+        f"them) share {len(runs)} runs: {same} of their {len(shared)} rows of "
+        "training metrics (every run, every iteration, every statistic but the "
+        "timing) are equal to the bit. In two programs of the same size the same seed "
+        "and settings are the same run; the control cell of progress_floor is a copy, "
+        "left out below.\n"
+    )
+
+
+def defaults_runs(programs: dict[str, list[Run]]) -> dict[str, list[Run]]:
+    """Every distinct Hard run trained with the defaults, by program: the two study
+    programs and this folder's control cells (progress_floor's left out: a copy of
+    vd_floor10's, `same_size_programs`)."""
+    out = {
+        "study": runs_of(STUDY / "study" / "study", "eval_average.json"),
+        "replicate": runs_of(STUDY / "replicate" / "study"),
+    }
+    for name, label in CONTROL.items():
+        if name != "progress_floor":
+            out[name] = [r for r in programs[name] if r["label"] == label]
+    return out
+
+
+def repeats(by_program: dict[str, list[Run]]) -> None:
+    print("## The same seed and settings in several programs\n")
+    print(
+        "Hard, the defaults, average weights; each program's final-gate success % "
+        "of the seed (`-`: the seed was not in that program; programs of 45, 45, 40, "
+        "20 and 20 runs). The seed share: one minus the within-seed variance (pooled "
+        "over seeds) over the variance of all runs, the intraclass correlation's "
+        "estimate, 0 when the seed tells nothing of the outcome.\n"
+    )
+    names = list(by_program)
+    print(f"| formulation | seed | {' | '.join(names)} | spread |")
+    print("|---|---|" + "---|" * len(names) + "---|")
+    for rw in REWARDS:
+        within, seed_means, all_f = [], [], []
+        seeds = sorted(
+            {r["seed"] for rs in by_program.values() for r in rs if r["reward"] == rw}
+        )
+        for s in seeds:
+            row = []
+            for n in names:
+                hit = [
+                    pct(r) for r in by_program[n] if (r["reward"], r["seed"]) == (rw, s)
+                ]
+                row.append(hit[0] if hit else None)
+            f = [x for x in row if x is not None]
+            all_f += f
+            if len(f) > 1:
+                within.append(statistics.variance(f))
+                seed_means.append(statistics.mean(f))
+            cells = " | ".join("-" if x is None else f"{x:.1f}" for x in row)
+            print(f"| {rw} | {s} | {cells} | {max(f) - min(f):.1f} |")
+        # One-way random effects: the share of the runs' variance that the seed
+        # explains (intraclass correlation), from the within-seed variance pooled
+        # over seeds and the total variance of the runs.
+        w = statistics.mean(within)
+        total = statistics.variance(all_f)
+        print(
+            f"| {rw} | within-seed sd {w**0.5:.1f}, all runs' sd "
+            f"{total**0.5:.1f}, seed share {max(0.0, 1 - w / total):.2f} |"
+            + " |"
+            * len(names)
+        )
+    print()
+
+
+def pooled(by_program: dict[str, list[Run]], draws: int = 20000) -> None:
+    print("## Every Hard run with the defaults, pooled\n")
+    print(
+        f"Runs of the programs above taken as draws of one distribution; `P(bars)`: "
+        f"the share of {draws} random draws of five runs (without replacement) whose "
+        f"mean is >= {BAR:.0f}% and minimum >= mean - {SPREAD:.0f}, the protocol's "
+        "two Hard bars (a seeded bootstrap, `random.Random(0)`).\n"
+    )
+    print(
+        "| formulation | runs | mean | median | under 90% | min "
+        "| P(mean >= 90) | P(bars) |"
+    )
+    print("|---|---|---|---|---|---|---|---|")
+    rng = random.Random(0)
+    pools = {}
+    for rw in REWARDS:
+        f = [pct(r) for rs in by_program.values() for r in rs if r["reward"] == rw]
+        pools[rw] = f
+        mean_ok = bars_ok = 0
+        for _ in range(draws):
+            five = rng.sample(f, 5)
+            m = statistics.mean(five)
+            mean_ok += m >= BAR
+            bars_ok += m >= BAR and min(five) >= m - SPREAD
+        print(
+            f"| {rw} | {len(f)} | {statistics.mean(f):.1f} "
+            f"| {statistics.median(f):.1f} | "
+            f"{sum(x < BAR for x in f)} | {min(f):.1f} | {mean_ok / draws:.2f} | "
+            f"{bars_ok / draws:.2f} |"
+        )
+    for rw in ("mamdani", "sugeno"):
+        t = stats.mannwhitneyu(pools[rw], pools["nonfuzzy"])
+        print(f"\n- {rw} against nonfuzzy: Mann-Whitney p = {t.pvalue:.2g}")
+    print()
+
+
+def main() -> None:
+    programs = {name: runs_of(HERE / name / "hard") for name in ABLATIONS}
+    ablation_tables(programs)
+    same_size_programs()
+    by_program = defaults_runs(programs)
+    repeats(by_program)
+    pooled(by_program)
+
+
+if __name__ == "__main__":
+    main()
