@@ -52,6 +52,15 @@
 # the progress weight, --sweep vd_progress=4,2 --sweep vd_floor=0,1 (Hard's fuzzy
 # early learners lose, finding 21, and twice the weight learned sooner, not surer;
 # 40 runs in one program, its 4/0 cell a same-program control);
+# kl_anneal: the fuzzy formulations on ten seeds with the adaptive lr's KL target
+# constant at 0.008 (a same-program control) or falling to 0.002 at the last
+# iteration, --set kl_final=0.008 --sweep kl_final=0.008,0.002 (the steps shrink
+# late, so the last iterations settle the line learned: Hard's losing fuzzy runs
+# learned theirs early, docs/RESULTS.md findings 18, 21; 40 runs); tail_anneal:
+# that crossed with the entropy bonus constant or falling to 0 (entropy_anneal's
+# --sweep entropy_final=0.01,0: the losers' noisy policy laps as well as the
+# others', their mode does not; 80 runs in one program, its 0.008 / 0.01 cell the
+# control);
 # decimation2: IsaacLab's 50 Hz control, --env decimation=2, the same 400 iterations
 # then covering twice the simulated time and the discount 0.99 a 2 s horizon;
 # discount99: the 1 s horizon at 100 Hz, --set discount=0.99 (the default until
@@ -170,6 +179,8 @@ declare -A ABLATIONS=(
   [progress_floor]="--rewards mamdani,sugeno --sweep vd_progress=4,2 --sweep vd_floor=0,1"
   [vd_floor1]="--rewards mamdani,sugeno --env vd_floor=1"
   [vd_floor10]="--rewards mamdani,sugeno --seeds 1,2,3,4,5,6,8,16,32,36 --sweep vd_floor=0,1"
+  [kl_anneal]="--rewards mamdani,sugeno --seeds 1,2,3,4,5,6,8,16,32,36 --set kl_final=0.008 --sweep kl_final=0.008,0.002"
+  [tail_anneal]="--rewards mamdani,sugeno --seeds 1,2,3,4,5,6,8,16,32,36 --set kl_final=0.008 --sweep kl_final=0.008,0.002 --set entropy_final=0.01 --sweep entropy_final=0.01,0"
   [decimation2]="--env decimation=2"
   [discount99]="--set discount=0.99"
   [discount_pair]="--sweep discount=0.99,0.995"

@@ -29,7 +29,12 @@ from fars_jax.ppo.config import (
 from fars_jax.ppo.gae import compute_gae
 from fars_jax.ppo.loss import ppo_loss
 from fars_jax.ppo.probe import TargetProbe
-from fars_jax.ppo.train import Trainer, adapt_learning_rate, entropy_cost_at
+from fars_jax.ppo.train import (
+    Trainer,
+    adapt_learning_rate,
+    entropy_cost_at,
+    kl_target_at,
+)
 
 PROBE_CFG = probe_config()
 
@@ -199,6 +204,8 @@ def test_kl_adaptive_schedule():
         ({"obs_norm_clip": 0.0}, "obs_norm_clip must be > 0 or None"),
         ({"kl_stop": 0.0}, "kl_stop must be > 0 or None"),
         ({"entropy_final": -0.01}, "entropy_final must be >= 0"),
+        ({"kl_final": 0.0}, "kl_final must be > 0 or None"),
+        ({"kl_target": None, "kl_final": 0.002}, "set kl_target too"),
         ({"obs_norm_iterations": -1}, "obs_norm_iterations must be an integer >= 0"),
         ({"policy_average": 1.0}, r"policy_average must be in \[0, 1\)"),
     ],
@@ -476,6 +483,41 @@ def test_entropy_final_takes_the_bonus_down_a_straight_line():
     hyper = PPOHyper.from_config(dataclasses.replace(cfg, entropy_final=0.002))
     at = [float(entropy_cost_at(hyper, jnp.int32(i), 5)) for i in (0, 2, 4, 9)]
     assert at == pytest.approx([0.01, 0.006, 0.002, 0.002])
+
+
+def test_kl_final_moves_the_adaptive_lrs_target_down_a_straight_line():
+    """With ``kl_final`` the KL target the lr adapts to is ``kl_target`` at the
+    first iteration and ``kl_final`` at the last; ``kl_final == kl_target`` trains
+    as no schedule does (to float rounding: another program, other fusions)."""
+    cfg = PPOConfig(num_envs=8, horizon=8, num_minibatches=2, update_epochs=1,
+                    iterations=5, kl_target=0.008, learning_rate=1e-3)  # fmt: skip
+    hyper = PPOHyper.from_config(dataclasses.replace(cfg, kl_final=0.002))
+    at = [float(kl_target_at(hyper, jnp.int32(i), 5)) for i in (0, 2, 4, 9)]
+    assert at == pytest.approx([0.008, 0.005, 0.002, 0.002])
+    assert kl_target_at(PPOHyper.from_config(cfg, kl_target=None), 0, 5) is None
+    probe = TargetProbe()
+    state = Trainer(cfg, probe).init(jax.random.PRNGKey(0), 0)
+
+    def one(iteration: int, **kw):
+        new_cfg = dataclasses.replace(cfg, **kw)
+        start = state.replace(
+            hyper=PPOHyper.from_config(new_cfg), iteration=jnp.int32(iteration)
+        )
+        return jax.jit(Trainer(new_cfg, probe).iteration)(start)
+
+    # The first iteration's KLs sit far under 0.008 / 2: the lr grows each step.
+    plain_first, plain_last = one(0), one(4)
+    assert float(plain_last[0].learning_rate) > 1e-3
+    # A target of 1e-9 at the last iteration: the same KLs are far over it.
+    tiny_first, tiny_last = one(0, kl_final=1e-9), one(4, kl_final=1e-9)
+    assert float(tiny_first[0].learning_rate) == float(plain_first[0].learning_rate)
+    assert float(tiny_last[0].learning_rate) < 1e-3
+    same = one(4, kl_final=0.008)
+    jax.tree_util.tree_map(
+        lambda a, b: np.testing.assert_allclose(a, b, rtol=1e-5, atol=1e-7),
+        (same[0].params, same[0].learning_rate, same[1]["kl"]),
+        (plain_last[0].params, plain_last[0].learning_rate, plain_last[1]["kl"]),
+    )
 
 
 def test_policy_average_is_the_moving_average_and_leaves_training_alone():

@@ -31,6 +31,7 @@ HYPER_FIELDS: tuple[str, ...] = (
     "lr_max",
     "kl_target",
     "kl_stop",
+    "kl_final",
     "clip_epsilon",
     "entropy_cost",
     "entropy_final",
@@ -83,6 +84,12 @@ class PPOConfig:
     minibatch's KL to the behaviour policy, measured before its step, exceeds this, the
     iteration's remaining SGD steps are skipped (the KL-adaptive lr still sees every
     minibatch's KL). None: every step is taken."""
+    kl_final: float | None = None
+    """The adaptive schedule's KL target falls linearly from ``kl_target`` at the
+    first iteration to this at the last (``iterations``; the same line as
+    ``entropy_final``), so the policy's steps shrink over the run and its last
+    iterations settle what it learned; None keeps the target constant (rl_games').
+    Needs ``kl_target``."""
     clip_epsilon: float = 0.2
     entropy_cost: float = 0.01
     entropy_final: float | None = None
@@ -239,10 +246,15 @@ class PPOConfig:
             raise ValueError(
                 f"obs_norm_iterations must be an integer >= 0 or None, got {until!r}"
             )
-        for name in ("kl_target", "kl_stop"):
+        for name in ("kl_target", "kl_stop", "kl_final"):
             value = getattr(self, name)
             if value is not None and not value > 0:
                 raise ValueError(f"{name} must be > 0 or None, got {value!r}")
+        if self.kl_final is not None and self.kl_target is None:
+            raise ValueError(
+                "kl_final is where the adaptive lr's KL target ends, and kl_target is "
+                "none (a fixed lr): set kl_target too, or kl_final=none"
+            )
         for name in ("entropy_cost", "entropy_final"):
             value = getattr(self, name)
             if value is not None and not value >= 0:
@@ -308,8 +320,8 @@ class PPOConfig:
 class PPOHyper:
     """One run's traced PPO scalars (`HYPER_FIELDS`; their meaning: `PPOConfig`).
 
-    ``kl_target`` / ``kl_stop`` / ``entropy_final`` / ``policy_average`` are None
-    (a static "off") where the config's are.
+    ``kl_target`` / ``kl_stop`` / ``kl_final`` / ``entropy_final`` /
+    ``policy_average`` are None (a static "off") where the config's are.
     """
 
     learning_rate: Any
@@ -317,6 +329,7 @@ class PPOHyper:
     lr_max: Any
     kl_target: Any
     kl_stop: Any
+    kl_final: Any
     clip_epsilon: Any
     entropy_cost: Any
     entropy_final: Any
@@ -333,7 +346,7 @@ class PPOHyper:
         Raises:
             ValueError: an override of a field that is not in HYPER_FIELDS, or of
             one the config switches off (None: ``kl_target``, ``kl_stop``,
-            ``entropy_final``, ``policy_average``).
+            ``kl_final``, ``entropy_final``, ``policy_average``).
         """
         import jax.numpy as jnp
 

@@ -126,14 +126,32 @@ def make_networks(config: PPOConfig, env: Any) -> ppo_networks.PPONetworks:
     return networks
 
 
+def linear_schedule(start: Any, final: Any, iteration: jax.Array, iterations: int):
+    """``start`` at 0-based ``iteration`` 0, ``final`` at the last of ``iterations``
+    (and after), on the straight line between; ``start`` when ``final`` is None.
+    ``final == start`` gives ``start`` exactly (the line's slope is 0)."""
+    if final is None:
+        return start
+    done = jnp.clip(iteration / max(iterations - 1, 1), 0.0, 1.0)
+    return start + (final - start) * done
+
+
 def entropy_cost_at(hyper: PPOHyper, iteration: jax.Array, iterations: int):
     """The entropy bonus of 0-based ``iteration`` of a run of ``iterations``:
     ``hyper.entropy_cost``, or with ``entropy_final`` set the straight line from it
     (first iteration) to ``entropy_final`` (last iteration and after)."""
-    if hyper.entropy_final is None:
-        return hyper.entropy_cost
-    done = jnp.clip(iteration / max(iterations - 1, 1), 0.0, 1.0)
-    return hyper.entropy_cost + (hyper.entropy_final - hyper.entropy_cost) * done
+    return linear_schedule(
+        hyper.entropy_cost, hyper.entropy_final, iteration, iterations
+    )
+
+
+def kl_target_at(hyper: PPOHyper, iteration: jax.Array, iterations: int):
+    """The adaptive lr's KL target at 0-based ``iteration``: ``hyper.kl_target``,
+    or with ``kl_final`` set the straight line from it to ``kl_final`` (None when
+    the lr is fixed)."""
+    if hyper.kl_target is None:
+        return None
+    return linear_schedule(hyper.kl_target, hyper.kl_final, iteration, iterations)
 
 
 def adapt_learning_rate(lr: jax.Array, kl: jax.Array, config: Any) -> jax.Array:
@@ -478,9 +496,13 @@ class Trainer:
 
     def hyper_now(self, state: RunState) -> PPOHyper:
         """The run's PPO scalars as its next update uses them: the entropy bonus
-        of ``state.iteration`` (`entropy_cost_at`)."""
-        bonus = entropy_cost_at(state.hyper, state.iteration, self.config.iterations)
-        return state.hyper.replace(entropy_cost=bonus)
+        and the KL target of ``state.iteration`` (`entropy_cost_at`,
+        `kl_target_at`)."""
+        its = self.config.iterations
+        return state.hyper.replace(
+            entropy_cost=entropy_cost_at(state.hyper, state.iteration, its),
+            kl_target=kl_target_at(state.hyper, state.iteration, its),
+        )
 
     def _update(self, state: RunState, data, key: jax.Array):
         """``update_epochs`` passes of ``num_minibatches`` SGD steps on data [N, T]."""
@@ -506,7 +528,7 @@ class Trainer:
             new_params = jax.tree_util.tree_map(
                 lambda p, u: p - lr * u, params, updates
             )
-            new_lr = adapt_learning_rate(lr, metrics["kl_mean"], state.hyper)
+            new_lr = adapt_learning_rate(lr, metrics["kl_mean"], hyper)
             if state.hyper.kl_stop is None:
                 return (new_params, new_opt_state, new_lr, stopped), metrics
             stopped = stopped | (metrics["kl_mean"] > state.hyper.kl_stop)
