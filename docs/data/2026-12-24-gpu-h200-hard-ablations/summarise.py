@@ -43,12 +43,14 @@ Run = dict
 
 def runs_of(folder: Path, eval_name: str = "eval.json") -> list[Run]:
     """The Hard runs of a folder's evaluation (average weights), with the training's
-    half-finish iteration of its runs.json joined in."""
+    statistics of its runs.json joined in (``half``: the half-finish iteration,
+    ``tail``: the share of training episodes that finish the lap over the last 50
+    iterations, the stochastic policy)."""
     data = json.loads((folder / eval_name).read_text())
     assert data["weights"] == "average", folder
-    half = {}
+    training = {}
     for r in json.loads((folder.parent / "runs.json").read_text())["runs"]:
-        half[(r["scenario"], r["reward"], r["seed"])] = r["half_finish_iteration"]
+        training[(r["scenario"], r["reward"], r["seed"])] = r
     out = []
     for r in data["runs"]:
         if r["scenario"] != "hard":
@@ -59,11 +61,13 @@ def runs_of(folder: Path, eval_name: str = "eval.json") -> list[Run]:
         group = (
             r["group"] if label and not label.startswith("scenario=") else r["reward"]
         )
+        train = training[("hard", group, r["seed"])]
         out.append(
             {
                 **r,
                 "label": "" if label.startswith("scenario=") else label,
-                "half": half[("hard", group, r["seed"])],
+                "half": train["half_finish_iteration"],
+                "tail": train["tail_success_rate"],
             }
         )
     return out
@@ -238,17 +242,20 @@ def pooled(by_program: dict[str, list[Run]], draws: int = 20000) -> None:
         f"Runs of the programs above taken as draws of one distribution; `P(bars)`: "
         f"the share of {draws} random draws of five runs (without replacement) whose "
         f"mean is >= {BAR:.0f}% and minimum >= mean - {SPREAD:.0f}, the protocol's "
-        "two Hard bars (a seeded bootstrap, `random.Random(0)`).\n"
+        "two Hard bars (a seeded bootstrap, `random.Random(0)`); sd: over the runs; "
+        "half finish: mean and sd of the half-finish iteration.\n"
     )
     print(
-        "| formulation | runs | mean | median | under 90% | min "
-        "| P(mean >= 90) | P(bars) |"
+        "| formulation | runs | mean | sd | median | under 90% | min "
+        "| P(mean >= 90) | P(bars) | half finish |"
     )
-    print("|---|---|---|---|---|---|---|---|")
+    print("|---|---|---|---|---|---|---|---|---|---|")
     rng = random.Random(0)
     pools = {}
     for rw in REWARDS:
-        f = [pct(r) for rs in by_program.values() for r in rs if r["reward"] == rw]
+        runs = [r for rs in by_program.values() for r in rs if r["reward"] == rw]
+        f = [pct(r) for r in runs]
+        half = [r["half"] for r in runs]
         pools[rw] = f
         mean_ok = bars_ok = 0
         for _ in range(draws):
@@ -257,14 +264,41 @@ def pooled(by_program: dict[str, list[Run]], draws: int = 20000) -> None:
             mean_ok += m >= BAR
             bars_ok += m >= BAR and min(five) >= m - SPREAD
         print(
-            f"| {rw} | {len(f)} | {statistics.mean(f):.1f} "
+            f"| {rw} | {len(f)} | {statistics.mean(f):.1f} | {statistics.stdev(f):.1f} "
             f"| {statistics.median(f):.1f} | "
             f"{sum(x < BAR for x in f)} | {min(f):.1f} | {mean_ok / draws:.2f} | "
-            f"{bars_ok / draws:.2f} |"
+            f"{bars_ok / draws:.2f} | {statistics.mean(half):.0f} "
+            f"({statistics.stdev(half):.0f}) |"
         )
     for rw in ("mamdani", "sugeno"):
         t = stats.mannwhitneyu(pools[rw], pools["nonfuzzy"])
         print(f"\n- {rw} against nonfuzzy: Mann-Whitney p = {t.pvalue:.2g}")
+    print()
+
+
+def what_goes_with_success(by_program: dict[str, list[Run]]) -> None:
+    print("## What goes with a Hard run's success\n")
+    print(
+        "The pooled runs above; Spearman's rho of the final-gate success (average "
+        "weights, the mode) with the half-finish iteration, the lap time and the "
+        "training's lap share over its last 50 iterations (the stochastic "
+        "policy), with its p.\n"
+    )
+    print("| formulation | runs | half finish | lap s | training lap share, last 50 |")
+    print("|---|---|---|---|---|")
+    groups = {rw: (rw,) for rw in REWARDS} | {"fuzzy": ("mamdani", "sugeno")}
+    for name, rewards in groups.items():
+        rs = [r for p in by_program.values() for r in p if r["reward"] in rewards]
+        f = [pct(r) for r in rs]
+        cells = []
+        for x in (
+            [r["half"] for r in rs],
+            [r["mean_lap_time"] for r in rs],
+            [r["tail"] for r in rs],
+        ):
+            rho = stats.spearmanr(x, f)
+            cells.append(f"{rho.statistic:+.2f} (p = {rho.pvalue:.2g})")
+        print(f"| {name} | {len(rs)} | {' | '.join(cells)} |")
     print()
 
 
@@ -275,6 +309,7 @@ def main() -> None:
     by_program = defaults_runs(programs)
     repeats(by_program)
     pooled(by_program)
+    what_goes_with_success(by_program)
 
 
 if __name__ == "__main__":
