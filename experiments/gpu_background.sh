@@ -52,15 +52,20 @@
 # the progress weight, --sweep vd_progress=4,2 --sweep vd_floor=0,1 (Hard's fuzzy
 # early learners lose, finding 21, and twice the weight learned sooner, not surer;
 # 40 runs in one program, its 4/0 cell a same-program control);
-# kl_anneal: the fuzzy formulations on ten seeds with the adaptive lr's KL target
-# constant at 0.008 (a same-program control) or falling to 0.002 at the last
-# iteration, --set kl_final=0.008 --sweep kl_final=0.008,0.002 (the steps shrink
-# late, so the last iterations settle the line learned: Hard's losing fuzzy runs
-# learned theirs early, docs/RESULTS.md findings 18, 21; 40 runs); tail_anneal:
-# that crossed with the entropy bonus constant or falling to 0 (entropy_anneal's
-# --sweep entropy_final=0.01,0: the losers' noisy policy laps as well as the
-# others', their mode does not; 80 runs in one program, its 0.008 / 0.01 cell the
-# control);
+# kl_levers: the fuzzy formulations on ten seeds with the adaptive lr's KL target
+# 0.008 constant (a same-program control), 0.008 falling to 0.002 at the last
+# iteration (kl_final: smaller steps late, so the last iterations settle the line
+# learned) or 0.004 constant (smaller steps throughout: Hard's fuzzy runs that
+# learn late are the ones that lap, docs/RESULTS.md findings 21-22, and the KL
+# target 0.016 lost); three cells of --sweep kl_target=0.008,0.004 --sweep
+# kl_final=0.008,0.004,0.002 (--skip-variant the other three), 60 runs in one
+# program; entropy_anneal10: entropy_anneal's bonus constant or falling to 0 on
+# the fuzzy formulations and ten seeds (the losers' noisy policy laps as well as
+# the others', their mode does not; 40 runs); average_decay: the weights' moving
+# average with the decay 0.95 (the default, ~20 iterations) or 0.98 (~50) on the
+# fuzzy formulations and ten seeds (the average does not feed back into training,
+# so the two halves train alike and the decay is compared on the same lines; 40
+# runs);
 # decimation2: IsaacLab's 50 Hz control, --env decimation=2, the same 400 iterations
 # then covering twice the simulated time and the discount 0.99 a 2 s horizon;
 # discount99: the 1 s horizon at 100 Hz, --set discount=0.99 (the default until
@@ -179,8 +184,9 @@ declare -A ABLATIONS=(
   [progress_floor]="--rewards mamdani,sugeno --sweep vd_progress=4,2 --sweep vd_floor=0,1"
   [vd_floor1]="--rewards mamdani,sugeno --env vd_floor=1"
   [vd_floor10]="--rewards mamdani,sugeno --seeds 1,2,3,4,5,6,8,16,32,36 --sweep vd_floor=0,1"
-  [kl_anneal]="--rewards mamdani,sugeno --seeds 1,2,3,4,5,6,8,16,32,36 --set kl_final=0.008 --sweep kl_final=0.008,0.002"
-  [tail_anneal]="--rewards mamdani,sugeno --seeds 1,2,3,4,5,6,8,16,32,36 --set kl_final=0.008 --sweep kl_final=0.008,0.002 --set entropy_final=0.01 --sweep entropy_final=0.01,0"
+  [kl_levers]="--rewards mamdani,sugeno --seeds 1,2,3,4,5,6,8,16,32,36 --set kl_final=0.008 --sweep kl_target=0.008,0.004 --sweep kl_final=0.008,0.004,0.002 --skip-variant kl_target=0.008,kl_final=0.004 --skip-variant kl_target=0.004,kl_final=0.008 --skip-variant kl_target=0.004,kl_final=0.002"
+  [average_decay]="--rewards mamdani,sugeno --seeds 1,2,3,4,5,6,8,16,32,36 --sweep policy_average=0.95,0.98"
+  [entropy_anneal10]="--rewards mamdani,sugeno --seeds 1,2,3,4,5,6,8,16,32,36 --set entropy_final=0.01 --sweep entropy_final=0.01,0"
   [decimation2]="--env decimation=2"
   [discount99]="--set discount=0.99"
   [discount_pair]="--sweep discount=0.99,0.995"
