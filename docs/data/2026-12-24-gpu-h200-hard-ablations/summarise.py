@@ -7,6 +7,8 @@ several programs: how much of the spread is the seed and how much the program, a
 how often five such runs meet the Hard bars of the issue "Fuzzy rewards that race".
 
     python docs/data/2026-12-24-gpu-h200-hard-ablations/summarise.py > summary.md
+    python docs/data/2026-12-24-gpu-h200-hard-ablations/summarise.py --figure \
+        docs/img/2026-12-24-h200-hard-pooled.png   # the pooled runs, drawn
 """
 
 from __future__ import annotations
@@ -302,8 +304,54 @@ def what_goes_with_success(by_program: dict[str, list[Run]]) -> None:
     print()
 
 
+def draw_pooled(by_program: dict[str, list[Run]], path: Path) -> None:
+    """Each distinct Hard run of the defaults as a dot (formulation across, final-gate
+    success up, one colour a program), the formulation's mean as a bar, the Hard bar
+    of 90% as a line."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, ax = plt.subplots(figsize=(7.4, 4.0), dpi=110)
+    jitter = random.Random(0)
+    for k, (name, rs) in enumerate(by_program.items()):
+        for i, rw in enumerate(REWARDS):
+            f = [pct(r) for r in rs if r["reward"] == rw]
+            x = [i + jitter.uniform(-0.25, 0.25) for _ in f]
+            ax.scatter(x, f, s=18, color=f"C{k}", label=name if i == 0 else None)
+    for i, rw in enumerate(REWARDS):
+        f = [pct(r) for rs in by_program.values() for r in rs if r["reward"] == rw]
+        m = statistics.mean(f)
+        ax.hlines(m, i - 0.35, i + 0.35, color="black", lw=2)
+        ax.annotate(f"{m:.1f}% ({len(f)} runs)", (i, 52), ha="center", fontsize=8)
+    ax.axhline(BAR, color="grey", ls="--", lw=1)
+    ax.set_xticks(range(len(REWARDS)), REWARDS)
+    ax.set_ylim(50, 100)
+    ax.set_ylabel("final-gate success % (5000 episodes)")
+    ax.set_title("Hard, the defaults: every distinct run on the H200", fontsize=10)
+    ax.legend(
+        fontsize=7,
+        loc="center left",
+        bbox_to_anchor=(1.01, 0.5),
+        title="program",
+        title_fontsize=7,
+    )
+    fig.tight_layout()
+    fig.savefig(path)
+    plt.close(fig)
+
+
 def main() -> None:
+    import argparse
+
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--figure", type=Path, help="draw the pooled runs to FILE")
+    args = parser.parse_args()
     programs = {name: runs_of(HERE / name / "hard") for name in ABLATIONS}
+    if args.figure:
+        draw_pooled(defaults_runs(programs), args.figure)
+        return
     ablation_tables(programs)
     same_size_programs()
     by_program = defaults_runs(programs)
