@@ -27,7 +27,11 @@ def _start(tmp_path: pathlib.Path, steps: str, mode: str = "start"):
 @pytest.mark.parametrize(
     "steps, message",
     [
-        ("easy ablate:held_actoin", "unknown ablation 'held_actoin'; valid: clip5 "),
+        # {ablations}: the script's table, sorted, as the message lists it
+        (
+            "easy ablate:held_actoin",
+            "unknown ablation 'held_actoin'; valid: {ablations}",
+        ),
         ("screen:entyr", "unknown screen 'entyr'; valid: entry payment"),
         ("extend:hard:eight", "extend needs SCENARIO:ITERATIONS"),
         ("extend:harder:800", "extend needs SCENARIO:ITERATIONS"),
@@ -40,6 +44,7 @@ def _start(tmp_path: pathlib.Path, steps: str, mode: str = "start"):
     ],
 )
 def test_a_bad_step_exits_2_naming_it_and_writes_nothing(tmp_path, steps, message):
+    message = message.format(ablations=" ".join(sorted(_ablations())))
     done = _start(tmp_path, steps)
     assert done.returncode == 2, done.stderr
     assert message in done.stderr and "nothing started" in done.stderr
