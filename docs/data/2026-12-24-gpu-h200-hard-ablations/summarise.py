@@ -304,6 +304,39 @@ def what_goes_with_success(by_program: dict[str, list[Run]]) -> None:
     print()
 
 
+def mode_against_sampled(programs: dict[str, list[Run]]) -> None:
+    """`replay/sampled.md` (vd_floor10's 20 fuzzy runs at the floor 0 flown in
+    MuJoCo's C engine by the 2026-12-23 study's `replay/sampled.py`, 60 episodes
+    each): how much the mode gains on the sampled actions, against the run's
+    5000-episode final-gate success."""
+    path = HERE / "replay" / "sampled.md"
+    if not path.exists():
+        return
+    gain, success = [], []
+    for line in path.read_text().splitlines()[2:]:
+        cells = [c.strip() for c in line.strip("|").split("|")]
+        reward, _, seed = cells[0].split()[:3]
+        mode, sampled = float(cells[1]), float(cells[3])
+        run = next(r for r in programs["vd_floor10"]
+                   if (r["reward"], r["seed"], r["label"])
+                   == (reward, int(seed), "vd_floor=0.0"))  # fmt: skip
+        gain.append(mode - sampled)
+        success.append(pct(run))
+    rho = stats.spearmanr(gain, success)
+    low = [g for g, f in zip(gain, success, strict=True) if f < BAR]
+    high = [g for g, f in zip(gain, success, strict=True) if f >= BAR]
+    print("## The mode against the sampled actions (C engine)\n")
+    print(
+        f"{len(gain)} fuzzy runs of vd_floor10 (floor 0), `replay/sampled.md`: the "
+        f"mode's lap share minus the sampled actions' on the same 60 tracks, against "
+        f"the run's 5000-episode final-gate success: Spearman {rho.statistic:+.2f} "
+        f"(p = {rho.pvalue:.2g}); the mode gains {statistics.mean(low):+.1f} points "
+        f"on average in the {len(low)} runs under {BAR:.0f}% "
+        f"({min(low):+.1f} to {max(low):+.1f}) and {statistics.mean(high):+.1f} in "
+        f"the other {len(high)} ({min(high):+.1f} to {max(high):+.1f}).\n"
+    )
+
+
 def draw_pooled(by_program: dict[str, list[Run]], path: Path) -> None:
     """Each distinct Hard run of the defaults as a dot (formulation across, final-gate
     success up, one colour a program), the formulation's mean as a bar, the Hard bar
@@ -358,6 +391,7 @@ def main() -> None:
     repeats(by_program)
     pooled(by_program)
     what_goes_with_success(by_program)
+    mode_against_sampled(programs)
 
 
 if __name__ == "__main__":
