@@ -529,9 +529,9 @@ class Trainer:
                 lambda p, u: p - lr * u, params, updates
             )
             new_lr = adapt_learning_rate(lr, metrics["kl_mean"], hyper)
-            if state.hyper.kl_stop is None:
+            if hyper.kl_stop is None:
                 return (new_params, new_opt_state, new_lr, stopped), metrics
-            stopped = stopped | (metrics["kl_mean"] > state.hyper.kl_stop)
+            stopped = stopped | (metrics["kl_mean"] > hyper.kl_stop)
 
             def keep(new, old):
                 return jax.tree_util.tree_map(_select(stopped), old, new)
