@@ -60,14 +60,14 @@ def runs_of(folder: Path, eval_name: str = "eval.json") -> list[Run]:
         # runs.json names a run by its group when its program sweeps a variant
         # other than the scenario ("mamdani [vd_floor=0.0]"), else by its reward
         label = r.get("variant_label") or ""
-        group = (
-            r["group"] if label and not label.startswith("scenario=") else r["reward"]
-        )
+        if label.startswith("scenario="):  # a study: its variants are the scenarios
+            label = ""
+        group = r["group"] if label else r["reward"]
         train = training[("hard", group, r["seed"])]
         out.append(
             {
                 **r,
-                "label": "" if label.startswith("scenario=") else label,
+                "label": label,
                 "half": train["half_finish_iteration"],
                 "tail": train["tail_success_rate"],
             }
