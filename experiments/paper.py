@@ -910,6 +910,7 @@ def stage_figures(p: Protocol, timings: Timings, flier: Flier) -> int:
         )
         return 1
     failed = 0
+
     def save(fig: Any, name: str) -> None:
         log(f"figures: {fg.save_figure(fig, p.figures_dir / name, dpi=DPI)}")
 
@@ -922,8 +923,8 @@ def stage_figures(p: Protocol, timings: Timings, flier: Flier) -> int:
             fig = fg.per_gate_success({scenario: eval_by[scenario]})
             save(fig, f"per_gate_{scenario}.png")
             # a study's runs are in its one folder, cached per scenario
-            folder, part = (study, scenario) if p.one_program else (
-                p.run_dir(scenario), None
+            folder, part = (
+                (study, scenario) if p.one_program else (p.run_dir(scenario), None)
             )
             try:
                 traj = _trajectory_data(folder, eval_by[scenario], flier, part)

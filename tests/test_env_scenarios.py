@@ -30,9 +30,9 @@ def test_traced_scenarios_draw_each_scenarios_own_tracks():
     names = list(SCENARIOS)
     stacked = jax.tree.map(lambda *x: jnp.stack(x), *[track_params(n) for n in names])
     keys = jax.random.split(jax.random.PRNGKey(5), 64)
-    traced = jax.jit(
-        jax.vmap(lambda p: jax.vmap(lambda k: sample_track(k, p))(keys))
-    )(stacked)
+    traced = jax.jit(jax.vmap(lambda p: jax.vmap(lambda k: sample_track(k, p))(keys)))(
+        stacked
+    )
     for i, name in enumerate(names):
         alone = jax.jit(jax.vmap(lambda k, n=name: sample_track(k, n)))(keys)
         for a, b in zip(jax.tree.leaves(alone), jax.tree.leaves(traced), strict=True):
@@ -128,8 +128,16 @@ def test_mjx_contacts_refuse_scenarios_of_other_gate_sizes(tmp_path, capsys):
     out = tmp_path / "never"
     with pytest.raises(SystemExit) as err:
         train_main(
-            ["--out", str(out), "--iterations", "1", "--sweep", "scenario=easy,hard",
-             "--env", "contacts=mjx"]  # fmt: skip
+            [
+                "--out",
+                str(out),
+                "--iterations",
+                "1",
+                "--sweep",
+                "scenario=easy,hard",
+                "--env",
+                "contacts=mjx",
+            ]  # fmt: skip
         )
     assert err.value.code == 2
     assert "need --env contacts=analytic" in capsys.readouterr().err
@@ -284,9 +292,7 @@ def test_folder_trajectories_restore_and_compile_once_for_every_run(
 
     loads = []
     real_load = evaluate.load_run
-    monkeypatch.setattr(
-        evaluate, "load_run", lambda d: loads.append(d) or real_load(d)
-    )
+    monkeypatch.setattr(evaluate, "load_run", lambda d: loads.append(d) or real_load(d))
     flier = evaluate.FolderTrajectories()
     preparing = threading.Thread(target=flier.prepare, args=(scenario_sweep, 2))
     preparing.start()
@@ -353,9 +359,7 @@ def test_a_checkpoint_from_before_track_params_loads_with_its_runs_scenarios(
     step = ckpts.latest()
     target = _flat(new.states)
     saved = ckpts._restore_flat(step, target)
-    older = {
-        k: v for k, v in saved["state"].items() if not any(n in k for n in lacks)
-    }
+    older = {k: v for k, v in saved["state"].items() if not any(n in k for n in lacks)}
     assert len(older) < len(saved["state"])
     shutil.rmtree(folder / "checkpoints" / str(step))
     ckpts = Checkpoints(folder / "checkpoints")

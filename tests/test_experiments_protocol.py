@@ -278,7 +278,9 @@ def test_one_program_trains_and_evaluates_every_scenario_once(tmp_path, capsys):
     assert "scenario=" not in table
     _check_runs_of_each_scenario(tmp_path)
     assert set(json.loads((tmp_path / "timings.json").read_text())) == {
-        paper.STUDY, "easy", "medium"
+        paper.STUDY,
+        "easy",
+        "medium",
     }
     assert run(tmp_path, FakeCli(), "--one-program", "--env", "contacts=analytic") == 0
     assert capsys.readouterr().out.count("skipped") == 2

@@ -142,9 +142,7 @@ def test_rows_repeated_by_a_resumed_run_count_once():
 
 def test_gate_losses_isolate_each_gates_own_loss():
     # 10% lost at gate 1, then none, then 50% of those left at the last gate
-    assert ro.gate_losses([1.0, 0.9, 0.9, 0.45]) == pytest.approx(
-        [0.0, 0.1, 0.0, 0.5]
-    )
+    assert ro.gate_losses([1.0, 0.9, 0.9, 0.45]) == pytest.approx([0.0, 0.1, 0.0, 0.5])
     # a gate no episode reaches has no loss to report
     assert ro.gate_losses([0.5, 0.0, 0.0]) == pytest.approx([0.5, 1.0, None])
 

@@ -40,9 +40,7 @@ def test_chosen_flags_set_each_field_the_way_it_can_be_set():
         (5,),
         PPOConfig(),
         {"contacts": "analytic", "vd": 1.0},
-        sweep=parse_sweep(
-            ["rules=paper,monotone", "vd=0,5", "entropy_cost=0.01,0.02"]
-        ),
+        sweep=parse_sweep(["rules=paper,monotone", "vd=0,5", "entropy_cost=0.01,0.02"]),
     )
     values = screen.chosen_values(spec, "rules=monotone,vd=5.0,entropy_cost=0.02")
     flags = screen.choice_flags(spec.env_overrides, values)

@@ -304,8 +304,11 @@ def test_average_weights_from_a_branch_through_resume_eval_and_export(
     last, average = load_run(out, weights="last"), load_run(out)
     straight = load_run(tmp_path / "straight", weights="average")
     assert (last.weights, average.weights, average.iteration) == ("last", "average", 4)
-    for a, b in zip(jax.tree.leaves(straight.states.params.policy),
-                    jax.tree.leaves(average.states.params.policy), strict=True):
+    for a, b in zip(
+        jax.tree.leaves(straight.states.params.policy),
+        jax.tree.leaves(average.states.params.policy),
+        strict=True,
+    ):
         np.testing.assert_allclose(a, b, rtol=1e-5, atol=1e-6)  # the resume's
     # the average is not the last weights, nor the branch's (iteration 2) weights
     source = load_run(trained)

@@ -457,8 +457,6 @@ def test_kl_stop_skips_the_steps_after_the_threshold():
     assert float(m_mid["kl_iteration"]) < float(m_free["kl_iteration"])
 
 
-
-
 def test_entropy_final_takes_the_bonus_down_a_straight_line():
     """With ``entropy_final`` the loss's entropy bonus is ``entropy_cost`` at the
     first iteration, ``entropy_final`` at the last, between them in between."""

@@ -174,14 +174,18 @@ def test_bad_sweeps_are_refused_with_the_valid_fields(tmp_path, capsys):
         (["--sweep", "rules=paper,zigzag"], "unknown rule table"),
         (["--sweep", "mf.distance.close.1=0.1,0.2"], "unknown term"),
         (["--set", "kl_stop=none", "--sweep", "kl_stop=0.1,0.2"], "is off"),
-        (["--env", "vd_mode=potential", "--env", "vd=5", "--sweep", "vd=1,2"],
-         "sweep vd_potential instead"),
+        (
+            ["--env", "vd_mode=potential", "--env", "vd=5", "--sweep", "vd=1,2"],
+            "sweep vd_potential instead",
+        ),
         (["--env", "vd_mode=potential"], "vd is 0 (the defaults pay R per metre"),
         (["--fuzzy-spec", str(tmp_path / "missing.json")], "cannot read"),
         (["--sweep", "vd=1,2", "--skip-variant", "gate=1"], "gate is not swept"),
         (["--sweep", "vd=1,2", "--skip-variant", "vd=3"], "not among its swept"),
-        (["--sweep", "vd=1,2", "--skip-variant", "vd=1", "--skip-variant", "vd=2"],
-         "leaves no variant"),
+        (
+            ["--sweep", "vd=1,2", "--skip-variant", "vd=1", "--skip-variant", "vd=2"],
+            "leaves no variant",
+        ),
     ]:
         out = tmp_path / "never"
         with pytest.raises(SystemExit) as err:
@@ -323,8 +327,10 @@ def test_branch_continues_a_run_exactly_and_under_a_variant(
         (["--seed", "0", "--iterations", "3"], "seeds 0 not in the source folder"),
         (["--reward", "sugeno", "--iterations", "3"], "rewards sugeno not in the"),
         (["--scenario", "hard", "--iterations", "3"], "keeps the source folder's"),
-        (["--set", "value_normalization=true", "--iterations", "3"],
-         "trained in the other units"),
+        (
+            ["--set", "value_normalization=true", "--iterations", "3"],
+            "trained in the other units",
+        ),
     ]:
         bad = tmp_path / "bad"
         with pytest.raises(SystemExit) as err:
@@ -335,8 +341,10 @@ def test_branch_continues_a_run_exactly_and_under_a_variant(
         train_main(["--from", str(var), "--out", str(bad), "--iterations", "4",
                     "--sweep", "gate=20,30"])  # fmt: skip
     assert err.value.code == 2 and not bad.exists()
-    assert "--sweep gate=30.0: not swept in the source folder (its gate: 10.0, 20.0)" \
+    assert (
+        "--sweep gate=30.0: not swept in the source folder (its gate: 10.0, 20.0)"
         in capsys.readouterr().err
+    )
 
 
 def _figures_read_a_branch_with_its_history(source, same, some, var):
@@ -407,7 +415,9 @@ def test_dated_presets_restore_the_defaults_of_their_dates():
     for name, retreat, rules in dated:
         cfg = make_config(**ENV_PRESETS[name])
         assert (cfg.weights.vd_retreat, cfg.rules, cfg.contacts) == (
-            retreat, rules, "mjx"
+            retreat,
+            rules,
+            "mjx",
         ), name
 
 

@@ -888,9 +888,7 @@ class RacingEnv(brax_base.Env):
         prm = self._params if params is None else params
         info, track = state.info, state.info["track"]
         d_prev: mjx.Data = state.pipeline_state
-        data, finite, touching, action, action_ok = self._physics(
-            d_prev, action, track
-        )
+        data, finite, touching, action, action_ok = self._physics(d_prev, action, track)
         p_prev, p = d_prev.qpos[:3], data.qpos[:3]
         ev = self._gate_events(info, p_prev, p, touching, finite, prm)
 

@@ -364,12 +364,16 @@ def _picked_runs(
     rewards = (
         parse_list(args.rewards, str, "rewards", REWARDS)
         if args.rewards
-        else None if args.reward is None else (args.reward,)
+        else None
+        if args.reward is None
+        else (args.reward,)
     )
     seeds = (
         parse_list(args.seeds, int, "seeds")
         if args.seeds
-        else None if args.seed is None else (args.seed,)
+        else None
+        if args.seed is None
+        else (args.seed,)
     )
     return rewards, seeds
 
@@ -839,8 +843,10 @@ def eval_main(argv: Sequence[str] | None = None) -> None:
     except ValueError as err:
         p.error(str(err))
     if args.out is not None and len(args.policies) > 1 and args.video is None:
-        p.error("--out names one file; with several --policy values each goes to "
-                "DIR/eval_<policy>.json (drop --out)")
+        p.error(
+            "--out names one file; with several --policy values each goes to "
+            "DIR/eval_<policy>.json (drop --out)"
+        )
     if args.episodes < 1:
         p.error(f"--episodes must be >= 1, got {args.episodes}")
     if args.batch_size is not None and args.batch_size < 1:
@@ -865,8 +871,10 @@ def eval_main(argv: Sequence[str] | None = None) -> None:
         print(f"wrote {out} ({len(rows)} episodes)", file=sys.stderr)
         return
     if args.run is not None or args.video_from:
-        p.error("--run and --video-from select what a --video shows; fars-eval scores "
-                "every episode of every run")
+        p.error(
+            "--run and --video-from select what a --video shows; fars-eval scores "
+            "every episode of every run"
+        )
     if not args.distributed:
         _score(args)
         return
