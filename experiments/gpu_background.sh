@@ -66,6 +66,13 @@
 # fuzzy formulations and ten seeds (the average does not feed back into training,
 # so the two halves train alike and the decay is compared on the same lines; 40
 # runs);
+# noise_anneal10: the training noise itself falling on the fuzzy formulations and
+# ten seeds: the std the rollouts draw with is the network's times a factor from 1
+# to noise_final at the last iteration (1, a same-program control; 0.5; 0.25), so
+# that the stochastic policy PPO improves comes to be the mode that is flown
+# (the losers' noisy policy laps as well as the others', their mode does not,
+# docs/RESULTS.md finding 23; the entropy bonus falling to 0 took the std from
+# 0.69 only to 0.55 on CPU); 60 runs in one program;
 # decimation2: IsaacLab's 50 Hz control, --env decimation=2, the same 400 iterations
 # then covering twice the simulated time and the discount 0.99 a 2 s horizon;
 # discount99: the 1 s horizon at 100 Hz, --set discount=0.99 (the default until
@@ -186,6 +193,7 @@ declare -A ABLATIONS=(
   [vd_floor10]="--rewards mamdani,sugeno --seeds 1,2,3,4,5,6,8,16,32,36 --sweep vd_floor=0,1"
   [kl_levers]="--rewards mamdani,sugeno --seeds 1,2,3,4,5,6,8,16,32,36 --set kl_final=0.008 --sweep kl_target=0.008,0.004 --sweep kl_final=0.008,0.004,0.002 --skip-variant kl_target=0.008,kl_final=0.004 --skip-variant kl_target=0.004,kl_final=0.008 --skip-variant kl_target=0.004,kl_final=0.002"
   [average_decay]="--rewards mamdani,sugeno --seeds 1,2,3,4,5,6,8,16,32,36 --sweep policy_average=0.95,0.98"
+  [noise_anneal10]="--rewards mamdani,sugeno --seeds 1,2,3,4,5,6,8,16,32,36 --set noise_final=1 --sweep noise_final=1,0.5,0.25"
   [entropy_anneal10]="--rewards mamdani,sugeno --seeds 1,2,3,4,5,6,8,16,32,36 --set entropy_final=0.01 --sweep entropy_final=0.01,0"
   [decimation2]="--env decimation=2"
   [discount99]="--set discount=0.99"

@@ -27,13 +27,14 @@ from fars_jax.ppo.config import (
     preset,
 )
 from fars_jax.ppo.gae import compute_gae
-from fars_jax.ppo.loss import ppo_loss
+from fars_jax.ppo.loss import BRAX_MIN_STD, ppo_loss, scale_policy_noise
 from fars_jax.ppo.probe import TargetProbe
 from fars_jax.ppo.train import (
     Trainer,
     adapt_learning_rate,
     entropy_cost_at,
     kl_target_at,
+    noise_scale_at,
 )
 
 PROBE_CFG = probe_config()
@@ -208,6 +209,12 @@ def test_kl_adaptive_schedule():
         ({"kl_target": None, "kl_final": 0.002}, "set kl_target too"),
         ({"obs_norm_iterations": -1}, "obs_norm_iterations must be an integer >= 0"),
         ({"policy_average": 1.0}, r"policy_average must be in \[0, 1\)"),
+        ({"noise_final": 0.0}, "noise_final must be > 0 or None"),
+        (
+            {"noise_final": 0.3, "policy_distribution": "normal"},
+            "use policy_distribution=tanh_normal or noise_final=none",
+        ),
+        ({"noise_final": 0.3, "gae": "brax_scan"}, "noise_final needs gae=prefix"),
     ],
 )
 def test_config_rejects_impossible_settings(overrides, message):
@@ -515,6 +522,67 @@ def test_kl_final_moves_the_adaptive_lrs_target_down_a_straight_line():
         lambda a, b: np.testing.assert_allclose(a, b, rtol=1e-5, atol=1e-7),
         (same[0].params, same[0].learning_rate, same[1]["kl"]),
         (plain_last[0].params, plain_last[0].learning_rate, plain_last[1]["kl"]),
+    )
+
+
+def test_scale_policy_noise_multiplies_brax_tanh_normal_std():
+    """The logits' Gaussian under Brax's tanh-normal keeps its mean and has
+    ``factor`` times the std, down to Brax's floor; factor 1 is the identity."""
+    from brax.training.distribution import NormalTanhDistribution
+
+    dist = NormalTanhDistribution(event_size=3)  # make_ppo_networks' distribution
+    raw = jnp.asarray([[-3.0, 0.0, 4.0], [-12.0, 0.5, 1.0]])
+    logits = jnp.concatenate([jnp.ones_like(raw) * 0.3, raw], axis=-1)
+    before = dist.create_dist(logits)
+    for factor in (0.25, 0.5, 1.0, 2.0):
+        after = dist.create_dist(scale_policy_noise(logits, factor))
+        np.testing.assert_array_equal(after.loc, before.loc)
+        want = np.maximum(factor * np.asarray(before.scale), BRAX_MIN_STD + 1e-6)
+        np.testing.assert_allclose(after.scale, want, rtol=1e-5)
+    # raw -12: a std at the floor already, which no factor under 1 takes lower
+    assert float(dist.create_dist(scale_policy_noise(logits, 0.25)).scale[1, 0]) > (
+        BRAX_MIN_STD
+    )
+
+
+def test_noise_final_scales_the_std_training_draws_down_a_straight_line():
+    """With ``noise_final`` the rollout draws its actions, and the loss reads them,
+    with the network's std times a factor from 1 (first iteration) to
+    ``noise_final`` (last); the mode and the network are left as they are."""
+    cfg = PPOConfig(num_envs=8, horizon=8, num_minibatches=2, update_epochs=1,
+                    iterations=5, noise_final=0.25)  # fmt: skip
+    hyper = PPOHyper.from_config(cfg)
+    at = [float(noise_scale_at(hyper, jnp.int32(i), 5)) for i in (0, 2, 4, 9)]
+    assert at == pytest.approx([1.0, 0.625, 0.25, 0.25])
+    plain_cfg = dataclasses.replace(cfg, noise_final=None)
+    assert noise_scale_at(PPOHyper.from_config(plain_cfg), 0, 5) is None
+    probe = TargetProbe()
+    scaled, plain = Trainer(cfg, probe), Trainer(plain_cfg, probe)
+    last = scaled.init(jax.random.PRNGKey(0), 0).replace(iteration=jnp.int32(4))
+    obs = last.env_state.obs
+    # the schedule is the run's (its state's scalars, as a sweep traces them)
+    last_plain = last.replace(hyper=PPOHyper.from_config(plain_cfg))
+    net = plain.policy_logits(last_plain, obs)
+    dist = scaled.networks.parametric_action_distribution
+    std = dist.create_dist(scaled.policy_logits(last, obs)).scale
+    np.testing.assert_allclose(std, 0.25 * dist.create_dist(net).scale, rtol=1e-5)
+    action, extras = scaled.policy(last, deterministic=False)(obs, jax.random.key(1))
+    np.testing.assert_array_equal(
+        extras["distribution_params"], scaled.policy_logits(last, obs)
+    )
+    mode, _ = scaled.policy(last)(obs, jax.random.key(1))
+    np.testing.assert_array_equal(mode, jnp.tanh(net[:, : probe.action_size]))
+    # One iteration from the same state: the loss sees a quarter of the std at the
+    # last iteration (its steps move the network's std by under 5% here), and the
+    # network's own std at the first.
+    def policy_std(trainer, state, iteration):
+        start = state.replace(iteration=jnp.int32(iteration))
+        return float(jax.jit(trainer.iteration)(start)[1]["policy_std"])
+
+    first = policy_std(plain, last_plain, 0)
+    assert policy_std(scaled, last, 0) == pytest.approx(first, rel=1e-4)
+    assert policy_std(scaled, last, 4) == pytest.approx(
+        0.25 * policy_std(plain, last_plain, 4), rel=0.05
     )
 
 

@@ -35,6 +35,7 @@ HYPER_FIELDS: tuple[str, ...] = (
     "clip_epsilon",
     "entropy_cost",
     "entropy_final",
+    "noise_final",
     "discount",
     "gae_lambda",
     "value_loss_coef",
@@ -98,6 +99,14 @@ class PPOConfig:
     keeps it constant (Brax's). A constant bonus holds the policy's noise where it
     starts, none at all slows the early learning (docs/ppo.md): this keeps the early
     exploration and lets the noise fall late."""
+    noise_final: float | None = None
+    """The policy's noise multiplied by a factor that falls linearly from 1 at the
+    first iteration to this at the last (the same line as ``entropy_final``): the
+    pre-tanh std of the actions the rollouts draw, and that the loss's ratios,
+    entropy and KL see, is this factor times the network's, so the training noise
+    falls towards the mode that is flown while the network still learns its own
+    scale. None: the network's std as it is (Brax's). "tanh_normal" and the
+    ``prefix_scan`` loss only."""
     policy_average: float | None = 0.95
     """Keep an exponential moving average of the policy's weights (Polyak
     averaging), updated after every iteration with this decay: 0.95 weighs the last
@@ -246,7 +255,7 @@ class PPOConfig:
             raise ValueError(
                 f"obs_norm_iterations must be an integer >= 0 or None, got {until!r}"
             )
-        for name in ("kl_target", "kl_stop", "kl_final"):
+        for name in ("kl_target", "kl_stop", "kl_final", "noise_final"):
             value = getattr(self, name)
             if value is not None and not value > 0:
                 raise ValueError(f"{name} must be > 0 or None, got {value!r}")
@@ -254,6 +263,17 @@ class PPOConfig:
             raise ValueError(
                 "kl_final is where the adaptive lr's KL target ends, and kl_target is "
                 "none (a fixed lr): set kl_target too, or kl_final=none"
+            )
+        if self.noise_final is not None and self.policy_distribution != "tanh_normal":
+            raise ValueError(
+                "noise_final scales the tanh-normal policy's std, and "
+                "policy_distribution=normal learns its std as a parameter of its own: "
+                "use policy_distribution=tanh_normal or noise_final=none"
+            )
+        if self.noise_final is not None and self.gae == "brax_scan":
+            raise ValueError(
+                "gae=brax_scan is Brax's loss as is, with the network's own std: "
+                "noise_final needs gae=prefix_scan"
             )
         for name in ("entropy_cost", "entropy_final"):
             value = getattr(self, name)
@@ -321,7 +341,8 @@ class PPOHyper:
     """One run's traced PPO scalars (`HYPER_FIELDS`; their meaning: `PPOConfig`).
 
     ``kl_target`` / ``kl_stop`` / ``kl_final`` / ``entropy_final`` /
-    ``policy_average`` are None (a static "off") where the config's are.
+    ``noise_final`` / ``policy_average`` are None (a static "off") where the
+    config's are.
     """
 
     learning_rate: Any
@@ -333,6 +354,7 @@ class PPOHyper:
     clip_epsilon: Any
     entropy_cost: Any
     entropy_final: Any
+    noise_final: Any
     discount: Any
     gae_lambda: Any
     value_loss_coef: Any
@@ -346,7 +368,7 @@ class PPOHyper:
         Raises:
             ValueError: an override of a field that is not in HYPER_FIELDS, or of
             one the config switches off (None: ``kl_target``, ``kl_stop``,
-            ``kl_final``, ``entropy_final``, ``policy_average``).
+            ``kl_final``, ``entropy_final``, ``noise_final``, ``policy_average``).
         """
         import jax.numpy as jnp
 

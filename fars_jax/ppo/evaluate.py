@@ -67,7 +67,8 @@ EVAL_POLICIES: tuple[str, ...] = ("mode", "mean", "sample")
 distribution's mode (Brax's deterministic policy, tanh of the Gaussian's mean; the
 protocol's), its mean (the expected action of the stochastic policy,
 `expected_action`), or a sample (the actions training draws, a noise stream per
-episode)."""
+episode); the last two with the std of the checkpoint's iteration (``noise_final``:
+`Trainer.noise_scale_now`)."""
 
 NOISE_STREAM = 0x5EED
 """Folded into an episode's key for its action noise (``policy="sample"``), so that
@@ -153,9 +154,7 @@ def make_episode_fn(trainer: Trainer, policies: Sequence[str] = ("mode",)):
             return mode_pi(obs, jax.random.PRNGKey(0))[0]  # no noise, one batched call
 
         def mean(obs: jax.Array, step: jax.Array) -> jax.Array:
-            logits = trainer.networks.policy_network.apply(
-                state.normalizer, state.params.policy, obs
-            )
+            logits = trainer.policy_logits(state, obs)
             dist = trainer.networks.parametric_action_distribution
             return expected_action(dist, logits)
 

@@ -44,7 +44,13 @@ def _probe_fn(trainer: Any, lrs: Sequence[float], seed: int):
 
         def loss(params):
             return trainer._loss(
-                params, state.normalizer, batch, key, hyper, value_stats
+                params,
+                state.normalizer,
+                batch,
+                key,
+                hyper,
+                value_stats,
+                trainer.noise_scale_now(state),
             )
 
         (_, at_behaviour), grads = jax.value_and_grad(loss, has_aux=True)(state.params)

@@ -48,6 +48,7 @@ def ppo_loss(
     env_axis: str | None = None,
     bounds_loss_coef: float = 0.0,
     value_stats: Any = None,
+    noise_scale: Any = None,
 ) -> tuple[jax.Array, dict[str, jax.Array]]:
     """Scalar loss and metrics for a minibatch ``data`` with leading dims [B, T]
     (extras: ``state_extras.truncation``, ``policy_extras.raw_action``,
@@ -57,12 +58,16 @@ def ppo_loss(
     (`fars_jax.ppo.gaussian.bounds_loss`; 0, Brax's loss, leaves it out).
     ``value_stats``: rl_games' value normalisation (`fars_jax.ppo.value_norm`): the
     critic's outputs are denormalised for GAE and regressed on the normalised
-    targets (None, Brax's loss: raw values)."""
+    targets (None, Brax's loss: raw values). ``noise_scale``: the factor the
+    behaviour policy's std had (`scale_policy_noise`; None, Brax's loss: the
+    network's std)."""
     dist = ppo_network.parametric_action_distribution
     data = jax.tree_util.tree_map(lambda x: jnp.swapaxes(x, 0, 1), data)  # [T, B]
     logits = ppo_network.policy_network.apply(
         normalizer_params, params.policy, data.observation
     )
+    if noise_scale is not None:
+        logits = scale_policy_noise(logits, noise_scale)
     value_apply = ppo_network.value_network.apply
     baseline = value_apply(normalizer_params, params.value, data.observation)
     bootstrap = value_apply(normalizer_params, params.value, data.next_observation[-1])
@@ -111,6 +116,23 @@ def ppo_loss(
         "kl_mean": policy_kl(ppo_network, logits, old_logits),
         "policy_dist_mean_std": jnp.mean(dist.create_dist(logits).scale),
     }
+
+
+BRAX_MIN_STD = 0.001
+"""The std floor of Brax's ``NormalTanhDistribution`` (its default, which
+``make_ppo_networks`` keeps): scale = (softplus(raw) + min_std) * var_scale."""
+
+
+def scale_policy_noise(logits: jax.Array, factor: Any) -> jax.Array:
+    """Tanh-normal logits [..., 2A] (mean, raw scale) whose Gaussian std is
+    ``factor`` times that of ``logits`` (the mean unchanged): the raw half becomes
+    softplus^-1(factor * (softplus(raw) + min_std) - min_std). The std never falls
+    under Brax's floor ``BRAX_MIN_STD * var_scale`` (where factor * std would)."""
+    loc, raw = jnp.split(logits, 2, axis=-1)
+    target = factor * (jax.nn.softplus(raw) + BRAX_MIN_STD) - BRAX_MIN_STD
+    target = jnp.maximum(target, 1e-6)
+    # softplus^-1(y) = y + log(1 - exp(-y)), stable for small and large y
+    return jnp.concatenate([loc, target + jnp.log(-jnp.expm1(-target))], axis=-1)
 
 
 def policy_kl(

@@ -33,7 +33,13 @@ from flax import linen
 
 from fars_jax.ppo.config import PPOConfig, PPOHyper
 from fars_jax.ppo.gae import compute_gae
-from fars_jax.ppo.loss import own_slice, policy_kl, ppo_loss, sharded_sample
+from fars_jax.ppo.loss import (
+    own_slice,
+    policy_kl,
+    ppo_loss,
+    scale_policy_noise,
+    sharded_sample,
+)
 from fars_jax.ppo.value_norm import (
     VALUE_METRICS,
     denormalize_value,
@@ -152,6 +158,14 @@ def kl_target_at(hyper: PPOHyper, iteration: jax.Array, iterations: int):
     if hyper.kl_target is None:
         return None
     return linear_schedule(hyper.kl_target, hyper.kl_final, iteration, iterations)
+
+
+def noise_scale_at(hyper: PPOHyper, iteration: jax.Array, iterations: int):
+    """The factor on the policy's std at 0-based ``iteration``: None without
+    ``noise_final``, else the straight line from 1 to ``hyper.noise_final``."""
+    if hyper.noise_final is None:
+        return None
+    return linear_schedule(1.0, hyper.noise_final, iteration, iterations)
 
 
 def adapt_learning_rate(lr: jax.Array, kl: jax.Array, config: Any) -> jax.Array:
@@ -308,8 +322,49 @@ class Trainer:
         return state.replace(params=state.params.replace(policy=state.average_policy))
 
     def policy(self, state: RunState, deterministic: bool = True) -> Callable:
-        """Policy ``(obs (..., obs_size), key) -> (action (..., 4), extras)``."""
-        return self._make_policy((state.normalizer, state.params.policy), deterministic)
+        """Policy ``(obs (..., obs_size), key) -> (action (..., 4), extras)``; the
+        stochastic one with the std of ``state``'s iteration (`noise_scale_now`)."""
+        if deterministic or self.noise_scale_now(state) is None:
+            return self._make_policy(
+                (state.normalizer, state.params.policy), deterministic
+            )
+        dist = self.networks.parametric_action_distribution
+
+        def sample(obs: jax.Array, key: jax.Array):
+            logits = self.policy_logits(state, obs)
+            raw = dist.sample_no_postprocessing(logits, key)
+            return dist.postprocess(raw), self._policy_extras(logits, raw)
+
+        return sample
+
+    def noise_scale_now(self, state: RunState):
+        """The factor on the policy's std at ``state.iteration`` (`noise_scale_at`;
+        None: the network's std)."""
+        return noise_scale_at(state.hyper, state.iteration, self.config.iterations)
+
+    def policy_logits(
+        self, state: RunState, obs: jax.Array, normalizer: Any = None, policy=None
+    ) -> jax.Array:
+        """The action distribution's parameters [..., 2A] on ``obs`` with the std of
+        ``state``'s iteration, from ``state``'s normaliser and policy weights unless
+        others are given."""
+        logits = self.networks.policy_network.apply(
+            state.normalizer if normalizer is None else normalizer,
+            state.params.policy if policy is None else policy,
+            obs,
+        )
+        noise = self.noise_scale_now(state)
+        return logits if noise is None else scale_policy_noise(logits, noise)
+
+    def _policy_extras(self, logits: jax.Array, raw: jax.Array) -> dict:
+        """What the loss reads of an action drawn as ``raw`` (pre-tanh) from
+        ``logits``: Brax's ``make_inference_fn`` extras."""
+        dist = self.networks.parametric_action_distribution
+        return {
+            "log_prob": dist.log_prob(logits, raw),
+            "raw_action": raw,
+            "distribution_params": logits,
+        }
 
     # -- env sharding (identity without env_axis) ----------------------------------
     def _pmean(self, tree: Any) -> Any:
@@ -333,20 +388,11 @@ class Trainer:
         ``make_inference_fn`` policy, except that the noise is drawn for all
         ``num_envs`` and sliced (Brax's draws it for the local shape)."""
         if self.env_axis is None:
-            return self._make_policy((state.normalizer, state.params.policy), False)(
-                obs, key
-            )
-        logits = self.networks.policy_network.apply(
-            state.normalizer, state.params.policy, obs
-        )
+            return self.policy(state, deterministic=False)(obs, key)
+        logits = self.policy_logits(state, obs)
         dist = self.networks.parametric_action_distribution
         raw = sharded_sample(dist.create_dist(logits), key, self.env_axis)
-        extras = {
-            "log_prob": dist.log_prob(logits, raw),
-            "raw_action": raw,
-            "distribution_params": logits,
-        }
-        return dist.postprocess(raw), extras
+        return dist.postprocess(raw), self._policy_extras(logits, raw)
 
     # -- one iteration -----------------------------------------------------------------
     def _rollout(self, state: RunState, key: jax.Array):
@@ -470,12 +516,24 @@ class Trainer:
         batch = jax.tree_util.tree_map(lambda x: jnp.swapaxes(x, 0, 1), data)
         return batch, value_stats
 
-    def _loss(self, params, normalizer, data, key, hyper: PPOHyper, value_stats=None):
+    def _loss(
+        self,
+        params,
+        normalizer,
+        data,
+        key,
+        hyper: PPOHyper,
+        value_stats=None,
+        noise_scale=None,
+    ):
         """The minibatch loss and metrics; ``value_stats`` is read only with
-        ``value_normalization``."""
+        ``value_normalization``, ``noise_scale`` (the behaviour policy's factor on
+        its std, `noise_scale_now`) only with ``noise_final``."""
         cfg = self.config
         loss = ppo_loss if cfg.gae == "prefix_scan" else ppo_losses.compute_ppo_loss
         extra = {"value_stats": value_stats} if cfg.value_normalization else {}
+        if noise_scale is not None:  # validated: prefix_scan's loss only
+            extra["noise_scale"] = noise_scale
         return loss(
             params,
             normalizer,
@@ -509,12 +567,13 @@ class Trainer:
         cfg = self.config
         grad_fn = jax.value_and_grad(self._loss, has_aux=True)
         hyper = self.hyper_now(state)
+        noise = self.noise_scale_now(state)
 
         def sgd_step(carry, batch_and_key):
             params, opt_state, lr, stopped = carry
             batch, k = batch_and_key
             (_, metrics), grads = grad_fn(
-                params, state.normalizer, batch, k, hyper, state.value_stats
+                params, state.normalizer, batch, k, hyper, state.value_stats, noise
             )
             grads, metrics = self._pmean((grads, metrics))  # as Brax's pmap PPO
             # before the clip: how often max_grad_norm throttles the step, and
@@ -616,7 +675,10 @@ class Trainer:
         sub = self._shift_sample(data.observation, per_block)
         old = data.extras["policy_extras"]["distribution_params"]
         old = self._shift_sample(old, per_block)
-        apply = self.networks.policy_network.apply
+
+        def apply(norm, policy, obs):  # with the behaviour policy's factor on its std
+            return self.policy_logits(state, obs, norm, policy)
+
         out = {
             "kl_iteration": policy_kl(
                 self.networks, apply(normalizer, params.policy, sub), old
