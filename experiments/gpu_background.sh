@@ -73,11 +73,13 @@
 # (the losers' noisy policy laps as well as the others', their mode does not,
 # docs/RESULTS.md finding 23; the entropy bonus falling to 0 took the std from
 # 0.69 only to 0.55 on CPU); 60 runs in one program;
-# late_levers10: noise_anneal10's two schedules and kl_levers' falling KL target
-# as cells of ONE program beside one shared control (noise 1, KL target 0.008
-# constant): four cells of one change each, 80 runs, 40 fewer than the two
-# programs with their two controls (the entropy bonus falling to 0, a weaker form
-# of the noise's fall, stays entropy_anneal10's);
+# late_levers10: four cells of ONE program on the fuzzy formulations and ten
+# seeds, 80 runs: the control (noise factor 1, KL target 0.008 constant, bonus 0.01
+# constant), the noise's factor falling to 0.25, the same with the entropy bonus
+# falling to 0 (on CPU the network raised its own std as the factor fell, to 1.12-
+# 1.17 against 0.66, under the constant bonus: docs/data/2026-12-24-cpu-noise-
+# anneal/), and the KL target falling to 0.002 (40 runs fewer than noise_anneal10
+# and kl_levers with their two controls);
 # decimation2: IsaacLab's 50 Hz control, --env decimation=2, the same 400 iterations
 # then covering twice the simulated time and the discount 0.99 a 2 s horizon;
 # discount99: the 1 s horizon at 100 Hz, --set discount=0.99 (the default until
@@ -199,7 +201,7 @@ declare -A ABLATIONS=(
   [kl_levers]="--rewards mamdani,sugeno --seeds 1,2,3,4,5,6,8,16,32,36 --set kl_final=0.008 --sweep kl_target=0.008,0.004 --sweep kl_final=0.008,0.004,0.002 --skip-variant kl_target=0.008,kl_final=0.004 --skip-variant kl_target=0.004,kl_final=0.008 --skip-variant kl_target=0.004,kl_final=0.002"
   [average_decay]="--rewards mamdani,sugeno --seeds 1,2,3,4,5,6,8,16,32,36 --sweep policy_average=0.95,0.98"
   [noise_anneal10]="--rewards mamdani,sugeno --seeds 1,2,3,4,5,6,8,16,32,36 --set noise_final=1 --sweep noise_final=1,0.5,0.25"
-  [late_levers10]="--rewards mamdani,sugeno --seeds 1,2,3,4,5,6,8,16,32,36 --set noise_final=1 --set kl_final=0.008 --sweep noise_final=1,0.5,0.25 --sweep kl_final=0.008,0.002 --skip-variant noise_final=0.5,kl_final=0.002 --skip-variant noise_final=0.25,kl_final=0.002"
+  [late_levers10]="--rewards mamdani,sugeno --seeds 1,2,3,4,5,6,8,16,32,36 --set noise_final=1 --set kl_final=0.008 --set entropy_final=0.01 --sweep noise_final=1,0.25 --sweep kl_final=0.008,0.002 --sweep entropy_final=0.01,0 --skip-variant noise_final=0.25,kl_final=0.002 --skip-variant noise_final=1,entropy_final=0"
   [entropy_anneal10]="--rewards mamdani,sugeno --seeds 1,2,3,4,5,6,8,16,32,36 --set entropy_final=0.01 --sweep entropy_final=0.01,0"
   [decimation2]="--env decimation=2"
   [discount99]="--set discount=0.99"
