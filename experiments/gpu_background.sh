@@ -80,6 +80,9 @@
 # 1.17 against 0.66, under the constant bonus: docs/data/2026-12-24-cpu-noise-
 # anneal/), and the KL target falling to 0.002 (40 runs fewer than noise_anneal10
 # and kl_levers with their two controls);
+# noise_fall10: late_levers10's strongest cell alone beside its control (40 runs, the
+# size one device call holds): the noise's factor falling to 0.25 with the entropy
+# bonus falling to 0, against the factor 1 and the bonus 0.01 constant;
 # decimation2: IsaacLab's 50 Hz control, --env decimation=2, the same 400 iterations
 # then covering twice the simulated time and the discount 0.99 a 2 s horizon;
 # discount99: the 1 s horizon at 100 Hz, --set discount=0.99 (the default until
@@ -201,6 +204,7 @@ declare -A ABLATIONS=(
   [kl_levers]="--rewards mamdani,sugeno --seeds 1,2,3,4,5,6,8,16,32,36 --set kl_final=0.008 --sweep kl_target=0.008,0.004 --sweep kl_final=0.008,0.004,0.002 --skip-variant kl_target=0.008,kl_final=0.004 --skip-variant kl_target=0.004,kl_final=0.008 --skip-variant kl_target=0.004,kl_final=0.002"
   [average_decay]="--rewards mamdani,sugeno --seeds 1,2,3,4,5,6,8,16,32,36 --sweep policy_average=0.95,0.98"
   [noise_anneal10]="--rewards mamdani,sugeno --seeds 1,2,3,4,5,6,8,16,32,36 --set noise_final=1 --sweep noise_final=1,0.5,0.25"
+  [noise_fall10]="--rewards mamdani,sugeno --seeds 1,2,3,4,5,6,8,16,32,36 --set noise_final=1 --set entropy_final=0.01 --sweep noise_final=1,0.25 --sweep entropy_final=0.01,0 --skip-variant noise_final=1,entropy_final=0 --skip-variant noise_final=0.25,entropy_final=0.01"
   [late_levers10]="--rewards mamdani,sugeno --seeds 1,2,3,4,5,6,8,16,32,36 --set noise_final=1 --set kl_final=0.008 --set entropy_final=0.01 --sweep noise_final=1,0.25 --sweep kl_final=0.008,0.002 --sweep entropy_final=0.01,0 --skip-variant noise_final=0.25,kl_final=0.002 --skip-variant noise_final=1,entropy_final=0"
   [entropy_anneal10]="--rewards mamdani,sugeno --seeds 1,2,3,4,5,6,8,16,32,36 --set entropy_final=0.01 --sweep entropy_final=0.01,0"
   [decimation2]="--env decimation=2"
