@@ -572,6 +572,7 @@ def test_noise_final_scales_the_std_training_draws_down_a_straight_line():
     )
     mode, _ = scaled.policy(last)(obs, jax.random.key(1))
     np.testing.assert_array_equal(mode, jnp.tanh(net[:, : probe.action_size]))
+
     # One iteration from the same state: the loss sees a quarter of the std at the
     # last iteration (its steps move the network's std by under 5% here), and the
     # network's own std at the first.

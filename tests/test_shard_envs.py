@@ -40,8 +40,10 @@ TRAIN = textwrap.dedent(
     env = AutoReset(TargetProbe(episode_length=5))
     cfg = PPOConfig(num_envs=16, horizon=8, iterations=2, update_epochs=2,
                     num_minibatches=2, env_shards=4, kl_stop=0.5,
-                    chunk_iterations=2, checkpoint_every=2)
-    spec = SweepSpec("easy", ("nonfuzzy", "mamdani"), (3,), cfg)
+                    chunk_iterations=2, checkpoint_every=2, noise_final=1.0)
+    # the noise factor 1 and a falling one: the sampling with scaled logits too
+    spec = SweepSpec("easy", ("nonfuzzy", "mamdani"), (3,), cfg,
+                     sweep={"noise_final": (1.0, 0.5)})
     out = Path(sys.argv[1])
     t = train_folder(spec, out / "blocked", progress=False, env=env)
     assert t["devices"] == 1 and t["shard"] == "runs"
@@ -74,12 +76,12 @@ def trained(tmp_path_factory):
 
 def _rows(folder):
     rows = [json.loads(x) for x in (folder / "metrics.jsonl").read_text().splitlines()]
-    return {(r["iteration"], r["reward"]): r for r in rows}
+    return {(r["iteration"], r["reward"], r["variant"]): r for r in rows}
 
 
 def test_four_devices_equal_the_same_blocks_on_one(trained):
     a, b = _rows(trained / "sharded"), _rows(trained / "blocked")
-    assert set(a) == set(b) and len(a) == 2 * 2
+    assert set(a) == set(b) and len(a) == 2 * 2 * 2  # iterations x rewards x noise
     skip = {"env_steps_per_s"}
     for key, row in a.items():
         assert set(row) == set(b[key])
@@ -88,9 +90,12 @@ def test_four_devices_equal_the_same_blocks_on_one(trained):
             if not isinstance(row[m], float):  # reward, seed, iteration; None: NaN
                 assert row[m] == b[key][m], (key, m)
                 continue
-            # pmean/psum of per-device partial sums vs one reduction: reassociation
+            # pmean/psum of per-device partial sums vs one reduction: reassociation;
+            # the policy loss is a mean of O(1) terms that cancel to ~1e-3, so its
+            # rounding is absolute (1.2e-7 seen with the noise factor 0.5)
+            atol = 1e-6 if m == "loss/policy" else 1e-7
             np.testing.assert_allclose(
-                row[m], b[key][m], rtol=2e-5, atol=1e-7, err_msg=f"{key} {m}"
+                row[m], b[key][m], rtol=2e-5, atol=atol, err_msg=f"{key} {m}"
             )
     sharded = load_run(trained / "sharded", env=ENV)
     blocked = load_run(trained / "blocked", env=ENV)
@@ -118,7 +123,7 @@ def test_a_sharded_folder_records_it_and_resumes_on_one_device(trained):
     train_folder(longer, trained / "sharded", resume=True, progress=False, env=ENV)
     loaded = load_run(trained / "sharded", env=ENV)
     assert loaded.iteration == 4
-    assert np.asarray(loaded.states.iteration).tolist() == [4, 4]
+    assert np.asarray(loaded.states.iteration).tolist() == [4] * 4  # 2 rewards x 2
 
 
 def test_block_minibatches_partition_the_envs():
