@@ -233,7 +233,27 @@ def run_metadata(loaded: Any, run: int, source: str) -> dict[str, Any]:
         "policy": {
             "normalisation": "x = clip((obs - obs_mean) / obs_std, +-obs_clip)",
             "output": OUTPUTS[output_of(loaded.trainer.config)],
+            **_sampling(loaded, run),
         },
+    }
+
+
+def _sampling(loaded: Any, run: int) -> dict[str, Any]:
+    """How the tanh-normal policy's training noise follows from the network's raw
+    scale at the exported iteration: Brax's ``var_scale`` (``action_std_scale``)
+    times the ``noise_final`` schedule's factor (1 without one); {} for rl_games'
+    Gaussian, whose std is no network output."""
+    from fars_jax.ppo.checkpoint import select_run
+
+    trainer = loaded.trainer
+    if output_of(trainer.config) != "tanh":
+        return {}
+    factor = trainer.noise_scale_now(select_run(loaded.states, run))
+    scale = trainer.config.action_std_scale * (1.0 if factor is None else float(factor))
+    return {
+        "std_scale": scale,
+        "sampled": "std = std_scale * (softplus(out[action_size:]) + 0.001), "
+        "action = tanh(out[:action_size] + std * noise)",
     }
 
 

@@ -95,7 +95,27 @@ def test_metadata_round_trips(trained, exported):
     assert action["order"] == ["thrust_fl", "thrust_fr", "thrust_rl", "thrust_rr"]
     assert action["mapping"] == "hover" and action["range"] == [-1.0, 1.0]
     assert onnx_meta["control_hz"] == pytest.approx(100.0)
+    assert onnx_meta["policy"]["std_scale"] == 1.0  # no noise schedule
+    assert "std = std_scale * (softplus(" in onnx_meta["policy"]["sampled"]
     json.dumps(onnx_meta)  # plain JSON
+
+
+def test_metadata_carries_the_noise_schedules_factor(trained):
+    """With ``noise_final`` the std training drew with at the exported iteration is
+    the factor times the network's: the metadata says so (the tiny run's 2
+    iterations done, its last factor)."""
+    import dataclasses
+
+    from fars_jax.export import run_metadata
+
+    loaded = load_run(trained)
+    hyper = loaded.states.hyper
+    runs = np.asarray(hyper.learning_rate).shape[0]
+    scheduled = loaded.states.replace(
+        hyper=hyper.replace(noise_final=jnp.full((runs,), 0.25, jnp.float32))
+    )
+    meta = run_metadata(dataclasses.replace(loaded, states=scheduled), 1, "x")
+    assert meta["policy"]["std_scale"] == pytest.approx(0.25)
 
 
 def test_replay_flies_fars_evals_episodes(exported, eval_outcomes):
