@@ -217,6 +217,21 @@ declare -A ABLATIONS=(
   [entropy_anneal]="--seeds 5,8 --set entropy_final=0.01 --sweep entropy_final=0.01,0"
   [hard_levers]="--seeds 5,8 --sweep die=5,10 --sweep discount=0.99,0.995 --sweep kl_target=0.008,0.016 --set entropy_final=0.01 --sweep entropy_final=0.01,0 --sweep vd_retreat=0,0.5 --skip-variant kl_target=0.016,entropy_final=0 --skip-variant kl_target=0.016,vd_retreat=0.5 --skip-variant entropy_final=0,vd_retreat=0.5 --skip-variant kl_target=0.016,die=10 --skip-variant kl_target=0.016,discount=0.995 --skip-variant entropy_final=0,die=10 --skip-variant entropy_final=0,discount=0.995 --skip-variant vd_retreat=0.5,die=10 --skip-variant vd_retreat=0.5,discount=0.995"
 )
+# ablate:NAME's same-program control, the variant label of its cell: the step writes
+# python -m experiments.paired's table against it beside runs.md (paired.md; a test
+# checks each label is a cell of its ablation)
+declare -A CONTROLS=(
+  [vd_floor10]="vd_floor=0.0"
+  [progress_floor]="vd_progress=4.0,vd_floor=0.0"
+  [retreat_half]="vd_retreat=0.5"
+  [discount_pair]="discount=0.995"
+  [kl_levers]="kl_target=0.008,kl_final=0.008"
+  [average_decay]="policy_average=0.95"
+  [entropy_anneal10]="entropy_final=0.01"
+  [noise_anneal10]="noise_final=1.0"
+  [noise_fall10]="noise_final=1.0,entropy_final=0.01"
+  [late_levers10]="noise_final=1.0,kl_final=0.008,entropy_final=0.01"
+)
 
 # one_of WORD LIST: whether WORD is a word of the space-separated LIST
 one_of() { case " $2 " in *" $1 "*) return 0 ;; esac; return 1; }
@@ -369,6 +384,7 @@ case "$mode" in
       cat > "$WORK/job.sh" <<EOF
 cd "$WORK/src"
 $(declare -p ABLATIONS)
+$(declare -p CONTROLS)
 export PYTHONPATH="$WORK/src:\${PYTHONPATH:-}"
 # one compilation cache for the job's fars-train/fars-eval processes: Medium loads
 # Easy's programs (same gate size), an extension its source's (timings.json names it)
@@ -393,7 +409,12 @@ for step in $STEPS; do
       python3 -m experiments.paper --results "$WORK/ablations/\$name" \
         --scenarios \$sc ${PROTO_ARGS:-} \$change 2>&1 \
         | grep --line-buffered -v -E "warp|^\s*\$"
-      echo "ablation \$name exit \${PIPESTATUS[0]} after \$(( \$(date +%s) - t0 ))s" ;;
+      echo "ablation \$name exit \${PIPESTATUS[0]} after \$(( \$(date +%s) - t0 ))s"
+      ctrl=\${CONTROLS[\$name]:-}
+      if [ -n "\$ctrl" ] && [ -f "$WORK/ablations/\$name/runs.json" ]; then
+        python3 -m experiments.paired "$WORK/ablations/\$name" --control "\$ctrl" \
+          > "$WORK/ablations/\$name/paired.md" 2>&1
+      fi ;;
     screen:*)
       name=\${step#screen:}
       prev="\$(cat "$WORK"/selected_args.txt 2>/dev/null || echo "${SCREEN_BASE:-}")"

@@ -72,11 +72,17 @@ def test_the_scripts_bench_sections_are_the_benchmarks():
     assert listed is not None and tuple(listed.group(1).split()) == SECTIONS
 
 
+def _table(name: str) -> dict[str, str]:
+    """The script's associative array ``name``: key -> value."""
+    text = SCRIPT.read_text()
+    start = text.index(f"declare -A {name}=(")
+    block = text[start : text.index("\n)\n", start)]
+    return dict(re.findall(r'\[(\w+)\]="([^"]*)"', block))
+
+
 def _ablations() -> dict[str, str]:
     """The script's ABLATIONS table: name -> its flags."""
-    text = SCRIPT.read_text()
-    block = text[text.index("declare -A ABLATIONS=(") : text.index("\n)\n")]
-    return dict(re.findall(r'\[(\w+)\]="([^"]*)"', block))
+    return _table("ABLATIONS")
 
 
 def test_every_ablation_parses_and_changes_what_the_run_trains():
@@ -111,6 +117,42 @@ def test_every_ablation_parses_and_changes_what_the_run_trains():
         what = trains(flags)
         assert what not in seen, f"ablate:{name} trains what {seen.get(what)} trains"
         seen[what] = f"ablate:{name}"
+
+
+def test_every_control_is_a_cell_of_its_ablation():
+    """CONTROLS names each ablation's same-program control by its variant label,
+    which the step hands to experiments.paired: it must be one of the cells that
+    ablation trains."""
+    import shlex
+
+    from fars_jax.ppo.cli import _spec_from_args, _train_parser
+    from fars_jax.ppo.run import variant_label
+
+    ablations, controls = _ablations(), _table("CONTROLS")
+    assert {"noise_fall10", "late_levers10", "vd_floor10"} <= set(controls)
+    for name, label in controls.items():
+        parser = _train_parser()
+        flags = ["--scenario", "hard", "--preset", "paper",
+                 *shlex.split(ablations[name]), "--out", "x"]  # fmt: skip
+        spec = _spec_from_args(parser.parse_args(flags), parser)
+        labels = [variant_label(v) for v in spec.variants]
+        assert label in labels, (name, labels)
+
+
+def test_an_ablation_with_a_control_writes_its_paired_table(tmp_path):
+    """ablate:NAME with a CONTROLS entry: after experiments.paper, paired.md holds
+    each cell beside the control, and it comes back in results.tgz."""
+    import tarfile
+
+    _, done = _cpu_job(tmp_path, "ablate:discount_pair", ABLATE_SCENARIO="easy")
+    log = (tmp_path / "out" / "job.log").read_text()
+    assert done.returncode == 0 and "ablation discount_pair exit 0" in log, log
+    paired = tmp_path / "work" / "ablations" / "discount_pair" / "paired.md"
+    lines = paired.read_text().splitlines()
+    assert "| easy | nonfuzzy | discount=0.995 |" in lines[2]
+    assert "(control)" in lines[2] and "| easy | nonfuzzy | discount=0.99 |" in lines[3]
+    with tarfile.open(tmp_path / "out" / "results.tgz") as tgz:
+        assert "ablations/discount_pair/paired.md" in tgz.getnames()
 
 
 def _extra(out: pathlib.Path, name: str) -> str:
