@@ -31,18 +31,14 @@ under it is counted."""
 Cells = dict[tuple[str, str, str], dict[int, Mapping[str, Any]]]
 
 
-def split_group(group: str) -> tuple[str, str]:
-    """``"mamdani [vd_floor=0.0]"`` -> ``("mamdani", "vd_floor=0.0")`` (runs.json
-    names a swept run by its group); a plain formulation has the label ``""``."""
-    reward, _, label = group.partition(" [")
-    return reward, label.removesuffix("]")
-
-
 def cells_of(rows: Sequence[Mapping[str, Any]]) -> Cells:
-    """(scenario, formulation, variant label) -> seed -> run row."""
+    """(scenario, formulation, variant label) -> seed -> run row (runs.json names a
+    swept run by its group, `run_group`)."""
+    from fars_jax.ppo.evaluate import split_run_group
+
     cells: Cells = {}
     for row in rows:
-        reward, label = split_group(row["reward"])
+        reward, label = split_run_group(row["reward"])
         cells.setdefault((row["scenario"], reward, label), {})[int(row["seed"])] = row
     return cells
 

@@ -23,6 +23,14 @@ ROWS = [
 ]
 
 
+def test_a_group_splits_back_into_formulation_and_variant():
+    from fars_jax.ppo.evaluate import run_group, split_run_group
+
+    swept = {"reward": "mamdani", "variant": 1, "variant_label": "vd=2.0,die=5.0"}
+    assert split_run_group(run_group(swept)) == ("mamdani", "vd=2.0,die=5.0")
+    assert split_run_group(run_group({"reward": "sugeno"})) == ("sugeno", "")
+
+
 def test_sign_test_is_exact_and_two_sided():
     assert paired.sign_test(5, 0) == pytest.approx(2 / 32)
     assert paired.sign_test(0, 5) == paired.sign_test(5, 0)

@@ -312,6 +312,13 @@ def run_group(run: dict[str, Any]) -> str:
     return f"{run['reward']} [{run['variant_label']}]"
 
 
+def split_run_group(group: str) -> tuple[str, str]:
+    """`run_group`'s inverse: ``"mamdani [vd=2.0]"`` -> ``("mamdani", "vd=2.0")``,
+    a formulation without a variant -> ``(formulation, "")``."""
+    reward, _, label = group.partition(" [")
+    return reward, label.removesuffix("]")
+
+
 def summarize(
     outcomes: EpisodeOutcomes,
     runs: Sequence[dict[str, Any]],

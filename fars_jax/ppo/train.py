@@ -324,7 +324,8 @@ class Trainer:
     def policy(self, state: RunState, deterministic: bool = True) -> Callable:
         """Policy ``(obs (..., obs_size), key) -> (action (..., 4), extras)``; the
         stochastic one with the std of ``state``'s iteration (`noise_scale_now`)."""
-        if deterministic or self.noise_scale_now(state) is None:
+        # without a noise schedule Brax's own policy: the default program unchanged
+        if deterministic or state.hyper.noise_final is None:
             return self._make_policy(
                 (state.normalizer, state.params.policy), deterministic
             )
