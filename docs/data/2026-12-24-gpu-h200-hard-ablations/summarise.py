@@ -137,13 +137,13 @@ def ablation_tables(programs: dict[str, list[Run]]) -> None:
         print()
 
 
-def training_rows(name: str) -> dict[tuple, dict]:
+def training_rows(name: str, root: Path = HERE) -> dict[tuple, dict]:
     """An ablation's training metrics keyed by (reward, seed, sweep, iteration), the
     timing fields left out (they differ between any two programs)."""
-    runs = json.loads((HERE / name / "hard" / "config.json").read_text())["runs"]
+    runs = json.loads((root / name / "hard" / "config.json").read_text())["runs"]
     sweep = {r["variant"]: json.dumps(r["sweep"], sort_keys=True) for r in runs}
     out = {}
-    with lzma.open(HERE / name / "hard" / "metrics.jsonl.xz", "rt") as f:
+    with lzma.open(root / name / "hard" / "metrics.jsonl.xz", "rt") as f:
         for line in f:
             r = json.loads(line)
             key = (r["reward"], r["seed"], sweep[r["variant"]], r["iteration"])
@@ -193,12 +193,14 @@ def defaults_runs(programs: dict[str, list[Run]]) -> dict[str, list[Run]]:
     return out
 
 
-def repeats(by_program: dict[str, list[Run]]) -> None:
+def repeats(
+    by_program: dict[str, list[Run]], sizes: str = "45, 45, 40, 20 and 20"
+) -> None:
     print("## The same seed and settings in several programs\n")
     print(
         "Hard, the defaults, average weights; each program's final-gate success % "
-        "of the seed (`-`: the seed was not in that program; programs of 45, 45, 40, "
-        "20 and 20 runs). The seed share: one minus the within-seed variance (pooled "
+        f"of the seed (`-`: the seed was not in that program; programs of {sizes} "
+        "runs). The seed share: one minus the within-seed variance (pooled "
         "over seeds) over the variance of all runs, the intraclass correlation's "
         "estimate, 0 when the seed tells nothing of the outcome.\n"
     )
