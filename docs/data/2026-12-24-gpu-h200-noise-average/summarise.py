@@ -1,9 +1,10 @@
-"""Three Hard programs of one H200 lease (2026-12-24, noon), each run flown with the
+"""Three Hard programs of two H200 leases (2026-12-24, noon), each run flown with the
 moving average of its weights: every ablation's cells per seed beside its
 same-program control (`experiments.paired`), then every Hard run trained with the
-defaults in any H200 program of 2026-12-23/24 (``../2026-12-24-gpu-h200-hard-ablations``'s
-pool with this folder's three controls added): the same seed in several programs,
-and the pooled runs against the Hard bars.
+defaults in any H200 program of 2026-12-23/24 (the pool of
+``../2026-12-24-gpu-h200-hard-ablations`` with this folder's three controls
+added): the same seed in several programs, and the pooled runs against the Hard
+bars.
 
     python docs/data/2026-12-24-gpu-h200-noise-average/summarise.py > summary.md
 
@@ -38,7 +39,10 @@ CONTROL = {
     "late_levers10": "noise_final=1.0,kl_final=0.008,entropy_final=0.01",
     "average_decay": "policy_average=0.95",
 }
-EVAL_LINE = re.compile(r"^(\w+) \[(.+?)\]\s+(\d+)\s+([\d.]+)%\s+([\d.]+)\s+([\d.]+)%\s+([\d.]+)s$")
+# fars-eval's per-run line: "mamdani [LABEL]  SEED  FINAL%  GATES  COLLISION%  LAPs"
+EVAL_LINE = re.compile(
+    r"^(\w+) \[(.+?)\]\s+(\d+)\s+([\d.]+)%\s+([\d.]+)\s+([\d.]+)%\s+([\d.]+)s$"
+)
 
 
 def morning_module() -> Any:
@@ -66,7 +70,9 @@ def training_stats(folder: Path) -> dict[tuple[str, str, int], dict[str, Any]]:
         success = np.array([r["success_rate"] for r in rows], float)
         hit = np.nonzero(success >= MILESTONE)[0]
         out[key] = {
-            "half_finish_iteration": int(rows[hit[0]]["iteration"]) if hit.size else None,
+            "half_finish_iteration": int(rows[hit[0]]["iteration"])
+            if hit.size
+            else None,
             "tail_success_rate": float(np.mean(success[-TAIL:])),
             "tail_policy_std": float(np.mean([r["policy_std"] for r in rows[-TAIL:]])),
         }
@@ -174,7 +180,9 @@ def main() -> None:
     for name, control in CONTROL.items():
         print(f"### {name}\n")
         print(paired_table(rows[name], control))
-    programs = {name: morning.runs_of(MORNING / name / "hard") for name in morning.ABLATIONS}
+    programs = {
+        name: morning.runs_of(MORNING / name / "hard") for name in morning.ABLATIONS
+    }
     by_program = morning.defaults_runs(programs)
     for name, control in CONTROL.items():
         by_program[name] = pool_rows(rows[name], control)
