@@ -7,6 +7,8 @@ added): the same seed in several programs, and the pooled runs against the Hard
 bars.
 
     python docs/data/2026-12-24-gpu-h200-noise-average/summarise.py > summary.md
+    python docs/data/2026-12-24-gpu-h200-noise-average/summarise.py --figure \
+        docs/img/2026-12-24-h200-hard-pooled-noon.png   # the pooled runs, drawn
 
 ``late_levers10/`` has no ``eval.json`` (the lease ended before its last pack): its
 final-gate success per run is read from ``hard/eval_lines.txt`` (the evaluation's
@@ -170,22 +172,30 @@ def same_training(morning: Any) -> None:
 
 
 def main() -> None:
+    import argparse
+
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--figure", type=Path, help="draw the pooled runs to FILE")
+    args = parser.parse_args()
     morning = morning_module()
     rows = {
         name: json.loads((HERE / name / "runs.json").read_text())["runs"]
         for name in ("noise_fall10", "average_decay")
     }
     rows["late_levers10"] = late_levers_rows()
-    print("## Each ablation beside its same-program control\n")
-    for name, control in CONTROL.items():
-        print(f"### {name}\n")
-        print(paired_table(rows[name], control))
     programs = {
         name: morning.runs_of(MORNING / name / "hard") for name in morning.ABLATIONS
     }
     by_program = morning.defaults_runs(programs)
     for name, control in CONTROL.items():
         by_program[name] = pool_rows(rows[name], control)
+    if args.figure:
+        morning.draw_pooled(by_program, args.figure)
+        return
+    print("## Each ablation beside its same-program control\n")
+    for name, control in CONTROL.items():
+        print(f"### {name}\n")
+        print(paired_table(rows[name], control))
     same_training(morning)
     morning.repeats(by_program, "45, 45, 40, 20, 20, 40, 80 and 40")
     morning.pooled(by_program)
