@@ -83,6 +83,11 @@
 # noise_fall10: late_levers10's strongest cell alone beside its control (40 runs, the
 # size one device call holds): the noise's factor falling to 0.25 with the entropy
 # bonus falling to 0, against the factor 1 and the bonus 0.01 constant;
+# average_short: the decay 0.9 (~10 iterations) against 0.95 on the fuzzy
+# formulations and ten seeds (0.98 lost to 0.95 on every run; the two halves train
+# alike, 40 runs);
+# defaults10: the defaults on ten seeds, every formulation (30 runs), the runs
+# extend_ablation:defaults10:ITERS continues (the iteration budget, paired run by run);
 # decimation2: IsaacLab's 50 Hz control, --env decimation=2, the same 400 iterations
 # then covering twice the simulated time and the discount 0.99 a 2 s horizon;
 # discount99: the 1 s horizon at 100 Hz, --set discount=0.99 (the default until
@@ -110,6 +115,12 @@
 # its figures (the iteration budget a bar needs); without that folder, the study's
 # runs of the scenario (--from study --sweep scenario=NAME) into
 # $WORK/extended/NAME/study, evaluated as a one-program study of that scenario.
+# extend_ablation:NAME:ITERS continues every run of ablate:NAME's folder (run it
+# first, in this job or an earlier one on the machine) to ITERS iterations (fars-train
+# --from) into $WORK/ablations/NAME_ITERS, evaluates it and draws its figures (EXTEND_ARGS
+# as for extend), and writes NAME_ITERS/paired.md: each run beside itself at the
+# ablation's iterations (python -m experiments.paired --against), so the budget is
+# judged run by run, not across programs.
 # checkpoint:ITER evaluates the one-program study's runs at their checkpoint of
 # iteration ITER (fars-train keeps the last two: 350 and 400 for the protocol;
 # fars-eval --iteration ITER, EVAL_ARGS, default --episodes 5000) into
@@ -207,6 +218,8 @@ declare -A ABLATIONS=(
   [noise_fall10]="--rewards mamdani,sugeno --seeds 1,2,3,4,5,6,8,16,32,36 --set noise_final=1 --set entropy_final=0.01 --sweep noise_final=1,0.25 --sweep entropy_final=0.01,0 --skip-variant noise_final=1,entropy_final=0 --skip-variant noise_final=0.25,entropy_final=0.01"
   [late_levers10]="--rewards mamdani,sugeno --seeds 1,2,3,4,5,6,8,16,32,36 --set noise_final=1 --set kl_final=0.008 --set entropy_final=0.01 --sweep noise_final=1,0.25 --sweep kl_final=0.008,0.002 --sweep entropy_final=0.01,0 --skip-variant noise_final=0.25,kl_final=0.002 --skip-variant noise_final=1,entropy_final=0"
   [entropy_anneal10]="--rewards mamdani,sugeno --seeds 1,2,3,4,5,6,8,16,32,36 --set entropy_final=0.01 --sweep entropy_final=0.01,0"
+  [average_short]="--rewards mamdani,sugeno --seeds 1,2,3,4,5,6,8,16,32,36 --sweep policy_average=0.9,0.95"
+  [defaults10]="--seeds 1,2,3,4,5,6,8,16,32,36"
   [decimation2]="--env decimation=2"
   [discount99]="--set discount=0.99"
   [discount_pair]="--sweep discount=0.99,0.995"
@@ -227,6 +240,7 @@ declare -A CONTROLS=(
   [discount_pair]="discount=0.995"
   [kl_levers]="kl_target=0.008,kl_final=0.008"
   [average_decay]="policy_average=0.95"
+  [average_short]="policy_average=0.95"
   [entropy_anneal10]="entropy_final=0.01"
   [noise_anneal10]="noise_final=1.0"
   [noise_fall10]="noise_final=1.0,entropy_final=0.01"
@@ -258,6 +272,10 @@ step_error() {
       sc=${step#extend:}; its=${sc#*:}; sc=${sc%%:*}
       one_of "$sc" "$SCENARIOS" && [[ $its =~ ^[1-9][0-9]*$ ]] || \
         echo "extend needs SCENARIO:ITERATIONS (SCENARIO one of $SCENARIOS), got '${step#extend:}'" ;;
+    extend_ablation:*)
+      name=${step#extend_ablation:}; its=${name#*:}; name=${name%%:*}
+      [[ -v ABLATIONS[$name] ]] && [[ $its =~ ^[1-9][0-9]*$ ]] || \
+        echo "extend_ablation needs NAME:ITERATIONS (NAME an ablation), got '${step#extend_ablation:}'" ;;
     checkpoint:*)
       [[ ${step#checkpoint:} =~ ^[1-9][0-9]*$ ]] || \
         echo "checkpoint needs an ITERATION, got '${step#checkpoint:}'" ;;
@@ -269,7 +287,7 @@ step_error() {
         echo "unknown scenario '${step#*:}' in '$step'; valid: $SCENARIOS" ;;
     *)
       for sc in ${step//,/ }; do
-        one_of "$sc" "$SCENARIOS" || { echo "unknown step '$step'; a step is a scenario ($SCENARIOS, or a comma list of them), study, single, sweepbench, last, bench:SECTIONS, ablate:NAME, screen:NAME, extend:SCENARIO:ITERATIONS, checkpoint:ITERATION, replicate:SEEDS, policies:SCENARIO, video:SCENARIO or probe:SCENARIO"; break; }
+        one_of "$sc" "$SCENARIOS" || { echo "unknown step '$step'; a step is a scenario ($SCENARIOS, or a comma list of them), study, single, sweepbench, last, bench:SECTIONS, ablate:NAME, screen:NAME, extend:SCENARIO:ITERATIONS, extend_ablation:NAME:ITERATIONS, checkpoint:ITERATION, replicate:SEEDS, policies:SCENARIO, video:SCENARIO or probe:SCENARIO"; break; }
       done ;;
   esac
 }
@@ -489,6 +507,27 @@ for step in $STEPS; do
       python3 -m experiments.paper \$stages --stages eval,figures ${EXTEND_ARGS:-} 2>&1 \
         | grep --line-buffered -v -E "warp|^\s*\$"
       echo "extend \$sc to \$its exit \${PIPESTATUS[0]} after \$(( \$(date +%s) - t0 ))s" ;;
+    extend_ablation:*)
+      spec=\${step#extend_ablation:}; name=\${spec%%:*}; its=\${spec#*:}
+      sc=${ABLATE_SCENARIO:-hard}; [ \$name = mjx_contacts ] && sc=${AB_SCENARIO:-easy}
+      src="$WORK/ablations/\$name"; dst="$WORK/ablations/\${name}_\$its"
+      if [ ! -f "\$src/\$sc/train.done" ] || [ ! -f "\$src/runs.json" ]; then
+        echo "extend_ablation \$name: no finished \$src (run ablate:\$name first)"; continue
+      fi
+      [ -f "\$dst/paired.md" ] && continue
+      if [ ! -f "\$dst/\$sc/train.done" ]; then
+        # an interrupted branch (checkpoints, no train.done) is resumed, else branched
+        if [ -d "\$dst/\$sc/checkpoints" ]; then from="--resume"
+        else from="--from \$src/\$sc"; fi
+        python3 -m fars_jax.ppo.cli \$from --iterations \$its --out "\$dst/\$sc" \
+          --no-progress 2>&1 | grep --line-buffered -v -E "warp|^\s*\$" | tail -3
+        [ \${PIPESTATUS[0]} -eq 0 ] && echo "fars-train --from \$src/\$sc --iterations \$its" > "\$dst/\$sc/train.done"
+      fi
+      python3 -m experiments.paper --results "\$dst" --scenarios \$sc --stages eval,figures \
+        ${EXTEND_ARGS:-} 2>&1 | grep --line-buffered -v -E "warp|^\s*\$"
+      echo "extend_ablation \$name to \$its exit \${PIPESTATUS[0]} after \$(( \$(date +%s) - t0 ))s"
+      [ -f "\$dst/runs.json" ] && python3 -m experiments.paired "\$dst" --against "\$src" \
+        > "\$dst/paired.md" 2>&1 ;;
     replicate:*)
       seeds=\${step#replicate:}
       python3 -m experiments.paper --one-program --results "$WORK/replicates/\${seeds//,/_}" \

@@ -11,6 +11,14 @@ std over the last iterations (:mod:`experiments.run_outcomes`).
 
     python -m experiments.paired RESULTS/ablations/noise_fall10 \
         --control "noise_final=1.0,entropy_final=0.01"
+
+``--against OTHER`` pairs every cell instead with the same cell of another folder's
+``runs.json``: the same runs at an earlier iteration, where ``OTHER`` is the folder
+they were branched from (``fars-train --from``; the GPU job's
+``extend_ablation:NAME:ITERS``), so each run is its own control.
+
+    python -m experiments.paired RESULTS/ablations/defaults10_800 \
+        --against RESULTS/ablations/defaults10
 """
 
 from __future__ import annotations
@@ -57,42 +65,63 @@ def _mean(values: Sequence[float | None], fmt: str) -> str:
     return format(statistics.mean(known), fmt) if known else "-"
 
 
-def paired_table(rows: Sequence[Mapping[str, Any]], control: str) -> str:
-    """Markdown: a line per (scenario, formulation, cell), the control's first.
+def paired_table(
+    rows: Sequence[Mapping[str, Any]],
+    control: str | None = None,
+    against: Sequence[Mapping[str, Any]] | None = None,
+) -> str:
+    """Markdown: a line per (scenario, formulation, cell), each cell beside its
+    reference: the ``control`` cell of the same formulation (its line first), or,
+    with ``against`` (another folder's runs.json rows), the same cell there.
 
     Raises:
-        ValueError: ``control`` is not a variant label of ``rows`` (the message
-        lists them), or a cell's seeds are not the control's.
+        ValueError: neither or both of ``control`` and ``against``; ``control`` is
+        not a variant label of ``rows`` (the message lists them); a cell is not in
+        ``against``; or a cell's seeds are not its reference's.
     """
+    if (control is None) == (against is None):
+        raise ValueError("give either a control cell or the rows to pair against")
     cells = cells_of(rows)
     labels = sorted({label for _, _, label in cells})
-    if control not in labels:
+    if control is not None and control not in labels:
         raise ValueError(
             f"--control {control!r} is not a variant of this folder; its variants: "
             + ", ".join(repr(x) for x in labels)
         )
+    others = cells_of(against) if against is not None else {}
+    missing = sorted(set(cells) - set(others)) if against is not None else []
+    if missing:
+        scenario, reward, label = missing[0]
+        raise ValueError(
+            f"{scenario} {reward} [{label}] is not a cell of the --against folder "
+            f"(its cells: {', '.join(f'{r} [{x}]' for _, r, x in sorted(others))})"
+        )
+    name = "control" if against is None else "--against"
     lines = [
         "| scenario | formulation | cell | final-gate % per seed | mean [min, max] "
-        f"| under {BAR:.0%} | vs control: higher / lower, mean diff, sign test p "
+        f"| under {BAR:.0%} | vs {name}: higher / lower, mean diff, sign test p "
         "| half finish (mean) | lap share, last its | policy std, last its |",
         "|" + "---|" * 10,
     ]
     for (scenario, reward, label), runs in sorted(
         cells.items(), key=lambda kv: (kv[0][0], kv[0][1], kv[0][2] != control)
     ):
-        reference = cells.get((scenario, reward, control))
-        if reference is None:
-            continue  # a formulation without the control cannot be paired
+        if against is None:
+            reference = cells.get((scenario, reward, control))
+            if reference is None:
+                continue  # a formulation without the control cannot be paired
+        else:
+            reference = others[(scenario, reward, label)]
         seeds = sorted(runs)
         if seeds != sorted(reference):
             raise ValueError(
-                f"{reward} [{label}] has seeds {seeds}, its control "
+                f"{reward} [{label}] has seeds {seeds}, its {name} "
                 f"{sorted(reference)}: a paired table needs the same seeds"
             )
         pct = [100 * runs[s]["final_gate_success"] for s in seeds]
         base = [100 * reference[s]["final_gate_success"] for s in seeds]
         diff = [p - b for p, b in zip(pct, base, strict=True)]
-        if label == control:
+        if against is None and label == control:
             versus = "(control)"
         else:
             hi, lo = sum(d > 0 for d in diff), sum(d < 0 for d in diff)
@@ -113,27 +142,47 @@ def paired_table(rows: Sequence[Mapping[str, Any]], control: str) -> str:
     return "\n".join(lines) + "\n"
 
 
+def _runs_of(folder: Path) -> list[Mapping[str, Any]] | None:
+    """A folder's runs.json rows, or None (an error printed) when it has none."""
+    path = folder / "runs.json"
+    if not path.is_file():
+        print(
+            f"error: {path} not found: run python -m experiments.paper --results "
+            f"{folder} first (it writes runs.json)",
+            file=sys.stderr,
+        )
+        return None
+    return json.loads(path.read_text())["runs"]
+
+
 def main(argv: Sequence[str] | None = None) -> int:
     parser = argparse.ArgumentParser(
         prog="python -m experiments.paired", description=__doc__.split("\n\n")[0]
     )
     parser.add_argument("results", type=Path, help="a folder with runs.json")
-    parser.add_argument(
+    reference = parser.add_mutually_exclusive_group(required=True)
+    reference.add_argument(
         "--control",
-        required=True,
         help='the control cell\'s variant label, e.g. "vd_floor=0.0"',
     )
+    reference.add_argument(
+        "--against",
+        type=Path,
+        metavar="OTHER",
+        help="pair each cell with the same cell of OTHER's runs.json (the same "
+        "runs at an earlier iteration: the folder they were branched from)",
+    )
     args = parser.parse_args(argv)
-    path = args.results / "runs.json"
-    if not path.is_file():
-        print(
-            f"error: {path} not found: run python -m experiments.paper --results "
-            f"{args.results} first (it writes runs.json)",
-            file=sys.stderr,
-        )
+    rows = _runs_of(args.results)
+    if rows is None:
         return 2
+    against = None
+    if args.against is not None:
+        against = _runs_of(args.against)
+        if against is None:
+            return 2
     try:
-        print(paired_table(json.loads(path.read_text())["runs"], args.control), end="")
+        print(paired_table(rows, args.control, against), end="")
     except ValueError as err:
         print(f"error: {err}", file=sys.stderr)
         return 2

@@ -71,3 +71,33 @@ def test_the_cli_exits_2_without_runs_json_and_prints_the_table(tmp_path, capsys
     assert "is not a variant" in capsys.readouterr().err
     assert paired.main([str(tmp_path), "--control", "noise_final=1.0"]) == 0
     assert capsys.readouterr().out.count("\n") == 2 + 4
+
+
+def test_against_pairs_each_cell_with_the_same_cell_of_another_folder():
+    """--against: every cell beside itself in another folder's runs.json (the same
+    runs at an earlier iteration), no control line."""
+    later = [{**r, "final_gate_success": r["final_gate_success"] + 0.01} for r in ROWS]
+    body = paired.paired_table(later, against=ROWS).splitlines()
+    assert "vs --against:" in body[0] and "(control)" not in "\n".join(body)
+    assert len(body) == 2 + 4
+    # every seed of every cell one point higher
+    assert "| 1 / 0, +1.0, p = 1.00 |" in body[2]
+    assert "| 5 / 0, +1.0, p = 0.06 |" in body[5]
+    with pytest.raises(ValueError, match=r"is not a cell of the --against folder"):
+        paired.paired_table(later, against=ROWS[:5])
+    with pytest.raises(ValueError, match="either a control cell or"):
+        paired.paired_table(later, "noise_final=1.0", against=ROWS)
+
+
+def test_the_cli_against_another_folder(tmp_path, capsys):
+    earlier, later = tmp_path / "400", tmp_path / "800"
+    later.mkdir()
+    (later / "runs.json").write_text(json.dumps({"runs": ROWS}))
+    assert paired.main([str(later), "--against", str(earlier)]) == 2
+    assert f"{earlier / 'runs.json'} not found" in capsys.readouterr().err
+    earlier.mkdir()
+    (earlier / "runs.json").write_text(json.dumps({"runs": ROWS}))
+    assert paired.main([str(later), "--against", str(earlier)]) == 0
+    assert "| 0 / 0, +0.0, p = 1.00 |" in capsys.readouterr().out
+    with pytest.raises(SystemExit):  # --control and --against exclude each other
+        paired.main([str(later), "--against", str(earlier), "--control", "x"])
