@@ -409,6 +409,17 @@ export PYTHONPATH="$WORK/src:\${PYTHONPATH:-}"
 export FARS_JAX_COMPILE_CACHE="${FARS_JAX_COMPILE_CACHE:-$WORK/xla_cache}"
 echo "job start \$(date -u +%FT%TZ)"
 python3 -c "import jax, mujoco; print('jax', jax.__version__, 'mujoco', mujoco.__version__, jax.devices())"
+# branch_train DST ITERS FROM...: continue the runs of fars-train --from FROM... to
+# ITERS iterations in DST, writing DST/train.done; an interrupted branch
+# (checkpoints, no train.done) is resumed; a finished one is left as it is
+branch_train() {
+  local dst=\$1 its=\$2; shift 2
+  [ -f "\$dst/train.done" ] && return 0
+  local from="--from \$*"; [ -d "\$dst/checkpoints" ] && from="--resume"
+  python3 -m fars_jax.ppo.cli \$from --iterations \$its --out "\$dst" \
+    --no-progress 2>&1 | grep --line-buffered -v -E "warp|^\s*\$" | tail -3
+  [ \${PIPESTATUS[0]} -eq 0 ] && echo "fars-train --from \$* --iterations \$its" > "\$dst/train.done"
+}
 for step in $STEPS; do
   t0=\$(date +%s)
   case \$step in
@@ -496,14 +507,7 @@ for step in $STEPS; do
         stages="--one-program --results $WORK/extended/\$sc --scenarios \$sc"
       fi
       [ -f "\$dst/eval.json" ] && continue
-      if [ ! -f "\$dst/train.done" ]; then
-        # an interrupted branch (checkpoints, no train.done) is resumed, else branched
-        if [ -d "\$dst/checkpoints" ]; then from="--resume"
-        else from="--from \$src \$pick"; fi
-        python3 -m fars_jax.ppo.cli \$from --iterations \$its --out "\$dst" \
-          --no-progress 2>&1 | grep --line-buffered -v -E "warp|^\s*\$" | tail -3
-        [ \${PIPESTATUS[0]} -eq 0 ] && echo "fars-train --from \$src \$pick --iterations \$its" > "\$dst/train.done"
-      fi
+      branch_train "\$dst" \$its \$src \$pick
       python3 -m experiments.paper \$stages --stages eval,figures ${EXTEND_ARGS:-} 2>&1 \
         | grep --line-buffered -v -E "warp|^\s*\$"
       echo "extend \$sc to \$its exit \${PIPESTATUS[0]} after \$(( \$(date +%s) - t0 ))s" ;;
@@ -515,14 +519,7 @@ for step in $STEPS; do
         echo "extend_ablation \$name: no finished \$src (run ablate:\$name first)"; continue
       fi
       [ -f "\$dst/paired.md" ] && continue
-      if [ ! -f "\$dst/\$sc/train.done" ]; then
-        # an interrupted branch (checkpoints, no train.done) is resumed, else branched
-        if [ -d "\$dst/\$sc/checkpoints" ]; then from="--resume"
-        else from="--from \$src/\$sc"; fi
-        python3 -m fars_jax.ppo.cli \$from --iterations \$its --out "\$dst/\$sc" \
-          --no-progress 2>&1 | grep --line-buffered -v -E "warp|^\s*\$" | tail -3
-        [ \${PIPESTATUS[0]} -eq 0 ] && echo "fars-train --from \$src/\$sc --iterations \$its" > "\$dst/\$sc/train.done"
-      fi
+      branch_train "\$dst/\$sc" \$its "\$src/\$sc"
       python3 -m experiments.paper --results "\$dst" --scenarios \$sc --stages eval,figures \
         ${EXTEND_ARGS:-} 2>&1 | grep --line-buffered -v -E "warp|^\s*\$"
       echo "extend_ablation \$name to \$its exit \${PIPESTATUS[0]} after \$(( \$(date +%s) - t0 ))s"
