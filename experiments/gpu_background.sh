@@ -120,7 +120,9 @@
 # --from) into $WORK/ablations/NAME_ITERS, evaluates it and draws its figures (EXTEND_ARGS
 # as for extend), and writes NAME_ITERS/paired.md: each run beside itself at the
 # ablation's iterations (python -m experiments.paired --against), so the budget is
-# judged run by run, not across programs.
+# judged run by run, not across programs. ITERS may be an increasing comma list
+# (800,1200): each budget branches from the one before, each paired.md against the
+# ablation.
 # checkpoint:ITER evaluates the one-program study's runs at their checkpoint of
 # iteration ITER (fars-train keeps the last two: 350 and 400 for the protocol;
 # fars-eval --iteration ITER, EVAL_ARGS, default --episodes 5000) into
@@ -274,8 +276,15 @@ step_error() {
         echo "extend needs SCENARIO:ITERATIONS (SCENARIO one of $SCENARIOS), got '${step#extend:}'" ;;
     extend_ablation:*)
       name=${step#extend_ablation:}; its=${name#*:}; name=${name%%:*}
-      [[ -v ABLATIONS[$name] ]] && [[ $its =~ ^[1-9][0-9]*$ ]] || \
-        echo "extend_ablation needs NAME:ITERATIONS (NAME an ablation), got '${step#extend_ablation:}'" ;;
+      if [[ -v ABLATIONS[$name] ]] && [[ $its =~ ^[1-9][0-9]*(,[1-9][0-9]*)*$ ]]; then
+        local prev=0 b
+        for b in ${its//,/ }; do
+          [ "$b" -gt "$prev" ] || { echo "extend_ablation's ITERATIONS must increase, got '$its'"; break; }
+          prev=$b
+        done
+      else
+        echo "extend_ablation needs NAME:ITERATIONS (NAME an ablation, ITERATIONS one or an increasing comma list), got '${step#extend_ablation:}'"
+      fi ;;
     checkpoint:*)
       [[ ${step#checkpoint:} =~ ^[1-9][0-9]*$ ]] || \
         echo "checkpoint needs an ITERATION, got '${step#checkpoint:}'" ;;
@@ -514,17 +523,22 @@ for step in $STEPS; do
     extend_ablation:*)
       spec=\${step#extend_ablation:}; name=\${spec%%:*}; its=\${spec#*:}
       sc=${ABLATE_SCENARIO:-hard}; [ \$name = mjx_contacts ] && sc=${AB_SCENARIO:-easy}
-      src="$WORK/ablations/\$name"; dst="$WORK/ablations/\${name}_\$its"
+      src="$WORK/ablations/\$name"; prev="\$src/\$sc"
       if [ ! -f "\$src/\$sc/train.done" ] || [ ! -f "\$src/runs.json" ]; then
         echo "extend_ablation \$name: no finished \$src (run ablate:\$name first)"; continue
       fi
-      [ -f "\$dst/paired.md" ] && continue
-      branch_train "\$dst/\$sc" \$its "\$src/\$sc"
-      python3 -m experiments.paper --results "\$dst" --scenarios \$sc --stages eval,figures \
-        ${EXTEND_ARGS:-} 2>&1 | grep --line-buffered -v -E "warp|^\s*\$"
-      echo "extend_ablation \$name to \$its exit \${PIPESTATUS[0]} after \$(( \$(date +%s) - t0 ))s"
-      [ -f "\$dst/runs.json" ] && python3 -m experiments.paired "\$dst" --against "\$src" \
-        > "\$dst/paired.md" 2>&1 ;;
+      for b in \${its//,/ }; do
+        dst="$WORK/ablations/\${name}_\$b"
+        if [ ! -f "\$dst/paired.md" ]; then
+          branch_train "\$dst/\$sc" \$b "\$prev"
+          python3 -m experiments.paper --results "\$dst" --scenarios \$sc --stages eval,figures \
+            ${EXTEND_ARGS:-} 2>&1 | grep --line-buffered -v -E "warp|^\s*\$"
+          echo "extend_ablation \$name to \$b exit \${PIPESTATUS[0]} after \$(( \$(date +%s) - t0 ))s"
+          [ -f "\$dst/runs.json" ] && python3 -m experiments.paired "\$dst" --against "\$src" \
+            > "\$dst/paired.md" 2>&1
+        fi
+        prev="\$dst/\$sc"
+      done ;;
     replicate:*)
       seeds=\${step#replicate:}
       python3 -m experiments.paper --one-program --results "$WORK/replicates/\${seeds//,/_}" \

@@ -37,6 +37,8 @@ def _start(tmp_path: pathlib.Path, steps: str, mode: str = "start"):
         ("extend:harder:800", "extend needs SCENARIO:ITERATIONS"),
         ("extend_ablation:defaults10:eight", "extend_ablation needs NAME:ITERATIONS"),
         ("extend_ablation:defaults1:800", "extend_ablation needs NAME:ITERATIONS"),
+        ("extend_ablation:defaults10:800,400",
+         "extend_ablation's ITERATIONS must increase"),
         ("video:Hard", "unknown scenario 'Hard' in 'video:Hard'"),
         ("easy,hardd", "unknown step 'easy,hardd'"),
         ("bench:step,rte", "unknown bench section 'rte' in 'bench:step,rte'"),
@@ -145,14 +147,14 @@ def test_extend_ablation_continues_an_ablation_and_pairs_each_run_with_itself(
     tmp_path,
 ):
     """ablate:NAME with a CONTROLS entry writes paired.md, each cell beside the
-    control; extend_ablation:NAME:N then branches every run of that folder to N
-    iterations, evaluates it, and writes its paired.md with each cell beside the
-    same cell at the ablation's iterations (without the ablation it says so and
-    skips); both tables come back in results.tgz."""
+    control; extend_ablation:NAME:N,M then branches every run of that folder to N
+    iterations and those to M, evaluates each, and writes each one's paired.md with
+    every cell beside the same cell at the ablation's iterations (without the
+    ablation it says so and skips); the tables come back in results.tgz."""
     import tarfile
 
     _, done = _cpu_job(tmp_path, "extend_ablation:discount_pair:3 ablate:discount_pair "
-                       "extend_ablation:discount_pair:3", ABLATE_SCENARIO="easy",
+                       "extend_ablation:discount_pair:3,4", ABLATE_SCENARIO="easy",
                        EXTEND_ARGS="--episodes 4")  # fmt: skip
     log = (tmp_path / "out" / "job.log").read_text()
     assert done.returncode == 0 and "ablation discount_pair exit 0" in log, log
@@ -161,20 +163,21 @@ def test_extend_ablation_continues_an_ablation_and_pairs_each_run_with_itself(
     assert "| easy | nonfuzzy | discount=0.995 |" in lines[2]
     assert "(control)" in lines[2] and "| easy | nonfuzzy | discount=0.99 |" in lines[3]
     assert "extend_ablation discount_pair: no finished" in log  # the first, too early
-    assert "extend_ablation discount_pair to 3 exit 0" in log, log
-    branch = tmp_path / "work" / "ablations" / "discount_pair_3"
-    config = json.loads((branch / "easy" / "config.json").read_text())
-    assert config["branched_from"]["iteration"] == 2
-    assert config["train"]["iterations"] == 3
-    assert config["sweep"] == {"discount": [0.99, 0.995]}
-    lines = (branch / "paired.md").read_text().splitlines()
-    assert "vs --against:" in lines[0] and len(lines) == 2 + 2, lines
-    assert {line.split(" | ")[2] for line in lines[2:]} == {
-        "discount=0.99", "discount=0.995"}  # fmt: skip
+    for its, source_its in ((3, 2), (4, 3)):  # 4 branches from 3
+        assert f"extend_ablation discount_pair to {its} exit 0" in log, log
+        branch = tmp_path / "work" / "ablations" / f"discount_pair_{its}"
+        config = json.loads((branch / "easy" / "config.json").read_text())
+        assert config["branched_from"]["iteration"] == source_its
+        assert config["train"]["iterations"] == its
+        assert config["sweep"] == {"discount": [0.99, 0.995]}
+        lines = (branch / "paired.md").read_text().splitlines()
+        assert "vs --against:" in lines[0] and len(lines) == 2 + 2, lines
+        assert {line.split(" | ")[2] for line in lines[2:]} == {
+            "discount=0.99", "discount=0.995"}  # fmt: skip
     with tarfile.open(tmp_path / "out" / "results.tgz") as tgz:
         names = tgz.getnames()
-    assert {"ablations/discount_pair/paired.md",
-            "ablations/discount_pair_3/paired.md"} <= set(names)  # fmt: skip
+    assert {"ablations/discount_pair/paired.md", "ablations/discount_pair_3/paired.md",
+            "ablations/discount_pair_4/paired.md"} <= set(names)  # fmt: skip
 
 
 def _extra(out: pathlib.Path, name: str) -> str:
