@@ -326,6 +326,18 @@ pack() {
     [ -f "$f" ] && cp "$f" "$WORK/selection_$(basename "$(dirname "$f")").json"; done
   trace=$(find "$WORK/profile" -name perfetto_trace.json.gz 2>/dev/null | head -1)
   [ -n "$trace" ] && cp "$trace" "$WORK/"
+  # the results first: exporting the policies below takes a JAX process a folder
+  # (an 80-run folder over 80 s), and a call cut at its limit during that export
+  # must still bring back what the job wrote (2026-12-24: a collect call was cut
+  # while exporting late_levers10's policies, and that folder's eval.json, written
+  # before, never came back); the extras after it, with its export.log
+  dirs=""; for d in results study replicates single extended ablations screens sweepbench; do [ -d "$WORK/$d" ] && dirs="$dirs $d"; done
+  if [ -n "$dirs" ]; then
+    # shellcheck disable=SC2086  # $dirs is a list of folder names without spaces
+    tar -C "$WORK" --exclude=checkpoints --exclude='events.*' --exclude=tb \
+      -czf "$WORK/results.tgz.part" $dirs && mv "$WORK/results.tgz.part" "$WORK/results.tgz" \
+      && send results.tgz
+  fi
   # Checkpoints and TensorBoard events stay on the machine: a checkpoint holds every
   # env's MJX state (83 MB for Hard's 15 runs, over what a call brings back). What
   # comes back is each evaluated run's policy as fars-export .npz (weights and
@@ -375,13 +387,6 @@ PY
   # shellcheck disable=SC2086  # file names without spaces
   [ -n "$extras" ] && tar -C "$WORK" -czf "$OUT/extras.tgz.part" $extras && \
     mv "$OUT/extras.tgz.part" "$OUT/extras.tgz"
-  dirs=""; for d in results study replicates single extended ablations screens sweepbench; do [ -d "$WORK/$d" ] && dirs="$dirs $d"; done
-  if [ -n "$dirs" ]; then
-    # shellcheck disable=SC2086  # $dirs is a list of folder names without spaces
-    tar -C "$WORK" --exclude=checkpoints --exclude='events.*' --exclude=tb \
-      -czf "$WORK/results.tgz.part" $dirs && mv "$WORK/results.tgz.part" "$WORK/results.tgz" \
-      && send results.tgz
-  fi
   return 0
 }
 

@@ -8,7 +8,9 @@ import json
 import os
 import pathlib
 import re
+import signal
 import subprocess
+import time
 
 import pytest
 
@@ -261,6 +263,25 @@ def test_a_tiny_job_runs_end_to_end_and_brings_back_its_files(tmp_path):
     assert "export easy failed (export.log)" in done.stdout, done.stdout + done.stderr
     assert "the recorded path" in _extra(out, "export.log")
     assert not (out / "policies.tgz").exists()
+    # a call cut at its limit while the policies export still brings the results
+    # (they are packed first): an export that hangs, the collect killed in it
+    (stub / "__init__.py").write_text("import time\ntime.sleep(600)\n")
+    (out / "results.tgz").unlink()
+    cut = subprocess.Popen(
+        ["bash", str(SCRIPT), "collect"], env=bare, cwd=tmp_path,
+        stdout=subprocess.DEVNULL, start_new_session=True,
+    )  # fmt: skip
+    try:  # packed before the export: it comes while the export sleeps
+        for _ in range(600):
+            if (out / "results.tgz").exists():
+                break
+            time.sleep(0.1)
+    finally:
+        os.killpg(cut.pid, signal.SIGKILL)
+        cut.wait()
+    with tarfile.open(out / "results.tgz") as tgz:
+        assert "results/easy/eval.json" in tgz.getnames()
+    assert not (out / "policies.tgz").exists()  # the export never finished
     (work / "pythonpath").write_text(recorded)
     # an extend:easy step's and an ablate:x_y step's folders (copies stand in: same
     # files): their policies too, in the one policies.tgz
