@@ -152,12 +152,15 @@ def test_extend_ablation_continues_an_ablation_and_pairs_each_run_with_itself(
     control; extend_ablation:NAME:N,M then branches every run of that folder to N
     iterations and those to M, evaluates each, and writes each one's paired.md with
     every cell beside the same cell at the ablation's iterations (without the
-    ablation it says so and skips); the tables come back in results.tgz."""
+    ablation it says so and skips); the tables come back in results.tgz. last then
+    scores each of the three folders' last weights beside their average."""
     import tarfile
 
-    _, done = _cpu_job(tmp_path, "extend_ablation:discount_pair:3 ablate:discount_pair "
-                       "extend_ablation:discount_pair:3,4", ABLATE_SCENARIO="easy",
-                       EXTEND_ARGS="--episodes 4")  # fmt: skip
+    steps = ("extend_ablation:discount_pair:3 ablate:discount_pair "
+             "extend_ablation:discount_pair:3,4 last")  # fmt: skip
+    _, done = _cpu_job(tmp_path, steps, "--set policy_average=0.9",
+                       ABLATE_SCENARIO="easy", EXTEND_ARGS="--episodes 4",
+                       EVAL_ARGS="--episodes 4")  # fmt: skip
     log = (tmp_path / "out" / "job.log").read_text()
     assert done.returncode == 0 and "ablation discount_pair exit 0" in log, log
     paired = tmp_path / "work" / "ablations" / "discount_pair" / "paired.md"
@@ -176,10 +179,18 @@ def test_extend_ablation_continues_an_ablation_and_pairs_each_run_with_itself(
         assert "vs --against:" in lines[0] and len(lines) == 2 + 2, lines
         assert {line.split(" | ")[2] for line in lines[2:]} == {
             "discount=0.99", "discount=0.995"}  # fmt: skip
+    scored = [x for x in log.splitlines() if x.startswith("last ")]
+    assert len(scored) == 3 and all(" exit 0 after " in x for x in scored), log
+    for name in ("discount_pair", "discount_pair_3", "discount_pair_4"):
+        folder = tmp_path / "work" / "ablations" / name / "easy"
+        assert json.loads((folder / "eval.json").read_text())["weights"] == "average"
+        last = json.loads((folder / "eval_last.json").read_text())
+        assert (last["weights"], last["episodes"]) == ("last", 4)
     with tarfile.open(tmp_path / "out" / "results.tgz") as tgz:
         names = tgz.getnames()
     assert {"ablations/discount_pair/paired.md", "ablations/discount_pair_3/paired.md",
-            "ablations/discount_pair_4/paired.md"} <= set(names)  # fmt: skip
+            "ablations/discount_pair_4/paired.md",
+            "ablations/discount_pair_4/easy/eval_last.json"} <= set(names)  # fmt: skip
 
 
 def _extra(out: pathlib.Path, name: str) -> str:
