@@ -6,7 +6,10 @@
 #            the tree to $WORK/src (later calls may re-send the tree; the job keeps
 #            running the copy), launch the job with setsid, wait WAIT_S
 #   collect  wait up to WAIT_S for the job, packing what exists into $OUT every
-#            PACK_S seconds (a call cut at its limit still returns the last pack)
+#            PACK_S seconds (a call cut at its limit still returns the last pack;
+#            give the call 60-90 s beyond WAIT_S: the pack after the job ends
+#            exports the new folders' policies, over 80 s for 80 runs, and
+#            WAIT_S=560 in a 600 s call was cut in it on 2026-12-24)
 # The job runs STEPS in order (default "easy probe:easy hard probe:hard medium
 # probe:medium bench:step,fuzzy bench:ppo": the protocol first, the benchmarks last):
 # bench:SECTIONS is python -m fars_jax.bench --sections SECTIONS at 2048 envs (ppo: 1
