@@ -1,4 +1,5 @@
-"""A sweep's cells beside its same-program control, seed by seed.
+"""A sweep's cells beside its same-program control, or beside the same runs at an
+earlier iteration (--against), seed by seed.
 
 A lever is judged against a control trained in the same program (docs/RESULTS.md,
 finding 22: the same seed in a program of another size is another run). This reads
