@@ -438,6 +438,12 @@ branch_train() {
     --no-progress 2>&1 | grep --line-buffered -v -E "warp|^\s*\$" | tail -3
   [ \${PIPESTATUS[0]} -eq 0 ] && echo "fars-train --from \$* --iterations \$its" > "\$dst/train.done"
 }
+# ablation_scenario NAME: the scenario ablate:NAME trains (and extend_ablation
+# continues): ABLATE_SCENARIO, default hard; mjx_contacts AB_SCENARIO, default easy
+ablation_scenario() {
+  if [ "\$1" = mjx_contacts ]; then echo "${AB_SCENARIO:-easy}"
+  else echo "${ABLATE_SCENARIO:-hard}"; fi
+}
 for step in $STEPS; do
   t0=\$(date +%s)
   case \$step in
@@ -452,7 +458,7 @@ for step in $STEPS; do
       name=\${step#ablate:}
       change=\${ABLATIONS[\$name]}
       # the change after PROTO_ARGS: a later --env of the same field wins
-      sc=${ABLATE_SCENARIO:-hard}; [ \$name = mjx_contacts ] && sc=${AB_SCENARIO:-easy}
+      sc=\$(ablation_scenario \$name)
       python3 -m experiments.paper --results "$WORK/ablations/\$name" \
         --scenarios \$sc ${PROTO_ARGS:-} \$change 2>&1 \
         | grep --line-buffered -v -E "warp|^\s*\$"
@@ -531,7 +537,7 @@ for step in $STEPS; do
       echo "extend \$sc to \$its exit \${PIPESTATUS[0]} after \$(( \$(date +%s) - t0 ))s" ;;
     extend_ablation:*)
       spec=\${step#extend_ablation:}; name=\${spec%%:*}; its=\${spec#*:}
-      sc=${ABLATE_SCENARIO:-hard}; [ \$name = mjx_contacts ] && sc=${AB_SCENARIO:-easy}
+      sc=\$(ablation_scenario \$name)
       src="$WORK/ablations/\$name"; prev="\$src/\$sc"
       if [ ! -f "\$src/\$sc/train.done" ] || [ ! -f "\$src/runs.json" ]; then
         echo "extend_ablation \$name: no finished \$src (run ablate:\$name first)"; continue
