@@ -89,14 +89,17 @@ def paired_table(
             f"--control {control!r} is not a variant of this folder; its variants: "
             + ", ".join(repr(x) for x in labels)
         )
-    others = cells_of(against) if against is not None else {}
-    missing = sorted(set(cells) - set(others)) if against is not None else []
-    if missing:
-        scenario, reward, label = missing[0]
-        raise ValueError(
-            f"{scenario} {reward} [{label}] is not a cell of the --against folder "
-            f"(its cells: {', '.join(f'{r} [{x}]' for _, r, x in sorted(others))})"
-        )
+    others: Cells = {}
+    if against is not None:
+        others = cells_of(against)
+        missing = sorted(set(cells) - set(others))
+        if missing:
+            scenario, reward, label = missing[0]
+            raise ValueError(
+                f"{scenario} {reward} [{label}] is not a cell of the --against "
+                f"folder (its cells: "
+                f"{', '.join(f'{r} [{x}]' for _, r, x in sorted(others))})"
+            )
     name = "control" if against is None else "--against"
     lines = [
         "| scenario | formulation | cell | final-gate % per seed | mean [min, max] "
