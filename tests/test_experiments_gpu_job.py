@@ -39,8 +39,10 @@ def _start(tmp_path: pathlib.Path, steps: str, mode: str = "start"):
         ("extend:harder:800", "extend needs SCENARIO:ITERATIONS"),
         ("extend_ablation:defaults10:eight", "extend_ablation needs NAME:ITERATIONS"),
         ("extend_ablation:defaults1:800", "extend_ablation needs NAME:ITERATIONS"),
-        ("extend_ablation:defaults10:800,400",
-         "extend_ablation's ITERATIONS must increase"),
+        (
+            "extend_ablation:defaults10:800,400",
+            "extend_ablation's ITERATIONS must increase",
+        ),
         ("video:Hard", "unknown scenario 'Hard' in 'video:Hard'"),
         ("easy,hardd", "unknown step 'easy,hardd'"),
         ("bench:step,rte", "unknown bench section 'rte' in 'bench:step,rte'"),
@@ -163,14 +165,14 @@ def test_extend_ablation_continues_an_ablation_and_pairs_each_run_with_itself(
                        EVAL_ARGS="--episodes 4")  # fmt: skip
     log = (tmp_path / "out" / "job.log").read_text()
     assert done.returncode == 0 and "ablation discount_pair exit 0" in log, log
-    paired = tmp_path / "work" / "ablations" / "discount_pair" / "paired.md"
-    lines = paired.read_text().splitlines()
+    ablations = tmp_path / "work" / "ablations"
+    lines = (ablations / "discount_pair" / "paired.md").read_text().splitlines()
     assert "| easy | nonfuzzy | discount=0.995 |" in lines[2]
     assert "(control)" in lines[2] and "| easy | nonfuzzy | discount=0.99 |" in lines[3]
     assert "extend_ablation discount_pair: no finished" in log  # the first, too early
     for its, source_its in ((3, 2), (4, 3)):  # 4 branches from 3
         assert f"extend_ablation discount_pair to {its} exit 0" in log, log
-        branch = tmp_path / "work" / "ablations" / f"discount_pair_{its}"
+        branch = ablations / f"discount_pair_{its}"
         config = json.loads((branch / "easy" / "config.json").read_text())
         assert config["branched_from"]["iteration"] == source_its
         assert config["train"]["iterations"] == its
@@ -179,18 +181,25 @@ def test_extend_ablation_continues_an_ablation_and_pairs_each_run_with_itself(
         assert "vs --against:" in lines[0] and len(lines) == 2 + 2, lines
         assert {line.split(" | ")[2] for line in lines[2:]} == {
             "discount=0.99", "discount=0.995"}  # fmt: skip
-    scored = [x for x in log.splitlines() if x.startswith("last ")]
-    assert len(scored) == 3 and all(" exit 0 after " in x for x in scored), log
-    for name in ("discount_pair", "discount_pair_3", "discount_pair_4"):
-        folder = tmp_path / "work" / "ablations" / name / "easy"
-        assert json.loads((folder / "eval.json").read_text())["weights"] == "average"
-        last = json.loads((folder / "eval_last.json").read_text())
-        assert (last["weights"], last["episodes"]) == ("last", 4)
+    _assert_scored_last(log, [ablations / name / "easy" for name in
+                              ("discount_pair", "discount_pair_3", "discount_pair_4")])
     with tarfile.open(tmp_path / "out" / "results.tgz") as tgz:
         names = tgz.getnames()
     assert {"ablations/discount_pair/paired.md", "ablations/discount_pair_3/paired.md",
             "ablations/discount_pair_4/paired.md",
             "ablations/discount_pair_4/easy/eval_last.json"} <= set(names)  # fmt: skip
+
+
+def _assert_scored_last(log: str, folders: list[pathlib.Path]) -> None:
+    """The last step scored each folder (and no other), which flew the average, by
+    its last weights over 4 episodes into eval_last.json."""
+    scored = [x for x in log.splitlines() if x.startswith("last ")]
+    assert len(scored) == len(folders), log
+    assert all(" exit 0 after " in x for x in scored), log
+    for folder in folders:
+        assert json.loads((folder / "eval.json").read_text())["weights"] == "average"
+        last = json.loads((folder / "eval_last.json").read_text())
+        assert (last["weights"], last["episodes"]) == ("last", 4)
 
 
 def _extra(out: pathlib.Path, name: str) -> str:
@@ -372,12 +381,7 @@ def test_checkpoint_evaluates_the_studys_earlier_checkpoint(tmp_path):
     assert "replicate 4,6 exit 0" in log, log
     runs = json.loads((again / "eval.json").read_text())["runs"]
     assert sorted(r["seed"] for r in runs) == [4, 6]
-    scored = [x for x in log.splitlines() if x.startswith("last ")]
-    assert len(scored) == 2 and all(" exit 0 after " in x for x in scored), log
-    for folder in (study, again):
-        assert json.loads((folder / "eval.json").read_text())["weights"] == "average"
-        scores = json.loads((folder / "eval_last.json").read_text())
-        assert (scores["weights"], scores["episodes"]) == ("last", 4)
+    _assert_scored_last(log, [study, again])
     with tarfile.open(tmp_path / "out" / "results.tgz") as tgz:
         names = tgz.getnames()
     assert {"study/study/eval_iter1.json", "replicates/4_6/study/eval.json",
