@@ -135,9 +135,10 @@
 # --one-program with --seeds SEEDS last) into $WORK/replicates/SEEDS (commas as _):
 # more seeds a cell measure the spread that five draw (docs/RESULTS.md finding 15).
 # last scores the last policy weights (fars-eval --weights last, EVAL_ARGS, default
-# --episodes 5000) of the study's, every replicate's and every ablation's (and
-# extension's) folder whose eval.json flew the moving average of the weights
-# (PPOConfig.policy_average, the default) into eval_last.json: the same runs' last
+# --episodes 5000) of the study's, every replicate's, every ablation's and every
+# extension's (extend: and extend_ablation:) folder whose eval.json flew the moving
+# average of the weights (PPOConfig.policy_average, the default) into
+# eval_last.json: the same runs' last
 # iterate beside their average (after ablate:average_short: the decays 0, 0.9 and
 # 0.95 on the same runs); run it after those steps.
 # policies:NAME scores the scenario's protocol runs' mean action and samples beside
@@ -567,7 +568,8 @@ for step in $STEPS; do
         ${EVAL_ARGS:---episodes 5000} 2>&1 | grep --line-buffered -v -E "warp|^\s*\$"
       echo "checkpoint \$its exit \${PIPESTATUS[0]} after \$(( \$(date +%s) - t0 ))s" ;;
     last)
-      for src in "$WORK/study/study" "$WORK"/replicates/*/study "$WORK"/ablations/*/*; do
+      for src in "$WORK/study/study" "$WORK"/replicates/*/study "$WORK"/ablations/*/* \
+          "$WORK"/extended/* "$WORK"/extended/*/study; do
         [ -f "\$src/eval.json" ] && [ ! -f "\$src/eval_last.json" ] || continue
         grep -q '"weights": "average"' "\$src/eval.json" || continue
         python3 -c "import sys; from fars_jax.ppo.cli import eval_main; sys.exit(eval_main())" \

@@ -337,39 +337,24 @@ def test_a_tiny_job_runs_end_to_end_and_brings_back_its_files(tmp_path):
         assert set(tgz.getnames()) >= names
 
 
-def test_extend_continues_the_studys_runs_of_a_scenario(tmp_path):
-    """Without a scenario's protocol folder, extend:SC:N branches the one-program
-    study's runs of SC (fars-train --from study --sweep scenario=SC), evaluates them
-    as a study of SC and brings back their policies (a GPU job then skips the
-    scenario's own protocol step)."""
-    import tarfile
-
-    _, done = _cpu_job(tmp_path, "study extend:easy:3", "--scenarios easy",
-                       EXTEND_ARGS="--episodes 4")  # fmt: skip
-    log = (tmp_path / "out" / "job.log").read_text()
-    assert done.returncode == 0 and "extend easy to 3 exit 0" in log, log
-    branch = tmp_path / "work" / "extended" / "easy" / "study"
-    config = json.loads((branch / "config.json").read_text())
-    assert config["sweep"] == {"scenario": ["easy"]}
-    assert config["branched_from"]["iteration"] == 2
-    assert config["train"]["iterations"] == 3
-    assert json.loads((branch / "eval.json").read_text())["episodes"] == 4
-    with tarfile.open(tmp_path / "out" / "policies.tgz") as tgz:
-        assert {"study/run0.npz", "extended_easy/run0.npz"} <= set(tgz.getnames())
-
-
-def test_checkpoint_evaluates_the_studys_earlier_checkpoint(tmp_path):
-    """checkpoint:1 scores the one-program study's runs at their iteration-1
-    checkpoint (fars-train keeps the last two) into eval_iter1.json, which the pack
-    brings back beside the study's eval.json; replicate:4,6 is the study again on
-    seeds 4 and 6, its folder in the pack too; last scores both folders' last
-    weights beside their eval.json, which flew the average (STUDY_ARGS keep one)."""
+def test_checkpoint_extend_replicate_and_last_on_the_studys_runs(tmp_path):
+    """One CPU job of the steps that start from the one-program study (one job, so
+    the suite trains the study once): checkpoint:1 scores the study's runs at their
+    iteration-1 checkpoint (fars-train keeps the last two) into eval_iter1.json,
+    which the pack brings back beside the study's eval.json; without a scenario's
+    protocol folder, extend:SC:N branches the study's runs of SC (fars-train --from
+    study --sweep scenario=SC), evaluates them as a study of SC and brings back their
+    policies (a GPU job then skips the scenario's own protocol step); replicate:4,6
+    is the study again on seeds 4 and 6, its folder in the pack too; last scores the
+    three folders' last weights beside their eval.json, which flew the average
+    (STUDY_ARGS keep one, and the extension keeps its source's)."""
     import tarfile
 
     _, done = _cpu_job(
-        tmp_path, "study checkpoint:1 replicate:4,6 last",
+        tmp_path, "study checkpoint:1 extend:easy:3 replicate:4,6 last",
         "--scenarios easy --set checkpoint_every=1 --set chunk_iterations=1",
-        EVAL_ARGS="--episodes 4", STUDY_ARGS="--set policy_average=0.9",
+        EVAL_ARGS="--episodes 4", EXTEND_ARGS="--episodes 4",
+        STUDY_ARGS="--set policy_average=0.9",
     )  # fmt: skip
     log = (tmp_path / "out" / "job.log").read_text()
     assert done.returncode == 0 and "checkpoint 1 exit 0" in log, log
@@ -377,15 +362,24 @@ def test_checkpoint_evaluates_the_studys_earlier_checkpoint(tmp_path):
     earlier = json.loads((study / "eval_iter1.json").read_text())
     assert (earlier["iteration"], earlier["episodes"]) == (1, 4)
     assert json.loads((study / "eval.json").read_text())["iteration"] == 2
+    assert "extend easy to 3 exit 0" in log, log
+    branch = tmp_path / "work" / "extended" / "easy" / "study"
+    config = json.loads((branch / "config.json").read_text())
+    assert config["sweep"] == {"scenario": ["easy"]}
+    assert config["branched_from"]["iteration"] == 2
+    assert config["train"]["iterations"] == 3
+    assert json.loads((branch / "eval.json").read_text())["episodes"] == 4
     again = tmp_path / "work" / "replicates" / "4_6" / "study"
     assert "replicate 4,6 exit 0" in log, log
     runs = json.loads((again / "eval.json").read_text())["runs"]
     assert sorted(r["seed"] for r in runs) == [4, 6]
-    _assert_scored_last(log, [study, again])
+    _assert_scored_last(log, [study, branch, again])
     with tarfile.open(tmp_path / "out" / "results.tgz") as tgz:
         names = tgz.getnames()
     assert {"study/study/eval_iter1.json", "replicates/4_6/study/eval.json",
             "replicates/4_6/study/eval_last.json"} <= set(names)  # fmt: skip
+    with tarfile.open(tmp_path / "out" / "policies.tgz") as tgz:
+        assert {"study/run0.npz", "extended_easy/run0.npz"} <= set(tgz.getnames())
 
 
 def test_the_packs_policy_export_stays_off_the_gpu():
