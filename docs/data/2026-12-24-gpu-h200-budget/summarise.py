@@ -158,21 +158,11 @@ def decays() -> None:
     print()
 
 
-def pool(noon: Any) -> dict[str, list[dict[str, Any]]]:
+def pool(noon: Any, morning: Any) -> dict[str, list[dict[str, Any]]]:
     """Every distinct Hard run of the defaults at 400 iterations on the H200, by
-    program: the noon folder's pool with defaults10 and average_short's 0.95 cell."""
-    morning = noon.morning_module()
-    programs = {
-        n: morning.runs_of(noon.MORNING / n / "hard") for n in morning.ABLATIONS
-    }
-    by_program = morning.defaults_runs(programs)
-    rows = {
-        n: json.loads((NOON / n / "runs.json").read_text())["runs"]
-        for n in ("noise_fall10", "average_decay")
-    }
-    rows["late_levers10"] = noon.late_levers_rows()
-    for name, control in noon.CONTROL.items():
-        by_program[name] = noon.pool_rows(rows[name], control)
+    program: the noon folder's pool with defaults10 and average_short's 0.95 cell
+    (``noon``, ``morning``: the two earlier folders' summarisers)."""
+    by_program = noon.defaults_by_program(morning, noon.ablation_rows())
     by_program["defaults10"] = morning.runs_of(HERE / "defaults10" / "hard")
     by_program["average_short"] = [
         r
@@ -231,7 +221,7 @@ def main() -> None:
     decays()
     noon = load(NOON / "summarise.py")
     morning = noon.morning_module()
-    by_program = pool(noon)
+    by_program = pool(noon, morning)
     morning.repeats(by_program, "45, 45, 40, 20, 20, 40, 80, 40, 30 and 40")
     morning.pooled(by_program)
 

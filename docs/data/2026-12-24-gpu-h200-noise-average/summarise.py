@@ -171,6 +171,31 @@ def same_training(morning: Any) -> None:
     )
 
 
+def ablation_rows() -> dict[str, list[dict[str, Any]]]:
+    """This folder's three ablations' runs.json-like rows, by ablation."""
+    rows = {
+        name: json.loads((HERE / name / "runs.json").read_text())["runs"]
+        for name in ("noise_fall10", "average_decay")
+    }
+    rows["late_levers10"] = late_levers_rows()
+    return rows
+
+
+def defaults_by_program(
+    morning: Any, rows: Mapping[str, list[dict[str, Any]]]
+) -> dict[str, list[dict[str, Any]]]:
+    """Every distinct Hard run of the defaults in the H200 programs of 2026-12-23/24
+    up to this folder, by program: the morning's pool with this folder's three
+    controls (``rows``: `ablation_rows`)."""
+    programs = {
+        name: morning.runs_of(MORNING / name / "hard") for name in morning.ABLATIONS
+    }
+    by_program = morning.defaults_runs(programs)
+    for name, control in CONTROL.items():
+        by_program[name] = pool_rows(rows[name], control)
+    return by_program
+
+
 def main() -> None:
     import argparse
 
@@ -178,17 +203,8 @@ def main() -> None:
     parser.add_argument("--figure", type=Path, help="draw the pooled runs to FILE")
     args = parser.parse_args()
     morning = morning_module()
-    rows = {
-        name: json.loads((HERE / name / "runs.json").read_text())["runs"]
-        for name in ("noise_fall10", "average_decay")
-    }
-    rows["late_levers10"] = late_levers_rows()
-    programs = {
-        name: morning.runs_of(MORNING / name / "hard") for name in morning.ABLATIONS
-    }
-    by_program = morning.defaults_runs(programs)
-    for name, control in CONTROL.items():
-        by_program[name] = pool_rows(rows[name], control)
+    rows = ablation_rows()
+    by_program = defaults_by_program(morning, rows)
     if args.figure:
         morning.draw_pooled(by_program, args.figure)
         return
