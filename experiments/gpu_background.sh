@@ -138,9 +138,9 @@
 # --episodes 5000) of the study's, every replicate's, every ablation's and every
 # extension's (extend: and extend_ablation:) folder whose eval.json flew the moving
 # average of the weights (PPOConfig.policy_average, the default) into
-# eval_last.json: the same runs' last
-# iterate beside their average (after ablate:average_short: the decays 0, 0.9 and
-# 0.95 on the same runs); run it after those steps.
+# eval_last.json: the same runs' last iterate beside their average (after
+# ablate:average_short: the decays 0, 0.9 and 0.95 on the same runs); run it after
+# those steps.
 # policies:NAME scores the scenario's protocol runs' mean action and samples beside
 # their mode (experiments.paper --policies mode,mean,sample --stages eval,figures:
 # results/NAME/eval_mean.json, eval_sample.json, and their columns in the table).
